@@ -1,0 +1,158 @@
+//! Closed-form closest points between pairs of features (vertex, edge, face),
+//! the raw routines the skeleton-level dispatch combines. Each returns one
+//! minimiser; the barycenter rule for sets of minimisers lives in `mod.rs`.
+
+use glam::DVec3;
+
+/// Closest point of segment [a, b] to p.
+#[inline]
+pub fn point_segment(p: DVec3, a: DVec3, b: DVec3) -> DVec3 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
+    if len2 == 0.0 {
+        return a;
+    }
+    let t = ((p - a).dot(ab) / len2).clamp(0.0, 1.0);
+    a + ab * t
+}
+
+/// Closest point of triangle (a, b, c) to p, by Voronoi regions of the
+/// triangle's features (Ericson, Real-Time Collision Detection §5.1.5).
+#[inline]
+pub fn point_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {
+    let ab = b - a;
+    let ac = c - a;
+    let ap = p - a;
+    let d1 = ab.dot(ap);
+    let d2 = ac.dot(ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let d3 = ab.dot(bp);
+    let d4 = ac.dot(bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let d5 = ab.dot(cp);
+    let d6 = ac.dot(cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// Signed volume (×6) of (a, b, c, d): positive when d is on the side of
+/// (a, b, c) that the right-hand normal (b − a) × (c − a) points to.
+#[inline]
+pub fn orient(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
+    (b - a).cross(c - a).dot(d - a)
+}
+
+/// Whether p lies in the closed tetrahedron v.
+#[inline]
+pub fn point_in_tetrahedron(p: DVec3, v: &[DVec3; 4]) -> bool {
+    let sign = orient(v[0], v[1], v[2], v[3]).signum();
+    let faces = [(1, 2, 3, 0), (0, 3, 2, 1), (0, 1, 3, 2), (0, 2, 1, 3)];
+    faces.iter().all(|&(i, j, k, l)| {
+        let inside = orient(v[i], v[j], v[k], v[l]);
+        let here = orient(v[i], v[j], v[k], p);
+        // p is on vertex l's side of face (i, j, k), or on the face.
+        here * inside * sign >= 0.0 || here == 0.0
+    })
+}
+
+/// Closest point of the closed tetrahedron v to p, and whether p is inside.
+#[inline]
+pub fn point_tetrahedron(p: DVec3, v: &[DVec3; 4]) -> (DVec3, bool) {
+    if point_in_tetrahedron(p, v) {
+        return (p, true);
+    }
+    let faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)];
+    let mut best = v[0];
+    let mut best_d2 = f64::INFINITY;
+    for (i, j, k) in faces {
+        let x = point_triangle(p, v[i], v[j], v[k]);
+        let d2 = (x - p).length_squared();
+        if d2 < best_d2 {
+            best_d2 = d2;
+            best = x;
+        }
+    }
+    (best, false)
+}
+
+/// Closest points of segments [p0, p1] and [q0, q1] (Ericson §5.1.9). For
+/// parallel segments one pair of minimisers is returned.
+#[inline]
+pub fn segment_segment(p0: DVec3, p1: DVec3, q0: DVec3, q1: DVec3) -> (DVec3, DVec3) {
+    let d1 = p1 - p0;
+    let d2 = q1 - q0;
+    let r = p0 - q0;
+    let a = d1.length_squared();
+    let e = d2.length_squared();
+    let f = d2.dot(r);
+    let c = d1.dot(r);
+    let b = d1.dot(d2);
+    let denom = a * e - b * b;
+    // Parallel when the sine² of the angle is below rounding: the clamped
+    // projection below is then exact for one pair of minimisers.
+    let mut s = if denom > 1e-14 * a * e {
+        ((b * f - c * e) / denom).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut t = (b * s + f) / e;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / a).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((b - c) / a).clamp(0.0, 1.0);
+    }
+    (p0 + d1 * s, q0 + d2 * t)
+}
+
+/// Where segment [p0, p1] crosses triangle (a, b, c) through its plane, if
+/// it does (endpoints on opposite closed sides, crossing point in the closed
+/// triangle). A segment lying in the triangle's plane returns `None`: such a
+/// contact is found as a zero distance by the vertex and edge tests.
+#[inline]
+pub fn segment_crosses_triangle(
+    p0: DVec3,
+    p1: DVec3,
+    a: DVec3,
+    b: DVec3,
+    c: DVec3,
+) -> Option<DVec3> {
+    let s0 = orient(a, b, c, p0);
+    let s1 = orient(a, b, c, p1);
+    if (s0 > 0.0 && s1 > 0.0) || (s0 < 0.0 && s1 < 0.0) || (s0 == 0.0 && s1 == 0.0) {
+        return None;
+    }
+    // Sides of the segment's line against the triangle's edges.
+    let u = orient(p0, p1, a, b);
+    let v = orient(p0, p1, b, c);
+    let w = orient(p0, p1, c, a);
+    let all_pos = u >= 0.0 && v >= 0.0 && w >= 0.0;
+    let all_neg = u <= 0.0 && v <= 0.0 && w <= 0.0;
+    if !(all_pos || all_neg) {
+        return None;
+    }
+    let t = s0 / (s0 - s1);
+    Some(p0 + (p1 - p0) * t)
+}

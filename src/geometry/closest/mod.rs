@@ -1,0 +1,439 @@
+//! Closest points of two posed skeletons, the contact geometry of the paper's
+//! §2: x_P ∈ s_P and x_Q ∈ s_Q minimising |x_Q − x_P|, with the barycenter
+//! rule when the minimisers form a set. This module must never return a NaN
+//! or an undefined normal: intersecting skeletons are an explicit result.
+//!
+//! # Method
+//! 1. Candidates, each a closed form on a pair of features: every vertex of
+//!    one skeleton against the other skeleton (point–segment, point–triangle,
+//!    point–tetrahedron) and every edge against every edge (segment–segment).
+//!    The distance of two convex polytopes is attained on one of these pairs.
+//! 2. Intersection: an edge of one crossing a 2-face of the other, a vertex
+//!    inside a tetrahedron, or a candidate distance within rounding of zero.
+//!    The result is then [`Closest::Intersecting`] with the direction and
+//!    depth of the smallest translation that separates the skeletons, found by
+//!    separating axes (face normals and edge–edge cross products — the facet
+//!    normals of the Minkowski difference).
+//! 3. Barycenter rule: the minimal difference vector v = x_Q − x_P of two
+//!    convex sets is unique, so the minimiser set on s_P is the 2D convex set
+//!    F_P ∩ (F_Q − v), F_P and F_Q the faces of the skeletons that support the
+//!    plane ⊥ v (a vertex, an edge or a triangle). When both faces have two or
+//!    more vertices we intersect them in that plane (interval, clipped segment
+//!    or clipped polygon) and return its barycenter (midpoint, or area
+//!    centroid), and x_Q = x_P + v. A vertex counts as supporting when it lies
+//!    within `tolerance` (a few ulps of the coordinates) of the supporting
+//!    plane: faces parallel up to rounding take the barycenter; features that
+//!    are merely nearly parallel (1e-9 rad) keep their unique minimiser.
+//!
+//! The distance always comes from step 1, so the barycenter rule never changes
+//! it. Point–anything pairs skip step 3 (the projection on a convex set is
+//! unique).
+
+pub mod details;
+
+use glam::{DVec2, DVec3};
+
+use super::mass::any_perpendicular;
+use super::shape::Skeleton;
+use details::{
+    point_segment, point_tetrahedron, point_triangle, segment_crosses_triangle, segment_segment,
+};
+
+/// The closest-point relation of two posed skeletons s_P and s_Q.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Closest {
+    /// The skeletons are apart: x_P ∈ s_P and x_Q ∈ s_Q minimise the distance
+    /// (barycenters of the minimiser sets), `distance` = |x_Q − x_P| > 0.
+    Separated {
+        /// x_P.
+        on_p: DVec3,
+        /// x_Q.
+        on_q: DVec3,
+        /// |x_Q − x_P|.
+        distance: f64,
+    },
+    /// The skeletons touch or intersect: u_n of the paper is undefined.
+    /// `direction` (unit, from P towards Q) and `depth` give the smallest
+    /// translation of Q that separates them; `point` lies in both skeletons.
+    Intersecting {
+        /// A point common to both skeletons.
+        point: DVec3,
+        /// Unit separation direction, from P towards Q.
+        direction: DVec3,
+        /// Length of the smallest separating translation (≥ 0).
+        depth: f64,
+    },
+}
+
+impl Closest {
+    /// The distance of the skeletons (0 when they intersect).
+    pub fn distance(&self) -> f64 {
+        match *self {
+            Closest::Separated { distance, .. } => distance,
+            Closest::Intersecting { .. } => 0.0,
+        }
+    }
+}
+
+/// Edges of a simplex with `n` vertices, as vertex index pairs.
+fn edges(n: usize) -> &'static [(usize, usize)] {
+    const ALL: [(usize, usize); 6] = [(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)];
+    match n {
+        1 => &[],
+        2 => &ALL[..1],
+        3 => &ALL[..3],
+        _ => &ALL,
+    }
+}
+
+/// 2-faces of a simplex with `n` vertices, as vertex index triples.
+fn faces(n: usize) -> &'static [(usize, usize, usize)] {
+    const ALL: [(usize, usize, usize); 4] = [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)];
+    match n {
+        0..=2 => &[],
+        3 => &ALL[..1],
+        _ => &ALL,
+    }
+}
+
+/// Closest point of simplex `s` to `p`, and whether p lies in it (only a
+/// tetrahedron can contain a point in this sense; lower-dimensional contact
+/// shows as a zero distance).
+#[inline]
+fn point_simplex(p: DVec3, s: &[DVec3]) -> (DVec3, bool) {
+    match *s {
+        [a] => (a, false),
+        [a, b] => (point_segment(p, a, b), false),
+        [a, b, c] => (point_triangle(p, a, b, c), false),
+        [a, b, c, d] => point_tetrahedron(p, &[a, b, c, d]),
+        _ => unreachable!("a skeleton has 1 to 4 vertices"),
+    }
+}
+
+/// Absolute length below which two positions are the same up to rounding:
+/// 64 ulps of the largest coordinate of either skeleton.
+fn tolerance(a: &[DVec3], b: &[DVec3]) -> f64 {
+    let big = a
+        .iter()
+        .chain(b)
+        .map(|v| v.abs().max_element())
+        .fold(0.0, f64::max);
+    64.0 * f64::EPSILON * big
+}
+
+/// Closest points of the posed skeletons `p` and `q`.
+///
+/// Hot: called once per candidate pair per step; see `benches/geometry.rs`.
+pub fn closest_points(p: &Skeleton, q: &Skeleton) -> Closest {
+    closest_vertices(p.vertices(), q.vertices())
+}
+
+/// [`closest_points`] on raw vertex lists (1 to 4 vertices each).
+pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
+    let tol = tolerance(a, b);
+    if let ([pa], [pb]) = (a, b) {
+        let d = (*pb - *pa).length();
+        return if d > tol {
+            Closest::Separated {
+                on_p: *pa,
+                on_q: *pb,
+                distance: d,
+            }
+        } else {
+            Closest::Intersecting {
+                point: *pa,
+                direction: DVec3::Z,
+                depth: 0.0,
+            }
+        };
+    }
+
+    let mut best_d2 = f64::INFINITY;
+    let mut xa = a[0];
+    let mut xb = b[0];
+    let mut crossing: Option<DVec3> = None;
+    let mut consider = |x: DVec3, y: DVec3| {
+        let d2 = (y - x).length_squared();
+        if d2 < best_d2 {
+            best_d2 = d2;
+            xa = x;
+            xb = y;
+        }
+    };
+    for &v in a {
+        let (y, inside) = point_simplex(v, b);
+        if inside {
+            crossing = Some(v);
+        }
+        consider(v, y);
+    }
+    for &w in b {
+        let (x, inside) = point_simplex(w, a);
+        if inside {
+            crossing = Some(w);
+        }
+        consider(x, w);
+    }
+    for &(i, j) in edges(a.len()) {
+        for &(k, l) in edges(b.len()) {
+            let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+            consider(x, y);
+        }
+    }
+    if crossing.is_none() {
+        crossing = edge_face_crossing(a, b).or_else(|| edge_face_crossing(b, a));
+    }
+    let d = best_d2.sqrt();
+    if crossing.is_some() || d <= tol {
+        let (direction, depth) = separating_translation(a, b);
+        let mut point = crossing.unwrap_or(0.5 * (xa + xb));
+        if depth <= tol && a.len() > 1 && b.len() > 1 {
+            // Flat contact (coplanar or touching faces): the barycenter of
+            // the common part of the two supporting faces.
+            point = barycenter(a, b, point, direction, DVec3::ZERO, tol);
+        }
+        return Closest::Intersecting {
+            point,
+            direction,
+            depth,
+        };
+    }
+    if a.len() > 1 && b.len() > 1 {
+        let v = xb - xa;
+        xa = barycenter(a, b, xa, v / d, v, tol);
+        xb = xa + v;
+    }
+    Closest::Separated {
+        on_p: xa,
+        on_q: xb,
+        distance: d,
+    }
+}
+
+/// A point where an edge of `a` crosses a 2-face of `b`.
+fn edge_face_crossing(a: &[DVec3], b: &[DVec3]) -> Option<DVec3> {
+    for &(i, j) in edges(a.len()) {
+        for &(k, l, m) in faces(b.len()) {
+            if let Some(x) = segment_crosses_triangle(a[i], a[j], b[k], b[l], b[m]) {
+                return Some(x);
+            }
+        }
+    }
+    None
+}
+
+fn centroid(v: &[DVec3]) -> DVec3 {
+    v.iter().copied().sum::<DVec3>() / v.len() as f64
+}
+
+/// Smallest translation separating intersecting skeletons: the separating
+/// axis of least overlap among face normals and edge–edge cross products. When
+/// the Minkowski difference is flat or thinner (two segments, collinear
+/// features, coincident points) the depth is 0 along a normal of its span.
+fn separating_translation(a: &[DVec3], b: &[DVec3]) -> (DVec3, f64) {
+    let towards = centroid(b) - centroid(a);
+    let mut best = (DVec3::ZERO, f64::INFINITY);
+    let mut try_axis = |n: DVec3| {
+        let len = n.length();
+        if len == 0.0 || !len.is_finite() {
+            return;
+        }
+        let n = n / len;
+        let (lo_a, hi_a) = interval(a, n);
+        let (lo_b, hi_b) = interval(b, n);
+        let forward = hi_a - lo_b;
+        let backward = hi_b - lo_a;
+        let (depth, dir) = if forward < backward || (forward == backward && towards.dot(n) >= 0.0)
+        {
+            (forward, n)
+        } else {
+            (backward, -n)
+        };
+        if depth < best.1 {
+            best = (dir, depth.max(0.0));
+        }
+    };
+    for s in [a, b] {
+        for &(i, j, k) in faces(s.len()) {
+            try_axis((s[j] - s[i]).cross(s[k] - s[i]));
+        }
+    }
+    for &(i, j) in edges(a.len()) {
+        for &(k, l) in edges(b.len()) {
+            let ea = a[j] - a[i];
+            let eb = b[l] - b[k];
+            let c = ea.cross(eb);
+            if c.length_squared() > 1e-24 * ea.length_squared() * eb.length_squared() {
+                try_axis(c);
+            }
+        }
+    }
+    if best.1.is_finite() {
+        return best;
+    }
+    // No facet normal: the features span a line or a point.
+    let line = a
+        .iter()
+        .chain(b)
+        .map(|v| *v - a[0])
+        .max_by(|x, y| x.length_squared().total_cmp(&y.length_squared()))
+        .filter(|t| t.length_squared() > 0.0);
+    let n = match line {
+        Some(t) => {
+            let t = t.normalize();
+            let off = towards - t * towards.dot(t);
+            if off.length_squared() > 0.0 {
+                off.normalize()
+            } else {
+                any_perpendicular(t)
+            }
+        }
+        None if towards.length_squared() > 0.0 => towards.normalize(),
+        None => DVec3::Z,
+    };
+    (n, 0.0)
+}
+
+fn interval(s: &[DVec3], n: DVec3) -> (f64, f64) {
+    s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        let x = v.dot(n);
+        (lo.min(x), hi.max(x))
+    })
+}
+
+/// The barycenter of the minimiser set on `a`, given one minimiser `xa` and
+/// the unique minimal difference vector `v` along the unit `u` (see the
+/// module docs, step 3; v = 0 for a flat contact of touching skeletons).
+fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64) -> DVec3 {
+    let e1 = any_perpendicular(u);
+    let e2 = u.cross(e1);
+    let xb = xa + v;
+    let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
+    let mut fa = [DVec2::ZERO; 3];
+    let mut na = 0;
+    let top = a.iter().map(|p| (*p - xa).dot(u)).fold(f64::NEG_INFINITY, f64::max);
+    for p in a {
+        if top - (*p - xa).dot(u) <= tol && na < 3 {
+            fa[na] = flat(*p - xa);
+            na += 1;
+        }
+    }
+    let mut fb = [DVec2::ZERO; 3];
+    let mut nb = 0;
+    let bottom = b.iter().map(|p| (*p - xb).dot(u)).fold(f64::INFINITY, f64::min);
+    for p in b {
+        if (*p - xb).dot(u) - bottom <= tol && nb < 3 {
+            fb[nb] = flat(*p - xb);
+            nb += 1;
+        }
+    }
+    let centre = match (na, nb) {
+        (2, 2) => overlap_of_segments([fa[0], fa[1]], [fb[0], fb[1]], tol),
+        (2, 3) => clip_segment([fa[0], fa[1]], [fb[0], fb[1], fb[2]]),
+        (3, 2) => clip_segment([fb[0], fb[1]], [fa[0], fa[1], fa[2]]),
+        (3, 3) => clip_triangles([fa[0], fa[1], fa[2]], [fb[0], fb[1], fb[2]]),
+        _ => None,
+    };
+    match centre {
+        Some(c) => xa + e1 * c.x + e2 * c.y,
+        None => xa,
+    }
+}
+
+fn cross2(a: DVec2, b: DVec2) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+/// Midpoint of the overlap of two parallel segments; `None` when they are not
+/// parallel (then the minimiser is unique).
+fn overlap_of_segments(a: [DVec2; 2], b: [DVec2; 2], tol: f64) -> Option<DVec2> {
+    let da = a[1] - a[0];
+    let db = b[1] - b[0];
+    let scale = da.length().max(db.length());
+    if cross2(da, db).abs() > tol * scale {
+        return None;
+    }
+    let len2 = da.length_squared();
+    let t0 = (b[0] - a[0]).dot(da) / len2;
+    let t1 = (b[1] - a[0]).dot(da) / len2;
+    let lo = t0.min(t1).max(0.0);
+    let hi = t0.max(t1).min(1.0);
+    (lo <= hi).then(|| a[0] + da * (0.5 * (lo + hi)))
+}
+
+/// The triangle's vertices in counter-clockwise order.
+fn ccw(t: [DVec2; 3]) -> [DVec2; 3] {
+    if cross2(t[1] - t[0], t[2] - t[0]) < 0.0 {
+        [t[0], t[2], t[1]]
+    } else {
+        t
+    }
+}
+
+/// Midpoint of the part of segment `s` inside triangle `t`.
+fn clip_segment(s: [DVec2; 2], t: [DVec2; 3]) -> Option<DVec2> {
+    let t = ccw(t);
+    let d = s[1] - s[0];
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for k in 0..3 {
+        let (p, q) = (t[k], t[(k + 1) % 3]);
+        let e = q - p;
+        // Inside when cross(e, x − p) ≥ 0, x = s0 + λ d.
+        let at0 = cross2(e, s[0] - p);
+        let slope = cross2(e, d);
+        if slope == 0.0 {
+            if at0 < 0.0 {
+                return None;
+            }
+        } else if slope > 0.0 {
+            lo = lo.max(-at0 / slope);
+        } else {
+            hi = hi.min(-at0 / slope);
+        }
+    }
+    (lo <= hi).then(|| s[0] + d * (0.5 * (lo + hi)))
+}
+
+/// Area centroid of the intersection of two triangles (Sutherland–Hodgman).
+fn clip_triangles(a: [DVec2; 3], b: [DVec2; 3]) -> Option<DVec2> {
+    let b = ccw(b);
+    let mut poly: Vec<DVec2> = a.to_vec();
+    for k in 0..3 {
+        let (p, q) = (b[k], b[(k + 1) % 3]);
+        let e = q - p;
+        let side = |x: DVec2| cross2(e, x - p);
+        let mut out = Vec::with_capacity(poly.len() + 1);
+        for i in 0..poly.len() {
+            let (x, y) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (sx, sy) = (side(x), side(y));
+            if sx >= 0.0 {
+                out.push(x);
+            }
+            if (sx >= 0.0) != (sy >= 0.0) {
+                out.push(x + (y - x) * (sx / (sx - sy)));
+            }
+        }
+        poly = out;
+        if poly.is_empty() {
+            return None;
+        }
+    }
+    let origin = poly[0];
+    let mut area = 0.0;
+    let mut moment = DVec2::ZERO;
+    for i in 1..poly.len().saturating_sub(1) {
+        let (p, q) = (poly[i] - origin, poly[i + 1] - origin);
+        let w = cross2(p, q);
+        area += w;
+        moment += (p + q) * w;
+    }
+    let (lo, hi) = poly
+        .iter()
+        .fold((poly[0], poly[0]), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    if area.abs() > 1e-12 * (hi - lo).length_squared() {
+        Some(origin + moment / (3.0 * area))
+    } else {
+        // A sliver: the polygon is a segment or a point.
+        Some(0.5 * (lo + hi))
+    }
+}
