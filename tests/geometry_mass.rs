@@ -6,6 +6,8 @@ use std::f64::consts::PI;
 use glam::{DMat3, DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
+mod common;
+use common::distance_to_simplex;
 use spherodem::geometry::{MassProperties, ShapeError, Skeleton, SkeletonKind, Spherosimplex};
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -49,7 +51,12 @@ fn spherocylinder_matches_closed_form() {
         let mut expect = [axial, transverse, transverse];
         expect.sort_by(f64::total_cmp);
         for k in 0..3 {
-            assert!(close(i[k], expect[k], 1e-12), "{l} {r} {k}: {} vs {}", i[k], expect[k]);
+            assert!(
+                close(i[k], expect[k], 1e-12),
+                "{l} {r} {k}: {} vs {}",
+                i[k],
+                expect[k]
+            );
         }
     }
 }
@@ -68,61 +75,6 @@ fn steiner_volume_of_regular_tetrahedron() {
     let v = vk + area * r + mean * r * r + 4.0 / 3.0 * PI * r.powi(3);
     let shape = Spherosimplex::regular(SkeletonKind::Tetrahedron, l, r).unwrap();
     assert!(close(shape.volume(), v, 1e-12));
-}
-
-/// An independent distance from a point to a simplex for the Monte Carlo
-/// oracle: barycentric projection on the affine hull of every face, kept when
-/// inside, else the smaller faces.
-fn distance_to_simplex(p: DVec3, v: &[DVec3]) -> f64 {
-    let n = v.len();
-    let mut best = f64::INFINITY;
-    for mask in 1u32..(1 << n) {
-        let idx: Vec<usize> = (0..n).filter(|k| mask & (1 << k) != 0).collect();
-        let o = v[idx[0]];
-        let dirs: Vec<DVec3> = idx[1..].iter().map(|&k| v[k] - o).collect();
-        let m = dirs.len();
-        let mut g = [[0.0; 3]; 3];
-        let mut rhs = [0.0; 3];
-        for i in 0..m {
-            for j in 0..m {
-                g[i][j] = dirs[i].dot(dirs[j]);
-            }
-            rhs[i] = dirs[i].dot(p - o);
-        }
-        let Some(lam) = solve(&g, &rhs, m) else { continue };
-        if lam[..m].iter().all(|x| *x >= 0.0) && lam[..m].iter().sum::<f64>() <= 1.0 {
-            let q = o + (0..m).map(|i| dirs[i] * lam[i]).sum::<DVec3>();
-            best = best.min((p - q).length());
-        }
-    }
-    best
-}
-
-fn solve(g: &[[f64; 3]; 3], rhs: &[f64; 3], m: usize) -> Option<[f64; 3]> {
-    let mut a = *g;
-    let mut b = *rhs;
-    for c in 0..m {
-        let piv = (c..m).max_by(|x, y| a[*x][c].abs().total_cmp(&a[*y][c].abs()))?;
-        if a[piv][c].abs() < 1e-300 {
-            return None;
-        }
-        a.swap(c, piv);
-        b.swap(c, piv);
-        for rrow in 0..m {
-            if rrow != c {
-                let f = a[rrow][c] / a[c][c];
-                for k in 0..m {
-                    a[rrow][k] -= f * a[c][k];
-                }
-                b[rrow] -= f * b[c];
-            }
-        }
-    }
-    let mut x = [0.0; 3];
-    for i in 0..m {
-        x[i] = b[i] / a[i][i];
-    }
-    Some(x)
 }
 
 /// Monte Carlo volume, centre and central inertia, with standard errors.
@@ -157,10 +109,20 @@ fn check_against_monte_carlo(v: &[DVec3], r: f64, seed: u64) {
     // Five standard errors of the hit fraction bound every moment's relative
     // error comfortably (the moments are smoother than the indicator).
     let bar = 5.0 * sigma;
-    assert!(close(exact.volume, vol, bar), "volume {} vs {vol}", exact.volume);
+    assert!(
+        close(exact.volume, vol, bar),
+        "volume {} vs {vol}",
+        exact.volume
+    );
     let size = v.iter().map(|p| (*p - c).length()).fold(r, f64::max);
-    assert!((exact.centre - c).length() < bar * size * 2.0, "centre {} vs {c}", exact.centre);
-    let scale = exact.inertia.col(0)[0].abs().max(exact.inertia.col(1)[1].abs());
+    assert!(
+        (exact.centre - c).length() < bar * size * 2.0,
+        "centre {} vs {c}",
+        exact.centre
+    );
+    let scale = exact.inertia.col(0)[0]
+        .abs()
+        .max(exact.inertia.col(1)[1].abs());
     for i in 0..3 {
         for j in 0..3 {
             let (e, m) = (exact.inertia.col(i)[j], inertia.col(i)[j]);
@@ -177,7 +139,7 @@ fn spherotriangle_matches_monte_carlo() {
         DVec3::new(0.4, 1.1, 0.5),
     ];
     check_against_monte_carlo(&v, 0.35, 1);
-    check_against_monte_carlo(&Skeleton::regular_triangle(1.0).vertices().to_vec(), 0.5, 2);
+    check_against_monte_carlo(Skeleton::regular_triangle(1.0).vertices(), 0.5, 2);
 }
 
 #[test]
@@ -189,7 +151,7 @@ fn spherotetrahedron_matches_monte_carlo() {
         DVec3::new(0.2, 0.4, 0.9),
     ];
     check_against_monte_carlo(&v, 0.3, 3);
-    check_against_monte_carlo(&Skeleton::regular_tetrahedron(1.0).vertices().to_vec(), 0.6, 4);
+    check_against_monte_carlo(Skeleton::regular_tetrahedron(1.0).vertices(), 0.6, 4);
 }
 
 #[test]
@@ -208,7 +170,11 @@ fn invariant_under_rotation_and_translation() {
         let b = Spherosimplex::new(s.posed(t, q), 0.25).unwrap();
         assert!(close(a.volume(), b.volume(), 1e-12));
         for i in 0..3 {
-            assert!(close(a.principal_inertia()[i], b.principal_inertia()[i], 1e-9));
+            assert!(close(
+                a.principal_inertia()[i],
+                b.principal_inertia()[i],
+                1e-9
+            ));
         }
     }
 }
@@ -248,10 +214,17 @@ fn limits_r_to_zero_and_l_to_zero() {
     // l → 0: every kind tends to the sphere of radius r.
     let r = 0.5;
     let sphere = MassProperties::of(&Skeleton::Point(DVec3::ZERO), r);
-    for kind in [SkeletonKind::Segment, SkeletonKind::Triangle, SkeletonKind::Tetrahedron] {
+    for kind in [
+        SkeletonKind::Segment,
+        SkeletonKind::Triangle,
+        SkeletonKind::Tetrahedron,
+    ] {
         let m = MassProperties::of(&Skeleton::regular(kind, 1e-7), r);
         assert!(close(m.volume, sphere.volume, 1e-6), "{kind}");
-        assert!(close(m.inertia.col(0)[0], sphere.inertia.col(0)[0], 1e-6), "{kind}");
+        assert!(
+            close(m.inertia.col(0)[0], sphere.inertia.col(0)[0], 1e-6),
+            "{kind}"
+        );
     }
     // r → 0: the tetrahedron tends to the solid tetrahedron.
     let v = Skeleton::regular_tetrahedron(1.0);

@@ -189,17 +189,21 @@ fn subdivide_tetrahedron(v: [DVec3; 4], level: usize) -> Vec<[DVec3; 4]> {
             .into_iter()
             .flat_map(|[a, b, c, d]| {
                 let m = |p: DVec3, q: DVec3| 0.5 * (p + q);
-                let (ab, ac, ad, bc, bd, cd) = (m(a, b), m(a, c), m(a, d), m(b, c), m(b, d), m(c, d));
-                // Four corners, and the inner octahedron cut along ac–bd.
+                let (ab, ac, ad, bc, bd, cd) =
+                    (m(a, b), m(a, c), m(a, d), m(b, c), m(b, d), m(c, d));
+                // Bey's red refinement: four corners and the inner octahedron
+                // cut along ac–bd, in the vertex orders that keep every
+                // descendant in at most three congruence classes (J. Bey,
+                // Computing 55, 1995), so pieces shrink without degenerating.
                 [
                     [a, ab, ac, ad],
                     [ab, b, bc, bd],
                     [ac, bc, c, cd],
                     [ad, bd, cd, d],
-                    [ac, bd, ab, ad],
-                    [ac, bd, ad, cd],
-                    [ac, bd, cd, bc],
-                    [ac, bd, bc, ab],
+                    [ab, ac, ad, bd],
+                    [ab, ac, bc, bd],
+                    [ac, ad, bd, cd],
+                    [ac, bc, bd, cd],
                 ]
             })
             .collect();

@@ -117,11 +117,7 @@ impl Moments {
     fn sector(&mut self, v: DVec3, omega: f64, w: DVec3, r: f64) {
         let vol = omega * r * r * r / 3.0;
         let r4 = r.powi(4) / 4.0;
-        self.add(
-            vol,
-            vol * v + r4 * w,
-            outer(v, v) * vol + sym(v, w) * r4,
-        );
+        self.add(vol, vol * v + r4 * w, outer(v, v) * vol + sym(v, w) * r4);
     }
 
     /// The second moment of a whole ball of radius r about its centre: the sum
@@ -275,15 +271,15 @@ pub fn symmetric_eigen(m: DMat3) -> (DVec3, DMat3) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // A ← Jᵀ A J with the rotation J in the (p, q) plane.
-            for k in 0..3 {
-                let (akp, akq) = (a[k][p], a[k][q]);
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in &mut a {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
+            let (row_p, row_q) = (a[p], a[q]);
             for k in 0..3 {
-                let (apk, aqk) = (a[p][k], a[q][k]);
-                a[p][k] = c * apk - s * aqk;
-                a[q][k] = s * apk + c * aqk;
+                a[p][k] = c * row_p[k] - s * row_q[k];
+                a[q][k] = s * row_p[k] + c * row_q[k];
             }
             for row in &mut v {
                 let (vp, vq) = (row[p], row[q]);

@@ -283,7 +283,10 @@ impl Spherosimplex {
     /// [`Skeleton::regular`]).
     pub fn regular(kind: SkeletonKind, l: f64, r: f64) -> Result<Spherosimplex, ShapeError> {
         if kind != SkeletonKind::Point && !(l.is_finite() && l > 0.0) {
-            return Err(ShapeError::Size { name: "l", value: l });
+            return Err(ShapeError::Size {
+                name: "l",
+                value: l,
+            });
         }
         Spherosimplex::new(Skeleton::regular(kind, l), r)
     }
@@ -297,7 +300,10 @@ impl Spherosimplex {
         d: f64,
     ) -> Result<Spherosimplex, ShapeError> {
         if !(d.is_finite() && d > 0.0) {
-            return Err(ShapeError::Size { name: "d", value: d });
+            return Err(ShapeError::Size {
+                name: "d",
+                value: d,
+            });
         }
         if kind != SkeletonKind::Point && !(l_over_r.is_finite() && l_over_r > 0.0) {
             return Err(ShapeError::Size {

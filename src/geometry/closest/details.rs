@@ -66,13 +66,12 @@ pub fn orient(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
 /// Whether p lies in the closed tetrahedron v.
 #[inline]
 pub fn point_in_tetrahedron(p: DVec3, v: &[DVec3; 4]) -> bool {
-    let sign = orient(v[0], v[1], v[2], v[3]).signum();
     let faces = [(1, 2, 3, 0), (0, 3, 2, 1), (0, 1, 3, 2), (0, 2, 1, 3)];
     faces.iter().all(|&(i, j, k, l)| {
         let inside = orient(v[i], v[j], v[k], v[l]);
         let here = orient(v[i], v[j], v[k], p);
         // p is on vertex l's side of face (i, j, k), or on the face.
-        here * inside * sign >= 0.0 || here == 0.0
+        here * inside >= 0.0
     })
 }
 

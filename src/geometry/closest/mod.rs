@@ -243,8 +243,7 @@ fn separating_translation(a: &[DVec3], b: &[DVec3]) -> (DVec3, f64) {
         let (lo_b, hi_b) = interval(b, n);
         let forward = hi_a - lo_b;
         let backward = hi_b - lo_a;
-        let (depth, dir) = if forward < backward || (forward == backward && towards.dot(n) >= 0.0)
-        {
+        let (depth, dir) = if forward < backward || (forward == backward && towards.dot(n) >= 0.0) {
             (forward, n)
         } else {
             (backward, -n)
@@ -295,10 +294,11 @@ fn separating_translation(a: &[DVec3], b: &[DVec3]) -> (DVec3, f64) {
 }
 
 fn interval(s: &[DVec3], n: DVec3) -> (f64, f64) {
-    s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-        let x = v.dot(n);
-        (lo.min(x), hi.max(x))
-    })
+    s.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            let x = v.dot(n);
+            (lo.min(x), hi.max(x))
+        })
 }
 
 /// The barycenter of the minimiser set on `a`, given one minimiser `xa` and
@@ -311,7 +311,10 @@ fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64)
     let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
     let mut fa = [DVec2::ZERO; 3];
     let mut na = 0;
-    let top = a.iter().map(|p| (*p - xa).dot(u)).fold(f64::NEG_INFINITY, f64::max);
+    let top = a
+        .iter()
+        .map(|p| (*p - xa).dot(u))
+        .fold(f64::NEG_INFINITY, f64::max);
     for p in a {
         if top - (*p - xa).dot(u) <= tol && na < 3 {
             fa[na] = flat(*p - xa);
@@ -320,7 +323,10 @@ fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64)
     }
     let mut fb = [DVec2::ZERO; 3];
     let mut nb = 0;
-    let bottom = b.iter().map(|p| (*p - xb).dot(u)).fold(f64::INFINITY, f64::min);
+    let bottom = b
+        .iter()
+        .map(|p| (*p - xb).dot(u))
+        .fold(f64::INFINITY, f64::min);
     for p in b {
         if (*p - xb).dot(u) - bottom <= tol && nb < 3 {
             fb[nb] = flat(*p - xb);
