@@ -1,5 +1,11 @@
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
-#![deny(unused_results)]
 
+pub mod broad;
+pub mod components;
+pub mod contact;
 pub mod geometry;
+pub mod scene;
+pub mod sim;
+#[path = "../systems/mod.rs"]
+pub mod systems;

@@ -1,1 +1,206 @@
-fn main() {}
+//! The `spherodem` command line: run or check a RON scene.
+
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use spherodem::scene::SceneFile;
+use spherodem::sim::{Simulation, SimulationBuilder};
+
+/// Distinct element simulations of spherosimplices.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene.
+    Run {
+        /// The scene (.ron).
+        scene: PathBuf,
+        /// Run this many steps instead of the scene's end.
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Write traced particles' states here (CSV).
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// Write a run summary here (JSON).
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Check a scene and exit: 0 if valid, 2 with the error if not.
+    Check {
+        /// The scene (.ron).
+        scene: PathBuf,
+    },
+}
+
+/// Exit codes: bad input, and a run stopped by a numerical failure.
+const BAD_INPUT: u8 = 2;
+const FAILED_RUN: u8 = 1;
+
+fn load(path: &Path) -> Result<(SceneFile, Simulation), String> {
+    let file = SceneFile::load(path).map_err(|e| e.to_string())?;
+    let sim = SimulationBuilder::default()
+        .build(&file)
+        .map_err(|e| e.to_string())?;
+    Ok((file, sim))
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, String> {
+    File::create(path)
+        .map(BufWriter::new)
+        .map_err(|e| format!("{}: cannot create: {e}", path.display()))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Check { scene } => match load(&scene) {
+            Ok((_, sim)) => {
+                let c = sim.clock();
+                println!(
+                    "{}: ok ({} species, {} steps of {:e} s; critical step {:e} s)",
+                    scene.display(),
+                    sim.species().len(),
+                    sim.end_step(),
+                    c.dt,
+                    c.critical_dt
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(BAD_INPUT)
+            }
+        },
+        Command::Run {
+            scene,
+            steps,
+            trace,
+            summary,
+            threads,
+        } => {
+            if let Some(n) = threads
+                && (n == 0
+                    || rayon::ThreadPoolBuilder::new()
+                        .num_threads(n)
+                        .build_global()
+                        .is_err())
+            {
+                eprintln!("error: --threads must be at least 1");
+                return ExitCode::from(BAD_INPUT);
+            }
+            let (_, mut sim) = match load(&scene) {
+                Ok(x) => x,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(BAD_INPUT);
+                }
+            };
+            match run(&mut sim, steps, trace.as_deref(), summary.as_deref()) {
+                Ok(None) => ExitCode::SUCCESS,
+                Ok(Some(failure)) => {
+                    eprintln!("error: run stopped: {failure}");
+                    ExitCode::from(FAILED_RUN)
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(BAD_INPUT)
+                }
+            }
+        }
+    }
+}
+
+/// Run to the end; `Ok(Some(..))` when a numerical failure stopped it.
+fn run(
+    sim: &mut Simulation,
+    steps: Option<u64>,
+    trace: Option<&Path>,
+    summary: Option<&Path>,
+) -> Result<Option<String>, String> {
+    if let Some(path) = trace {
+        sim.set_trace_output(Box::new(create(path)?))
+            .map_err(|e| e.to_string())?;
+        sim.write_trace();
+    }
+    let total = steps.unwrap_or_else(|| sim.end_step());
+    let bar = if std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(total);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {per_sec}, eta {eta}")
+                .expect("a valid template"),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let start = Instant::now();
+    let first = sim.clock().step;
+    let mut particle_steps = 0u64;
+    let mut peak_contacts = 0usize;
+    let mut failure = None;
+    while sim.clock().step - first < total {
+        particle_steps += sim.bodies().len() as u64;
+        if let Err(f) = sim.step() {
+            failure = Some(f.to_string());
+            break;
+        }
+        let c = sim.contacts();
+        peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
+        if sim.clock().step.is_multiple_of(64) {
+            bar.set_position(sim.clock().step - first);
+        }
+    }
+    bar.finish_and_clear();
+    let wall = start.elapsed().as_secs_f64();
+    sim.finish_trace().map_err(|e| format!("trace: {e}"))?;
+    if let Some(path) = summary {
+        let done = sim.clock().step - first;
+        let stats = sim.stats();
+        let c = sim.contacts();
+        let report = json!({
+            "particles": sim.bodies().len(),
+            "steps": done,
+            "simulated_time": sim.clock().time,
+            "time_step": sim.clock().dt,
+            "critical_time_step": sim.clock().critical_dt,
+            "wall_seconds": wall,
+            "us_per_particle_step": if particle_steps > 0 { wall * 1e6 / particle_steps as f64 } else { 0.0 },
+            "contacts": {
+                "final": c.pairs.len() + c.walls.len(),
+                "mean": stats.contacts_total as f64 / done.max(1) as f64,
+                "peak": peak_contacts,
+            },
+            "kinetic_energy": sim.kinetic_energy(),
+            "max_overlap": stats.max_overlap_run,
+            "broad_phase": {
+                "name": sim.broad_phase_name(),
+                "candidate_pairs_per_step": stats.candidates_total as f64 / done.max(1) as f64,
+                "rebuilds": stats.rebuilds,
+            },
+            "failure": failure,
+        });
+        let mut out = create(path)?;
+        writeln!(
+            out,
+            "{}",
+            serde_json::to_string_pretty(&report).expect("json of plain values")
+        )
+        .and_then(|_| out.flush())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(failure)
+}

@@ -1,3 +1,4 @@
+#![deny(unused_results)]
 //! The pure geometry of spherosimplices: shapes, closest points of skeletons,
 //! exact mass properties and covering spheres. Nothing here knows of the ECS,
 //! the schedule or a scene.

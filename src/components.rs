@@ -1,0 +1,299 @@
+//! ECS components of a particle and the resources of a simulation. Every
+//! particle is one entity in one archetype; its dynamic state lives in the
+//! dense arrays of [`Bodies`], indexed by [`ParticleId`], so that hot loops run
+//! over contiguous slices and never query entities one by one.
+
+use std::sync::Arc;
+
+use bevy_ecs::prelude::{Component, Entity, Resource};
+use glam::{DQuat, DVec3};
+
+use crate::geometry::{self, CoveringSphere, Spherosimplex};
+use crate::scene::OverlapPolicy;
+
+/// Dense index of a particle: its id in traces, and its row in [`Bodies`].
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ParticleId(pub u32);
+
+/// The skeleton s, in the body frame (mass centre at the origin, principal axes).
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Skeleton(pub geometry::Skeleton);
+
+/// The radius r.
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Radius(pub f64);
+
+/// The covering spheres Σ, in the body frame.
+#[derive(Component, Debug, Clone, PartialEq)]
+pub struct CoveringSpheres(pub Arc<[CoveringSphere]>);
+
+/// Mass and principal moments of inertia.
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct RigidBody {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Principal moments of inertia, kg m², about the body axes.
+    pub inertia: DVec3,
+}
+
+/// Index of the particle's species in [`SpeciesTable`].
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpeciesId(pub u16);
+
+/// Index of the particle's material.
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MaterialId(pub u16);
+
+/// Everything fixed about a species, shared by its particles.
+#[derive(Debug, Clone)]
+pub struct SpeciesData {
+    /// Name in the scene.
+    pub name: String,
+    /// Shape in the body frame.
+    pub shape: Spherosimplex,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Principal moments of inertia, kg m².
+    pub inertia: DVec3,
+    /// Covering spheres, body frame.
+    pub covering: Arc<[CoveringSphere]>,
+    /// Material index.
+    pub material: u16,
+    /// Radius of the smallest ball about the mass centre holding the shape.
+    pub bounding_radius: f64,
+}
+
+impl SpeciesData {
+    /// Number of skeleton vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.shape.skeleton().vertices().len()
+    }
+}
+
+/// All species of the scene.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct SpeciesTable(pub Vec<SpeciesData>);
+
+/// Dynamic state of every particle, by [`ParticleId`].
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Bodies {
+    /// The particle's entity.
+    pub entity: Vec<Entity>,
+    /// Species index.
+    pub species: Vec<u16>,
+    /// Mass centre, m.
+    pub position: Vec<DVec3>,
+    /// Body-to-world rotation.
+    pub orientation: Vec<DQuat>,
+    /// Velocity, m/s.
+    pub velocity: Vec<DVec3>,
+    /// Angular momentum about the mass centre, world frame, kg m²/s.
+    pub angular_momentum: Vec<DVec3>,
+    /// Angular velocity, rad/s, derived from the angular momentum each step.
+    pub angular_velocity: Vec<DVec3>,
+    /// Contact force accumulated this step, N.
+    pub force: Vec<DVec3>,
+    /// Contact torque about the mass centre accumulated this step, N m.
+    pub torque: Vec<DVec3>,
+}
+
+impl Bodies {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    /// Whether there is no particle.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+}
+
+/// Step counter, simulated time and time step.
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct Clock {
+    /// Steps done.
+    pub step: u64,
+    /// Simulated time, s.
+    pub time: f64,
+    /// Time step, s.
+    pub dt: f64,
+    /// The engine's critical step estimate, s.
+    pub critical_dt: f64,
+}
+
+/// Scene-wide settings the systems read.
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Gravity, m/s².
+    pub gravity: DVec3,
+    /// ξ_m, m.
+    pub max_overlap: f64,
+    /// Beyond ξ_m: stop or warn.
+    pub on_overlap: OverlapPolicy,
+    /// Whether contacts can exert torques (friction, or any non-sphere).
+    pub spin: bool,
+    /// Whether orientations evolve (any non-sphere).
+    pub orient: bool,
+    /// Whether contacts keep a tangential history.
+    pub history: bool,
+}
+
+/// A particle–particle contact. P = particle `i`, Q = particle `j`, i < j.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// P.
+    pub i: u32,
+    /// Q.
+    pub j: u32,
+    /// ξ_n, m.
+    pub overlap: f64,
+    /// u_n, P to Q.
+    pub normal: DVec3,
+    /// x_C.
+    pub point: DVec3,
+    /// ξ_⊥ carried between steps.
+    pub history: DVec3,
+    /// Force on Q, N (−force on P).
+    pub force: DVec3,
+}
+
+/// A particle–wall contact. P = particle, Q = wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallContact {
+    /// The particle.
+    pub i: u32,
+    /// The wall's index.
+    pub wall: u32,
+    /// ξ_n, m.
+    pub overlap: f64,
+    /// u_n, particle to wall.
+    pub normal: DVec3,
+    /// x_C.
+    pub point: DVec3,
+    /// ξ_⊥.
+    pub history: DVec3,
+    /// Force on the wall, N (−force on the particle).
+    pub force: DVec3,
+}
+
+/// This step's contacts, and the last step's (whose histories carry over).
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Contacts {
+    /// Particle pairs, sorted by (i, j).
+    pub pairs: Vec<Contact>,
+    /// Last step's pairs.
+    pub previous: Vec<Contact>,
+    /// Wall contacts, sorted by (i, wall).
+    pub walls: Vec<WallContact>,
+    /// Last step's wall contacts.
+    pub previous_walls: Vec<WallContact>,
+}
+
+/// Candidate particle pairs from the broad phase, sorted, each once.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Candidates(pub Vec<(u32, u32)>);
+
+/// Skeletons and covering spheres posed in the world for this step.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Posed {
+    /// World vertices of each particle's skeleton (the first
+    /// `vertex_count` of four).
+    pub vertices: Vec<[DVec3; 4]>,
+    /// World centres of all covering spheres, particle by particle.
+    pub sphere_centres: Vec<DVec3>,
+    /// Their radii.
+    pub sphere_radii: Vec<f64>,
+    /// Their particle.
+    pub sphere_owner: Vec<u32>,
+    /// Particle i's spheres are `first[i]..first[i + 1]`.
+    pub first: Vec<u32>,
+}
+
+/// A wall, as the narrow phase sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Wall {
+    /// Half-space {x : (x − point)·normal ≥ 0}.
+    Plane {
+        /// A point of the plane.
+        point: DVec3,
+        /// Unit inward normal.
+        normal: DVec3,
+    },
+    /// Inside of the vertical cylinder through `centre` (x, y).
+    Cylinder {
+        /// Axis position (z ignored).
+        centre: DVec3,
+        /// Radius.
+        radius: f64,
+    },
+}
+
+/// The scene's walls.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Walls(pub Vec<Wall>);
+
+/// Per-step figures the run reports.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Stats {
+    /// Candidate pairs this step.
+    pub candidates: usize,
+    /// Sum of candidate pairs over all steps.
+    pub candidates_total: u64,
+    /// Sum of contacts (pairs and walls) over all steps.
+    pub contacts_total: u64,
+    /// Largest overlap this step, and the pair (j = u32::MAX for a wall).
+    pub max_overlap: (f64, u32, u32),
+    /// Largest overlap over the run.
+    pub max_overlap_run: f64,
+    /// Whether the overlap warning was given.
+    pub warned: bool,
+    /// Broad-phase rebuilds.
+    pub rebuilds: u64,
+}
+
+/// Why a run stopped early: what was seen, at which step, on which
+/// particles.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Failure {
+    /// A position, velocity or angular momentum became NaN or infinite.
+    #[error("step {step}: non-finite state of particle(s) {ids:?} ({what})")]
+    NonFinite {
+        /// Step.
+        step: u64,
+        /// Particle ids (at most 16).
+        ids: Vec<u32>,
+        /// Which quantity.
+        what: &'static str,
+    },
+    /// An overlap exceeded ξ_m: contacts may be missed from here on.
+    #[error(
+        "step {step}: overlap {overlap:e} m between {a} and {b} exceeds max_overlap {limit:e} m (covering spheres are valid only below it): reduce the time step, stiffen the material or raise max_overlap"
+    )]
+    Overlap {
+        /// Step.
+        step: u64,
+        /// ξ_n.
+        overlap: f64,
+        /// ξ_m.
+        limit: f64,
+        /// First body.
+        a: String,
+        /// Second body.
+        b: String,
+    },
+    /// Two skeletons intersect: the contact normal is undefined.
+    #[error("step {step}: skeletons of particles {i} and {j} intersect")]
+    Intersecting {
+        /// Step.
+        step: u64,
+        /// P.
+        i: u32,
+        /// Q.
+        j: u32,
+    },
+}
+
+/// The first failure of the run, if any; systems set it, the runner stops.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Halt(pub Option<Failure>);

@@ -1,0 +1,164 @@
+//! The linear spring-dashpot law of Cundall & Strack (1979), Eq. 2 of the
+//! paper: f_n = k_n ξ_n + c_n dξ_n/dt, and a tangential spring k_t on the
+//! tangential overlap ξ_⊥ with a dashpot c_t, capped by Coulomb μ f_n.
+//!
+//! Damping is given either as a restitution coefficient e, turned into c_n in
+//! closed form (c_n = 2ζ√(m* k_n), ζ = −ln e / √(π² + ln² e), exact for the
+//! model, whose contact ends when ξ_n returns to 0), or as LAMMPS's γ_n and
+//! γ_t per effective mass (c = m* γ), so that a LAMMPS gran/hooke/history
+//! input maps one to one. The normal force is not clamped at zero (as in
+//! LAMMPS): the closed-form restitution holds exactly, and the Coulomb cap uses
+//! max(f_n, 0).
+//!
+//! Stability: for symplectic Euler on a damped oscillator of natural frequency
+//! ω = √(k/m*) and damping ratio ζ, dt < 2(√(1 + ζ²) − ζ)/ω, with k the
+//! stiffer of k_n and k_t and m* including rotation at the bodies' rims.
+//!
+//! Mixing of two materials: k_n and k_t harmonic means (equal materials keep
+//! their values), μ and e the smaller of the two.
+
+use glam::DVec3;
+use serde::Deserialize;
+
+use super::{ContactContext, ForceLaw, PairContext, capped_tangential, damping_ratio};
+
+/// Material parameters of the linear law.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearMaterial {
+    /// Normal stiffness k_n, N/m.
+    pub kn: f64,
+    /// Tangential stiffness k_t, N/m (default 2/7 k_n).
+    #[serde(default)]
+    pub kt: Option<f64>,
+    /// Normal restitution coefficient e in (0, 1]; exclusive with `gamma_n`.
+    #[serde(default)]
+    pub restitution: Option<f64>,
+    /// Normal damping per effective mass γ_n, 1/s (LAMMPS); exclusive with
+    /// `restitution`.
+    #[serde(default)]
+    pub gamma_n: Option<f64>,
+    /// Tangential damping per effective mass γ_t, 1/s (default 0).
+    #[serde(default)]
+    pub gamma_t: f64,
+    /// Coulomb friction coefficient μ (default 0: frictionless).
+    #[serde(default)]
+    pub friction: f64,
+}
+
+/// The linear law, registered as `"linear"`.
+pub struct Linear;
+
+/// Precomputed coefficients of a pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinearPair {
+    /// k_n, N/m.
+    pub kn: f64,
+    /// k_t, N/m.
+    pub kt: f64,
+    /// c_n, N s/m.
+    pub cn: f64,
+    /// c_t, N s/m.
+    pub ct: f64,
+    /// μ.
+    pub friction: f64,
+}
+
+fn harmonic(a: f64, b: f64) -> f64 {
+    if a == b { a } else { 2.0 * a * b / (a + b) }
+}
+
+impl ForceLaw for Linear {
+    const NAME: &'static str = "linear";
+    type Material = LinearMaterial;
+    type Pair = LinearPair;
+
+    fn validate(m: &LinearMaterial) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite and > 0, got {v}"))
+            }
+        };
+        positive("kn", m.kn)?;
+        if let Some(kt) = m.kt
+            && !(kt.is_finite() && kt >= 0.0)
+        {
+            return Err(format!("kt must be finite and >= 0, got {kt}"));
+        }
+        match (m.restitution, m.gamma_n) {
+            (Some(_), Some(_)) => return Err("give restitution or gamma_n, not both".into()),
+            (None, None) => return Err("missing restitution (or gamma_n)".into()),
+            (Some(e), None) if !(e > 0.0 && e <= 1.0) => {
+                return Err(format!("restitution must be in (0, 1], got {e}"));
+            }
+            (None, Some(g)) if !(g.is_finite() && g >= 0.0) => {
+                return Err(format!("gamma_n must be finite and >= 0, got {g}"));
+            }
+            _ => {}
+        }
+        if !(m.gamma_t.is_finite() && m.gamma_t >= 0.0) {
+            return Err(format!(
+                "gamma_t must be finite and >= 0, got {}",
+                m.gamma_t
+            ));
+        }
+        if !(m.friction.is_finite() && m.friction >= 0.0) {
+            return Err(format!(
+                "friction must be finite and >= 0, got {}",
+                m.friction
+            ));
+        }
+        Ok(())
+    }
+
+    fn pair(a: &LinearMaterial, b: &LinearMaterial, c: &PairContext) -> LinearPair {
+        let kn = harmonic(a.kn, b.kn);
+        let kt = harmonic(
+            a.kt.unwrap_or(a.kn * 2.0 / 7.0),
+            b.kt.unwrap_or(b.kn * 2.0 / 7.0),
+        );
+        let m = c.effective_mass;
+        let cn = match (a.restitution, b.restitution) {
+            (Some(ea), Some(eb)) => 2.0 * damping_ratio(ea.min(eb)) * (m * kn).sqrt(),
+            _ => m * a.gamma_n.unwrap_or(0.0).max(b.gamma_n.unwrap_or(0.0)),
+        };
+        LinearPair {
+            kn,
+            kt,
+            cn,
+            ct: m * a.gamma_t.max(b.gamma_t),
+            friction: a.friction.min(b.friction),
+        }
+    }
+
+    fn critical_time_step(p: &LinearPair, c: &PairContext) -> f64 {
+        let m = c.effective_mass_rotating;
+        let k = p.kn.max(p.kt);
+        let omega = (k / m).sqrt();
+        let zeta = p.cn.max(p.ct) / (2.0 * (k * m).sqrt());
+        2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / omega
+    }
+
+    fn uses_tangential_history(p: &LinearPair) -> bool {
+        p.friction > 0.0 && p.kt > 0.0
+    }
+
+    #[inline]
+    fn force(p: &LinearPair, c: &ContactContext, history: &mut DVec3) -> DVec3 {
+        let fn_ = p.kn * c.overlap + p.cn * c.overlap_rate;
+        let mut f = c.normal * fn_;
+        if p.friction > 0.0 {
+            f += capped_tangential(
+                history,
+                c.tangential_velocity,
+                c.dt,
+                p.kt,
+                p.ct,
+                p.friction * fn_.max(0.0),
+            );
+        }
+        f
+    }
+}

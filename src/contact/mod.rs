@@ -1,0 +1,186 @@
+#![deny(unused_results)]
+//! Contact mechanics: the geometry of a contact (overlap ξ_n, normal u_n,
+//! contact point x_C, relative velocity) and the [`ForceLaw`] trait that
+//! turns it into a force. This module never decides which pairs are in
+//! contact (the broad and narrow phases do) and never touches the ECS.
+
+pub mod hertz_mindlin;
+pub mod linear;
+
+use glam::DVec3;
+use serde::de::DeserializeOwned;
+
+use crate::geometry::Closest;
+
+/// What a force law knows of a pair of bodies before any contact: set once per
+/// pair of species (or species and wall) when the simulation is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairContext {
+    /// Effective mass m_P m_Q / (m_P + m_Q) (m_P for a wall contact), kg.
+    pub effective_mass: f64,
+    /// Effective mass including rotation: each body's 1/m + b²/I_min, b its
+    /// bounding radius, so that a contact at the body's rim is not stiffer
+    /// than estimated. Used for the critical time step only.
+    pub effective_mass_rotating: f64,
+    /// Effective radius r_P r_Q / (r_P + r_Q) of the paper's virtual spheres
+    /// S_P and S_Q (r_P for a wall), m.
+    pub effective_radius: f64,
+    /// Largest overlap ξ_m the scene allows, m.
+    pub max_overlap: f64,
+}
+
+/// One contact as the force stage sees it. The force law may assume that the
+/// contact exists: `overlap` > 0 and `normal` is a unit vector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactContext {
+    /// ξ_n = r_P + r_Q − |x_Q − x_P| (Eq. 3), m.
+    pub overlap: f64,
+    /// dξ_n/dt, m/s (positive while the bodies approach).
+    pub overlap_rate: f64,
+    /// u_n, unit, from P towards Q.
+    pub normal: DVec3,
+    /// Tangential part of the velocity of Q relative to P at x_C, m/s.
+    pub tangential_velocity: DVec3,
+    /// The time step, s.
+    pub dt: f64,
+}
+
+/// A contact force law: LAMMPS's pair styles, Yade's laws. Registered with
+/// [`crate::sim::ForceLawPlugin`], selected by a scene by [`ForceLaw::NAME`].
+///
+/// Called in the forces stage, once per contact per step, in parallel over
+/// contacts: implementations must be pure functions of their arguments.
+pub trait ForceLaw: Send + Sync + 'static {
+    /// The name a scene uses in `force_law: "..."`.
+    const NAME: &'static str;
+    /// Per-material parameters, read from the material's `law: (...)` RON.
+    type Material: DeserializeOwned + Clone + Send + Sync + 'static;
+    /// Per pair of materials and species, precomputed at build time.
+    type Pair: Copy + Send + Sync + 'static;
+
+    /// Check a material's parameters; the message names the offending field.
+    fn validate(material: &Self::Material) -> Result<(), String>;
+
+    /// Combine two materials for a pair of bodies (P, Q). For a wall contact
+    /// `b` is the wall's material and the context is the particle's.
+    fn pair(a: &Self::Material, b: &Self::Material, context: &PairContext) -> Self::Pair;
+
+    /// The largest stable time step for this pair with the engine's
+    /// integrator (symplectic Euler), s.
+    fn critical_time_step(pair: &Self::Pair, context: &PairContext) -> f64;
+
+    /// Whether this pair needs a tangential history (friction or a tangential
+    /// spring). When no pair does, the engine keeps no history at all.
+    fn uses_tangential_history(pair: &Self::Pair) -> bool;
+
+    /// The force on Q (minus the force on P) for this contact. `history` is
+    /// the tangential overlap ξ_⊥ carried from the previous step, already
+    /// turned into the current tangent plane; the law integrates and caps it.
+    fn force(pair: &Self::Pair, contact: &ContactContext, history: &mut DVec3) -> DVec3;
+}
+
+/// Contact geometry of two particles from the closest points of their
+/// skeletons: ξ_n, u_n and x_C of the paper's Eq. 3, for radii r_P and r_Q.
+/// Intersecting skeletons use the separating direction and depth instead:
+/// ξ_n = r_P + r_Q + depth, x_C at the common point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactGeometry {
+    /// ξ_n (may be ≤ 0: no contact).
+    pub overlap: f64,
+    /// u_n, from P to Q.
+    pub normal: DVec3,
+    /// x_C.
+    pub point: DVec3,
+    /// Whether the skeletons intersect (a numerical extreme).
+    pub skeletons_intersect: bool,
+}
+
+impl ContactGeometry {
+    /// From the closest-point relation of the skeletons.
+    #[inline]
+    pub fn from_closest(closest: &Closest, r_p: f64, r_q: f64) -> ContactGeometry {
+        match *closest {
+            Closest::Separated {
+                on_p,
+                on_q,
+                distance,
+            } => ContactGeometry::of_spheres(on_p, on_q, distance, r_p, r_q),
+            Closest::Intersecting {
+                point,
+                direction,
+                depth,
+            } => ContactGeometry {
+                overlap: r_p + r_q + depth,
+                normal: direction,
+                point,
+                skeletons_intersect: true,
+            },
+        }
+    }
+
+    /// Of the spheres S_P = B(x_P, r_P) and S_Q = B(x_Q, r_Q) at distance
+    /// `d` > 0: x_C is where [x_P, x_Q] meets the plane of the spheres'
+    /// intersection circle, at (d² + r_P² − r_Q²) / 2d from x_P.
+    #[inline]
+    pub fn of_spheres(x_p: DVec3, x_q: DVec3, d: f64, r_p: f64, r_q: f64) -> ContactGeometry {
+        let normal = (x_q - x_p) / d;
+        let along = (d * d + r_p * r_p - r_q * r_q) / (2.0 * d);
+        ContactGeometry {
+            overlap: r_p + r_q - d,
+            normal,
+            point: x_p + normal * along,
+            skeletons_intersect: false,
+        }
+    }
+}
+
+/// Turn a tangential history into the tangent plane of a new normal, keeping
+/// its length (the normal rotates; the stored spring must not gain a normal
+/// component nor lose its energy).
+#[inline]
+pub fn rotate_history(history: DVec3, normal: DVec3) -> DVec3 {
+    let len2 = history.length_squared();
+    if len2 == 0.0 {
+        return history;
+    }
+    let projected = history - normal * history.dot(normal);
+    let plen2 = projected.length_squared();
+    if plen2 == 0.0 {
+        DVec3::ZERO
+    } else {
+        projected * (len2 / plen2).sqrt()
+    }
+}
+
+/// Damping ratio ζ of a linear spring-dashpot giving restitution e:
+/// e = exp(−π ζ / √(1 − ζ²)) ⟺ ζ = −ln e / √(π² + ln² e).
+pub fn damping_ratio(restitution: f64) -> f64 {
+    let l = restitution.ln();
+    -l / (std::f64::consts::PI.powi(2) + l * l).sqrt()
+}
+
+/// Coulomb cap shared by the built-in laws: the tangential force
+/// f_⊥ = −k_t ξ_⊥ − c_t v_⊥ with |f_⊥| ≤ μ max(f_n, 0); when it slides the
+/// history is reset to the spring that gives the capped force (LAMMPS
+/// gran/hooke/history, LIGGGHTS).
+#[inline]
+pub fn capped_tangential(
+    history: &mut DVec3,
+    tangential_velocity: DVec3,
+    dt: f64,
+    k_t: f64,
+    c_t: f64,
+    limit: f64,
+) -> DVec3 {
+    *history += tangential_velocity * dt;
+    let f = -(*history * k_t) - tangential_velocity * c_t;
+    let len = f.length();
+    if len <= limit {
+        return f;
+    }
+    let capped = if len > 0.0 { f * (limit / len) } else { f };
+    if k_t > 0.0 {
+        *history = -(capped + tangential_velocity * c_t) / k_t;
+    }
+    capped
+}

@@ -1,0 +1,427 @@
+//! The RON scene format: what a user writes to describe a run, its defaults,
+//! its validation, and errors that name the file, line, column and field.
+//! SI units throughout. This module parses and checks; it never simulates.
+//!
+//! A scene is one RON struct; see `scenes/quickstart.ron` for a commented
+//! example of every section and the README for the reference.
+
+pub mod locate;
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::geometry::SkeletonKind;
+pub use locate::Locations;
+
+/// A scene error: where and what. Displayed as
+/// `file:line:col: field: message`.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[error("{}:{line}:{col}: {field}: {message}", file.display())]
+pub struct SceneError {
+    /// The scene file.
+    pub file: PathBuf,
+    /// Line, 1-based.
+    pub line: usize,
+    /// Column, 1-based.
+    pub col: usize,
+    /// Path of the offending field, e.g. `species[1].shape.radius`.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// How the time step is given.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub enum TimeStep {
+    /// An absolute step, s. Refused if above the critical step.
+    Seconds(f64),
+    /// A fraction of the critical step the engine estimates, in (0, 1].
+    Critical(f64),
+}
+
+/// When the run ends.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub enum End {
+    /// After this many steps.
+    Steps(u64),
+    /// After this much simulated time, s.
+    Time(f64),
+}
+
+/// What to do when an overlap exceeds ξ_m (contacts may then be missed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+pub enum OverlapPolicy {
+    /// Stop the run with a diagnostic (default).
+    #[default]
+    Stop,
+    /// Report once and go on.
+    Warn,
+}
+
+/// A material: density and the force law's parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    /// Name used by species and walls.
+    pub name: String,
+    /// Density, kg/m³.
+    pub density: f64,
+    /// The scene's force law's parameters for this material, as that law
+    /// defines them (e.g. `(kn: 5000.0, restitution: 0.7, friction: 0.5)`).
+    pub law: ron::Value,
+}
+
+/// The shape of a species.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ShapeSpec {
+    /// A sphere of radius r.
+    Sphere {
+        /// r, m.
+        radius: f64,
+    },
+    /// A regular skeleton of `kind` with size `l` (half-length of a segment,
+    /// circumradius of a triangle or tetrahedron) and radius r.
+    Regular {
+        /// Skeleton kind.
+        kind: SkeletonKind,
+        /// l, m.
+        l: f64,
+        /// r, m.
+        radius: f64,
+    },
+    /// A regular skeleton of elongation l/r scaled to the volume of a sphere
+    /// of diameter d (the paper: d = 2 mm for every shape).
+    EqualVolume {
+        /// Skeleton kind.
+        kind: SkeletonKind,
+        /// l / r.
+        l_over_r: f64,
+        /// d, m.
+        diameter: f64,
+    },
+    /// Explicit skeleton vertices (1 to 4, any frame) and radius r.
+    Vertices {
+        /// Vertices, m.
+        vertices: Vec<DVec3>,
+        /// r, m.
+        radius: f64,
+    },
+}
+
+/// A species: a shape made of a material.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeciesSpec {
+    /// Name used by particles and sources.
+    pub name: String,
+    /// Material name.
+    pub material: String,
+    /// Shape.
+    pub shape: ShapeSpec,
+}
+
+/// An explicit particle.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleSpec {
+    /// Species name.
+    pub species: String,
+    /// Mass centre, m.
+    pub position: DVec3,
+    /// Orientation quaternion (w, x, y, z) of the body frame; normalised.
+    #[serde(default = "identity")]
+    pub orientation: (f64, f64, f64, f64),
+    /// Velocity, m/s.
+    #[serde(default)]
+    pub velocity: DVec3,
+    /// Angular velocity, rad/s.
+    #[serde(default)]
+    pub angular_velocity: DVec3,
+}
+
+fn identity() -> (f64, f64, f64, f64) {
+    (1.0, 0.0, 0.0, 0.0)
+}
+
+/// A region of space particles are poured from.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Region {
+    /// An axis-aligned box.
+    Box {
+        /// Lower corner.
+        min: DVec3,
+        /// Upper corner.
+        max: DVec3,
+    },
+    /// A vertical cylinder.
+    Cylinder {
+        /// Axis (x, y).
+        centre: (f64, f64),
+        /// Radius.
+        radius: f64,
+        /// Lowest z.
+        bottom: f64,
+        /// Highest z.
+        top: f64,
+    },
+}
+
+/// A pouring source.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceSpec {
+    /// Where particles appear (their whole bounding spheres inside).
+    pub region: Region,
+    /// Particles per second.
+    pub rate: f64,
+    /// Total particles.
+    pub count: u64,
+    /// Species names and weights.
+    pub mix: Vec<(String, f64)>,
+    /// Initial velocity, m/s.
+    #[serde(default)]
+    pub velocity: DVec3,
+    /// Uniformly random orientations (default true).
+    #[serde(default = "yes")]
+    pub random_orientation: bool,
+    /// When pouring starts, s.
+    #[serde(default)]
+    pub start: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// A wall. Particles stay on the inner side.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum WallSpec {
+    /// A plane through `point`; `normal` points into the domain.
+    Plane {
+        /// A point of the plane.
+        point: DVec3,
+        /// Inward normal (normalised).
+        normal: DVec3,
+    },
+    /// The inside of a vertical cylinder, with a floor at z = `floor` if given.
+    Cylinder {
+        /// Axis (x, y).
+        centre: (f64, f64),
+        /// Radius.
+        radius: f64,
+        /// Floor height.
+        #[serde(default)]
+        floor: Option<f64>,
+    },
+    /// The inside of an axis-aligned box (six planes).
+    Box {
+        /// Lower corner.
+        min: DVec3,
+        /// Upper corner.
+        max: DVec3,
+    },
+}
+
+/// The broad phase.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub enum BroadPhaseSpec {
+    /// Uniform grid over covering spheres with a Verlet skin (m); the pair
+    /// list is rebuilt when a covering sphere has moved half the skin.
+    /// `skin: 0.0` rebuilds every step. Default skin: 10 % of the smallest
+    /// covering sphere radius.
+    Grid {
+        /// Skin, m.
+        #[serde(default)]
+        skin: Option<f64>,
+    },
+    /// Every pair of particles: O(N²), the oracle of the tests.
+    AllPairs,
+}
+
+impl Default for BroadPhaseSpec {
+    fn default() -> Self {
+        BroadPhaseSpec::Grid { skin: None }
+    }
+}
+
+/// What a run writes.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Output interval in steps (trace rows, recording frames).
+    #[serde(default = "thousand")]
+    pub every: u64,
+    /// Recording path (.rrd), relative to the working directory.
+    #[serde(default)]
+    pub recording: Option<String>,
+    /// Particle ids to trace (explicit particles first, then poured ones in
+    /// insertion order).
+    #[serde(default)]
+    pub trace: Vec<u64>,
+}
+
+fn thousand() -> u64 {
+    1000
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        OutputSpec {
+            every: thousand(),
+            recording: None,
+            trace: Vec::new(),
+        }
+    }
+}
+
+fn default_gravity() -> DVec3 {
+    DVec3::new(0.0, 0.0, -9.81)
+}
+
+/// A whole scene.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Seed of every random choice (pouring positions, orientations, mix).
+    #[serde(default)]
+    pub seed: u64,
+    /// Gravity, m/s² (default (0, 0, −9.81)).
+    #[serde(default = "default_gravity")]
+    pub gravity: DVec3,
+    /// Time step.
+    pub time_step: TimeStep,
+    /// End of the run.
+    pub end: End,
+    /// Largest overlap ξ_m the covering spheres are built for, m.
+    pub max_overlap: f64,
+    /// What to do beyond ξ_m.
+    #[serde(default)]
+    pub on_overlap: OverlapPolicy,
+    /// The force law's name (`"linear"`, `"hertz_mindlin"`, or a plugin's).
+    pub force_law: String,
+    /// Materials.
+    pub materials: Vec<MaterialSpec>,
+    /// Species.
+    pub species: Vec<SpeciesSpec>,
+    /// Explicit particles.
+    #[serde(default)]
+    pub particles: Vec<ParticleSpec>,
+    /// Pouring sources.
+    #[serde(default)]
+    pub sources: Vec<SourceSpec>,
+    /// Walls.
+    #[serde(default)]
+    pub walls: Vec<WallSpec>,
+    /// Material of the walls (default: the first material).
+    #[serde(default)]
+    pub wall_material: Option<String>,
+    /// Broad phase.
+    #[serde(default)]
+    pub broad_phase: BroadPhaseSpec,
+    /// Output.
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+/// RON options of scenes: `Some(x)` may be written `x`.
+fn options() -> ron::Options {
+    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+}
+
+/// A parsed scene with the text positions of its fields.
+#[derive(Debug, Clone)]
+pub struct SceneFile {
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// The scene.
+    pub scene: Scene,
+    /// Field positions.
+    pub locations: Locations,
+    /// The text.
+    pub text: String,
+}
+
+impl SceneFile {
+    /// Read and parse a scene file (syntax, types, unknown and missing
+    /// fields). Semantic checks happen when a simulation is built from it.
+    pub fn load(path: &Path) -> Result<SceneFile, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            file: path.to_path_buf(),
+            line: 0,
+            col: 0,
+            field: String::new(),
+            message: format!("cannot read: {e}"),
+        })?;
+        SceneFile::parse(path, &text)
+    }
+
+    /// Parse scene text, `path` naming it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<SceneFile, SceneError> {
+        let locations = Locations::scan(text);
+        match options().from_str::<Scene>(text) {
+            Ok(scene) => Ok(SceneFile {
+                path: path.to_path_buf(),
+                scene,
+                locations,
+                text: text.to_string(),
+            }),
+            Err(e) => {
+                let (line, col) = (e.position.line, e.position.col);
+                let field = locations.field_at((line, col)).unwrap_or("").to_string();
+                Err(SceneError {
+                    file: path.to_path_buf(),
+                    line,
+                    col,
+                    field,
+                    message: e.code.to_string(),
+                })
+            }
+        }
+    }
+
+    /// Deserialize the value of the field at `field` (e.g. a material's
+    /// `law`) as `T`, with errors located in the file.
+    pub fn field_as<T: serde::de::DeserializeOwned>(&self, field: &str) -> Result<T, SceneError> {
+        let (line, col) = self.locations.find(field);
+        let Some((start, end)) = locate::value_span(&self.text, line, col) else {
+            return Err(self.error(field, "cannot find this field's value"));
+        };
+        let (base_line, base_col) = locate::position_of(&self.text, start);
+        options()
+            .from_str::<T>(&self.text[start..end])
+            .map_err(|e| {
+                let (l, c) = (e.position.line, e.position.col);
+                let (line, col) = if l <= 1 {
+                    (base_line, base_col + c.saturating_sub(1))
+                } else {
+                    (base_line + l - 1, c)
+                };
+                SceneError {
+                    file: self.path.clone(),
+                    line,
+                    col,
+                    field: field.to_string(),
+                    message: e.code.to_string(),
+                }
+            })
+    }
+
+    /// An error about `field` (a path such as `species[1].shape.radius`).
+    pub fn error(&self, field: impl Into<String>, message: impl Into<String>) -> SceneError {
+        let field = field.into();
+        let (line, col) = self.locations.find(&field);
+        SceneError {
+            file: self.path.clone(),
+            line,
+            col,
+            field,
+            message: message.into(),
+        }
+    }
+}

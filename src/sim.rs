@@ -1,0 +1,909 @@
+//! Building and running a simulation: the [`Plugin`] door through which force
+//! laws (built-in or a user's) enter, the checks that turn a parsed scene into
+//! a valid world or a located [`SceneError`], and the [`Simulation`] that
+//! steps the schedule.
+
+use std::collections::BTreeMap;
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+use bevy_ecs::prelude::*;
+use glam::{DQuat, DVec3};
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+
+use crate::broad::{AllPairs, BroadPhase, Grid};
+use crate::components::*;
+use crate::contact::hertz_mindlin::HertzMindlin;
+use crate::contact::linear::Linear;
+use crate::contact::{ForceLaw, PairContext};
+use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_species};
+use crate::scene::{
+    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
+};
+use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
+use crate::systems::forces::{PairTable, forces};
+use crate::systems::insert::{SourceState, Sources};
+use crate::systems::narrow_phase::{Intersections, pair_geometry, wall_distance};
+use crate::systems::record::Trace;
+use crate::systems::{Needs, Stage, schedule};
+
+/// An extension of the simulation builder: registers force laws (and, later,
+/// other extension points). Called once, when the builder is assembled.
+pub trait Plugin {
+    /// Register what this plugin provides.
+    fn build(&self, builder: &mut SimulationBuilder);
+}
+
+/// Registers the force law `L` under [`ForceLaw::NAME`]; a scene selects it
+/// with `force_law: "<name>"` and gives each material's parameters as
+/// `law: (...)` in `L::Material`'s RON form.
+pub struct ForceLawPlugin<L: ForceLaw>(PhantomData<L>);
+
+impl<L: ForceLaw> Default for ForceLawPlugin<L> {
+    fn default() -> Self {
+        ForceLawPlugin(PhantomData)
+    }
+}
+
+impl<L: ForceLaw> Plugin for ForceLawPlugin<L> {
+    fn build(&self, builder: &mut SimulationBuilder) {
+        let _ = builder
+            .laws
+            .insert(L::NAME, Box::new(Installer::<L>(PhantomData)));
+    }
+}
+
+/// What installing a law tells the builder.
+struct LawReport {
+    critical_dt: f64,
+    history: bool,
+    /// Adds the law's force system to a schedule.
+    add_system: fn(&mut Schedule),
+}
+
+/// What a law needs to know of the scene.
+struct LawSetup<'a> {
+    species: &'a [SpeciesData],
+    wall_material: Option<usize>,
+    max_overlap: f64,
+}
+
+trait InstallLaw: Send + Sync {
+    fn install(
+        &self,
+        file: &SceneFile,
+        setup: &LawSetup,
+        world: &mut World,
+    ) -> Result<LawReport, SceneError>;
+}
+
+struct Installer<L>(PhantomData<L>);
+
+/// Per-body effective mass at a contact on its surface, for the critical
+/// step: 1/m + (x × n)ᵀ I⁻¹ (x × n) is bounded both by 1/m + b²/I_min (b the
+/// bounding radius) and by 1/m + Σ_k ρ_k²/I_k (ρ_k the body's largest
+/// distance from principal axis k); the smaller bound is used.
+fn rotating_mass(s: &SpeciesData) -> f64 {
+    let r = s.shape.radius();
+    let v = s.shape.skeleton().vertices();
+    let rho = |k: usize| {
+        v.iter()
+            .map(|p| {
+                let mut q = *p;
+                q[k] = 0.0;
+                q.length()
+            })
+            .fold(0.0, f64::max)
+            + r
+    };
+    let per_axis: f64 = (0..3).map(|k| rho(k).powi(2) / s.inertia[k]).sum();
+    let bounding = s.bounding_radius.powi(2) / s.inertia.min_element();
+    1.0 / (1.0 / s.mass + per_axis.min(bounding))
+}
+
+impl<L: ForceLaw> InstallLaw for Installer<L> {
+    fn install(
+        &self,
+        file: &SceneFile,
+        setup: &LawSetup,
+        world: &mut World,
+    ) -> Result<LawReport, SceneError> {
+        let mut materials = Vec::new();
+        for k in 0..file.scene.materials.len() {
+            let field = format!("materials[{k}].law");
+            let parsed: L::Material = file.field_as(&field).map_err(|mut e| {
+                e.message = format!("{} parameters: {}", L::NAME, e.message);
+                e
+            })?;
+            L::validate(&parsed).map_err(|e| file.error(&field, e))?;
+            materials.push(parsed);
+        }
+        let sp = setup.species;
+        let n = sp.len();
+        let mut pairs = Vec::with_capacity(n * n);
+        let mut critical = f64::INFINITY;
+        let mut history = false;
+        for a in sp {
+            for b in sp {
+                let ctx = PairContext {
+                    effective_mass: a.mass * b.mass / (a.mass + b.mass),
+                    effective_mass_rotating: 1.0
+                        / (1.0 / rotating_mass(a) + 1.0 / rotating_mass(b)),
+                    effective_radius: a.shape.radius() * b.shape.radius()
+                        / (a.shape.radius() + b.shape.radius()),
+                    max_overlap: setup.max_overlap,
+                };
+                let p = L::pair(
+                    &materials[a.material as usize],
+                    &materials[b.material as usize],
+                    &ctx,
+                );
+                critical = critical.min(L::critical_time_step(&p, &ctx));
+                history |= L::uses_tangential_history(&p);
+                pairs.push(p);
+            }
+        }
+        let mut walls = Vec::with_capacity(n);
+        for a in sp {
+            let wm = setup.wall_material.unwrap_or(a.material as usize);
+            let ctx = PairContext {
+                effective_mass: a.mass,
+                effective_mass_rotating: rotating_mass(a),
+                effective_radius: a.shape.radius(),
+                max_overlap: setup.max_overlap,
+            };
+            let p = L::pair(&materials[a.material as usize], &materials[wm], &ctx);
+            if setup.wall_material.is_some() {
+                critical = critical.min(L::critical_time_step(&p, &ctx));
+                history |= L::uses_tangential_history(&p);
+            }
+            walls.push(p);
+        }
+        world.insert_resource(PairTable::<L> {
+            species: n,
+            pairs,
+            walls,
+        });
+        Ok(LawReport {
+            critical_dt: critical,
+            history,
+            add_system: |s| {
+                s.add_systems(forces::<L>.in_set(Stage::Forces));
+            },
+        })
+    }
+}
+
+/// Assembles simulations from scenes; holds the registered force laws.
+pub struct SimulationBuilder {
+    laws: BTreeMap<&'static str, Box<dyn InstallLaw>>,
+}
+
+impl Default for SimulationBuilder {
+    /// A builder with the built-in laws (`linear`, `hertz_mindlin`).
+    fn default() -> Self {
+        SimulationBuilder::empty()
+            .add_plugin(ForceLawPlugin::<Linear>::default())
+            .add_plugin(ForceLawPlugin::<HertzMindlin>::default())
+    }
+}
+
+/// Spawn one particle: an entity with its components, and a row of
+/// [`Bodies`]. Its id is the row.
+#[allow(clippy::too_many_arguments)]
+pub fn spawn_particle(
+    commands: &mut Commands,
+    bodies: &mut Bodies,
+    table: &[SpeciesData],
+    kind: u16,
+    x: DVec3,
+    q: DQuat,
+    v: DVec3,
+    w: DVec3,
+) -> u32 {
+    let s = &table[kind as usize];
+    let id = bodies.len() as u32;
+    let entity = commands
+        .spawn((
+            ParticleId(id),
+            Skeleton(*s.shape.skeleton()),
+            Radius(s.shape.radius()),
+            CoveringSpheres(s.covering.clone()),
+            RigidBody {
+                mass: s.mass,
+                inertia: s.inertia,
+            },
+            SpeciesId(kind),
+            MaterialId(s.material),
+        ))
+        .id();
+    bodies.entity.push(entity);
+    bodies.species.push(kind);
+    bodies.position.push(x);
+    bodies.orientation.push(q);
+    bodies.velocity.push(v);
+    // L = R I Rᵀ ω.
+    bodies
+        .angular_momentum
+        .push(q * (s.inertia * (q.inverse() * w)));
+    bodies.angular_velocity.push(w);
+    bodies.force.push(DVec3::ZERO);
+    bodies.torque.push(DVec3::ZERO);
+    id
+}
+
+fn positive(file: &SceneFile, field: &str, v: f64) -> Result<(), SceneError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(file.error(field, format!("must be finite and > 0, got {v}")))
+    }
+}
+
+fn finite(file: &SceneFile, field: &str, v: DVec3) -> Result<(), SceneError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(file.error(field, "must be finite"))
+    }
+}
+
+impl SimulationBuilder {
+    /// A builder with no force law at all.
+    pub fn empty() -> Self {
+        SimulationBuilder {
+            laws: BTreeMap::new(),
+        }
+    }
+
+    /// Add a plugin.
+    pub fn add_plugin(mut self, plugin: impl Plugin) -> Self {
+        plugin.build(&mut self);
+        self
+    }
+
+    /// Names of the registered force laws.
+    pub fn laws(&self) -> Vec<&'static str> {
+        self.laws.keys().copied().collect()
+    }
+
+    /// Check a scene and build its simulation. Every error names the field.
+    /// `trace` receives the trace rows, if the scene or caller traces.
+    pub fn build(&self, file: &SceneFile) -> Result<Simulation, SceneError> {
+        let sc = &file.scene;
+        positive(file, "max_overlap", sc.max_overlap)?;
+        finite(file, "gravity", sc.gravity)?;
+        match sc.time_step {
+            TimeStep::Seconds(s) => positive(file, "time_step", s)?,
+            TimeStep::Critical(f) => {
+                if !(f > 0.0 && f <= 1.0) {
+                    return Err(file.error(
+                        "time_step",
+                        format!("fraction of the critical step must be in (0, 1], got {f}"),
+                    ));
+                }
+            }
+        }
+        match sc.end {
+            End::Time(t) => positive(file, "end", t)?,
+            End::Steps(0) => return Err(file.error("end", "must be at least one step")),
+            End::Steps(_) => {}
+        }
+        if sc.output.every == 0 {
+            return Err(file.error("output.every", "must be at least 1"));
+        }
+        // Materials.
+        if sc.materials.is_empty() {
+            return Err(file.error("materials", "at least one material is needed"));
+        }
+        let mut material_index = BTreeMap::new();
+        for (k, m) in sc.materials.iter().enumerate() {
+            positive(file, &format!("materials[{k}].density"), m.density)?;
+            if material_index.insert(m.name.as_str(), k).is_some() {
+                return Err(file.error(
+                    format!("materials[{k}].name"),
+                    format!("duplicate material `{}`", m.name),
+                ));
+            }
+        }
+        let find_material = |field: String, name: &str| {
+            material_index
+                .get(name)
+                .copied()
+                .ok_or_else(|| file.error(field, format!("unknown material `{name}`")))
+        };
+        // Species.
+        if sc.species.is_empty() {
+            return Err(file.error("species", "at least one species is needed"));
+        }
+        let mut shapes = Vec::new();
+        let mut species_index = BTreeMap::new();
+        for (k, s) in sc.species.iter().enumerate() {
+            let field = format!("species[{k}].shape");
+            let shape = match &s.shape {
+                ShapeSpec::Sphere { radius } => {
+                    Spherosimplex::regular(SkeletonKind::Point, 0.0, *radius)
+                }
+                ShapeSpec::Regular { kind, l, radius } => {
+                    Spherosimplex::regular(*kind, *l, *radius)
+                }
+                ShapeSpec::EqualVolume {
+                    kind,
+                    l_over_r,
+                    diameter,
+                } => Spherosimplex::regular_with_volume_of_sphere(*kind, *l_over_r, *diameter),
+                ShapeSpec::Vertices { vertices, radius } => {
+                    if vertices.is_empty() || vertices.len() > 4 {
+                        return Err(file.error(
+                            format!("{field}.vertices"),
+                            format!("a skeleton has 1 to 4 vertices, got {}", vertices.len()),
+                        ));
+                    }
+                    Spherosimplex::new(Skel::from_vertices(vertices), *radius)
+                }
+            }
+            .map_err(|e| file.error(&field, e.to_string()))?;
+            shapes.push(shape);
+            if species_index.insert(s.name.as_str(), k).is_some() {
+                return Err(file.error(
+                    format!("species[{k}].name"),
+                    format!("duplicate species `{}`", s.name),
+                ));
+            }
+        }
+        let covers = cover_species(&shapes, sc.max_overlap).map_err(|e| match e {
+            crate::geometry::covering::CoveringError::TooSharp { species, .. } => {
+                file.error(format!("species[{species}].shape"), e.to_string())
+            }
+            other => file.error("max_overlap", other.to_string()),
+        })?;
+        let mut table = Vec::new();
+        for (k, ((s, shape), cover)) in sc.species.iter().zip(shapes).zip(covers).enumerate() {
+            let material = find_material(format!("species[{k}].material"), &s.material)?;
+            let density = sc.materials[material].density;
+            table.push(SpeciesData {
+                name: s.name.clone(),
+                mass: density * shape.volume(),
+                inertia: shape.principal_inertia() * density,
+                bounding_radius: shape.bounding_radius(),
+                covering: Arc::from(cover),
+                material: material as u16,
+                shape,
+            });
+        }
+        let find_species = |field: String, name: &str| {
+            species_index
+                .get(name)
+                .map(|k| *k as u16)
+                .ok_or_else(|| file.error(field, format!("unknown species `{name}`")))
+        };
+        // Walls.
+        let mut walls = Vec::new();
+        for (k, w) in sc.walls.iter().enumerate() {
+            let field = format!("walls[{k}]");
+            match *w {
+                WallSpec::Plane { point, normal } => {
+                    finite(file, &format!("{field}.point"), point)?;
+                    if !(normal.is_finite() && normal.length() > 0.0) {
+                        return Err(file.error(
+                            format!("{field}.normal"),
+                            "must be a finite non-zero vector",
+                        ));
+                    }
+                    walls.push(Wall::Plane {
+                        point,
+                        normal: normal.normalize(),
+                    });
+                }
+                WallSpec::Cylinder {
+                    centre,
+                    radius,
+                    floor,
+                } => {
+                    positive(file, &format!("{field}.radius"), radius)?;
+                    walls.push(Wall::Cylinder {
+                        centre: DVec3::new(centre.0, centre.1, 0.0),
+                        radius,
+                    });
+                    if let Some(z) = floor {
+                        walls.push(Wall::Plane {
+                            point: DVec3::new(centre.0, centre.1, z),
+                            normal: DVec3::Z,
+                        });
+                    }
+                }
+                WallSpec::Box { min, max } => {
+                    if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
+                        return Err(file.error(
+                            format!("{field}.max"),
+                            "box needs finite min < max on every axis",
+                        ));
+                    }
+                    for n in [DVec3::X, DVec3::Y, DVec3::Z] {
+                        walls.push(Wall::Plane {
+                            point: min,
+                            normal: n,
+                        });
+                        walls.push(Wall::Plane {
+                            point: max,
+                            normal: -n,
+                        });
+                    }
+                }
+            }
+        }
+        let wall_material = match &sc.wall_material {
+            Some(name) => Some(find_material("wall_material".into(), name)?),
+            None if walls.is_empty() => None,
+            None => Some(0),
+        };
+        // The force law.
+        let law = self.laws.get(sc.force_law.as_str()).ok_or_else(|| {
+            file.error(
+                "force_law",
+                format!(
+                    "unknown force law `{}`; registered: {}",
+                    sc.force_law,
+                    self.laws().join(", ")
+                ),
+            )
+        })?;
+        let mut world = World::new();
+        let any_shape = table
+            .iter()
+            .any(|s| s.shape.skeleton().kind() != SkeletonKind::Point);
+        let setup = LawSetup {
+            species: &table,
+            wall_material,
+            max_overlap: sc.max_overlap,
+        };
+        let mut needs = Needs {
+            sources: !sc.sources.is_empty(),
+            walls: !walls.is_empty(),
+            spin: false,
+            trace: !sc.output.trace.is_empty(),
+        };
+        let report = law.install(file, &setup, &mut world)?;
+        needs.spin = report.history || any_shape;
+        let dt = match sc.time_step {
+            TimeStep::Seconds(s) => {
+                if s > report.critical_dt {
+                    return Err(file.error(
+                        "time_step",
+                        format!("{s:e} s is above the critical step {:e} s of this scene: use at most that, or Critical(0.1)", report.critical_dt),
+                    ));
+                }
+                s
+            }
+            TimeStep::Critical(f) => f * report.critical_dt,
+        };
+        let end_step = match sc.end {
+            End::Steps(n) => n,
+            End::Time(t) => (t / dt).ceil() as u64,
+        };
+        // Sources.
+        let mut sources = Vec::new();
+        for (k, s) in sc.sources.iter().enumerate() {
+            let field = format!("sources[{k}]");
+            positive(file, &format!("{field}.rate"), s.rate)?;
+            finite(file, &format!("{field}.velocity"), s.velocity)?;
+            if !(s.start.is_finite() && s.start >= 0.0) {
+                return Err(file.error(format!("{field}.start"), "must be finite and >= 0"));
+            }
+            if s.mix.is_empty() {
+                return Err(file.error(format!("{field}.mix"), "needs at least one species"));
+            }
+            let mut mix = Vec::new();
+            let mut total = 0.0;
+            for (m, (name, w)) in s.mix.iter().enumerate() {
+                let kind = find_species(format!("{field}.mix[{m}]"), name)?;
+                positive(file, &format!("{field}.mix[{m}]"), *w)?;
+                total += w;
+                mix.push((kind, total));
+            }
+            for m in &mut mix {
+                m.1 /= total;
+            }
+            let reach = mix
+                .iter()
+                .map(|(k, _)| table[*k as usize].bounding_radius)
+                .fold(0.0, f64::max);
+            check_region(file, &format!("{field}.region"), &s.region, reach, &walls)?;
+            sources.push(SourceState {
+                region: s.region,
+                rate: s.rate,
+                count: s.count,
+                mix,
+                velocity: s.velocity,
+                random_orientation: s.random_orientation,
+                start: s.start,
+                inserted: 0,
+                rng: Pcg64::seed_from_u64(
+                    sc.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)),
+                ),
+            });
+        }
+        // Explicit particles.
+        let mut bodies = Bodies::default();
+        {
+            let mut queue = bevy_ecs::world::CommandQueue::default();
+            let mut commands = Commands::new(&mut queue, &world);
+            for (k, p) in sc.particles.iter().enumerate() {
+                let field = format!("particles[{k}]");
+                let kind = find_species(format!("{field}.species"), &p.species)?;
+                finite(file, &format!("{field}.position"), p.position)?;
+                finite(file, &format!("{field}.velocity"), p.velocity)?;
+                finite(
+                    file,
+                    &format!("{field}.angular_velocity"),
+                    p.angular_velocity,
+                )?;
+                let (w, x, y, z) = p.orientation;
+                let q = DQuat::from_xyzw(x, y, z, w);
+                if !(q.is_finite() && q.length() > 0.0) {
+                    return Err(file.error(
+                        format!("{field}.orientation"),
+                        "must be a finite non-zero quaternion (w, x, y, z)",
+                    ));
+                }
+                let _ = spawn_particle(
+                    &mut commands,
+                    &mut bodies,
+                    &table,
+                    kind,
+                    p.position,
+                    q.normalize(),
+                    p.velocity,
+                    p.angular_velocity,
+                );
+            }
+            queue.apply(&mut world);
+        }
+        let total_particles =
+            sc.particles.len() as u64 + sc.sources.iter().map(|s| s.count).sum::<u64>();
+        for (k, id) in sc.output.trace.iter().enumerate() {
+            if *id >= total_particles {
+                return Err(file.error(
+                    format!("output.trace[{k}]"),
+                    format!("no particle {id}: the scene has {total_particles}"),
+                ));
+            }
+        }
+        let skin = match sc.broad_phase {
+            BroadPhaseSpec::Grid { skin: Some(s) } => {
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(file.error(
+                        "broad_phase",
+                        format!("skin must be finite and >= 0, got {s}"),
+                    ));
+                }
+                Some(s)
+            }
+            BroadPhaseSpec::Grid { skin: None } => {
+                let smallest = table
+                    .iter()
+                    .flat_map(|s| s.covering.iter().map(|c| c.radius))
+                    .fold(f64::INFINITY, f64::min);
+                Some(0.1 * smallest)
+            }
+            BroadPhaseSpec::AllPairs => None,
+        };
+        let broad: Box<dyn BroadPhase> = match skin {
+            Some(s) => Box::new(Grid::new(s)),
+            None => Box::new(AllPairs),
+        };
+        let settings = Settings {
+            gravity: sc.gravity,
+            max_overlap: sc.max_overlap,
+            on_overlap: sc.on_overlap,
+            spin: needs.spin,
+            orient: any_shape,
+            history: report.history,
+        };
+        world.insert_resource(SpeciesTable(table));
+        world.insert_resource(bodies);
+        world.insert_resource(Clock {
+            step: 0,
+            time: 0.0,
+            dt,
+            critical_dt: report.critical_dt,
+        });
+        world.insert_resource(settings);
+        world.insert_resource(Walls(walls));
+        world.insert_resource(Sources(sources));
+        world.insert_resource(ActiveBroadPhase(broad));
+        world.insert_resource(Posed::default());
+        world.insert_resource(Bounding::default());
+        world.insert_resource(Candidates::default());
+        world.insert_resource(Contacts::default());
+        world.insert_resource(Stats::default());
+        world.insert_resource(Halt::default());
+        world.insert_resource(Intersections::default());
+        world.insert_resource(Trace {
+            ids: sc.output.trace.iter().map(|i| *i as u32).collect(),
+            every: sc.output.every,
+            out: Box::new(std::io::sink()),
+            error: None,
+        });
+        check_initial_overlaps(file, &mut world)?;
+        let mut schedule = schedule(needs);
+        (report.add_system)(&mut schedule);
+        Ok(Simulation {
+            world,
+            schedule,
+            end_step,
+            broad_name: if skin.is_some() { "grid" } else { "all_pairs" },
+        })
+    }
+}
+
+/// Whether a pouring region keeps particles of bounding radius `reach` on
+/// the inner side of every wall.
+fn check_region(
+    file: &SceneFile,
+    field: &str,
+    region: &Region,
+    reach: f64,
+    walls: &[Wall],
+) -> Result<(), SceneError> {
+    let points: Vec<DVec3> = match *region {
+        Region::Box { min, max } => {
+            if !(min.is_finite()
+                && max.is_finite()
+                && (max - min).cmpgt(DVec3::splat(2.0 * reach)).all())
+            {
+                return Err(file.error(
+                    field,
+                    format!(
+                        "box must be finite and wider than a particle ({:e} m) on every axis",
+                        2.0 * reach
+                    ),
+                ));
+            }
+            (0..8)
+                .map(|c| {
+                    DVec3::new(
+                        if c & 1 == 0 { min.x } else { max.x },
+                        if c & 2 == 0 { min.y } else { max.y },
+                        if c & 4 == 0 { min.z } else { max.z },
+                    )
+                })
+                .collect()
+        }
+        Region::Cylinder {
+            centre,
+            radius,
+            bottom,
+            top,
+        } => {
+            if !(radius.is_finite() && radius > reach && top - bottom > 2.0 * reach) {
+                return Err(file.error(
+                    field,
+                    format!(
+                        "cylinder must be wider and taller than a particle ({:e} m)",
+                        2.0 * reach
+                    ),
+                ));
+            }
+            (0..64)
+                .flat_map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / 64.0;
+                    let p = DVec3::new(
+                        centre.0 + radius * a.cos(),
+                        centre.1 + radius * a.sin(),
+                        0.0,
+                    );
+                    [DVec3::new(p.x, p.y, bottom), DVec3::new(p.x, p.y, top)]
+                })
+                .collect()
+        }
+    };
+    for (w, wall) in walls.iter().enumerate() {
+        for p in &points {
+            // Points of the region are particle centres at most `reach`
+            // inside its boundary; the particle must clear the wall.
+            let (d, _, _) = wall_distance(wall, std::slice::from_ref(p));
+            if d < 0.0 {
+                return Err(file.error(
+                    field,
+                    format!(
+                        "reaches outside wall {w} (point {p} is {:e} m beyond it)",
+                        -d
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Explicit particles may start overlapping by up to ξ_m (a settled bed does);
+/// more is refused, naming both particles.
+fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), SceneError> {
+    let mut s = Schedule::default();
+    s.add_systems(pose);
+    s.run(world);
+    let bodies = world.resource::<Bodies>();
+    let table = &world.resource::<SpeciesTable>().0;
+    let posed = world.resource::<Posed>();
+    let limit = world.resource::<Settings>().max_overlap;
+    let mut grid = Grid::new(0.0);
+    let mut pairs = Vec::new();
+    grid.update(
+        posed,
+        &bodies.position,
+        &world.resource::<Bounding>().0,
+        &mut pairs,
+    );
+    for (i, j) in pairs {
+        let (si, sj) = (
+            &table[bodies.species[i as usize] as usize],
+            &table[bodies.species[j as usize] as usize],
+        );
+        let va = &posed.vertices[i as usize][..si.vertex_count()];
+        let vb = &posed.vertices[j as usize][..sj.vertex_count()];
+        if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())
+            && g.overlap > limit
+        {
+            return Err(file.error(
+                format!("particles[{j}]"),
+                format!(
+                    "overlaps particle {i} by {:e} m, more than max_overlap",
+                    g.overlap
+                ),
+            ));
+        }
+    }
+    for (w, wall) in world.resource::<Walls>().0.iter().enumerate() {
+        for i in 0..bodies.len() {
+            let s = &table[bodies.species[i] as usize];
+            let (d, _, _) = wall_distance(wall, &posed.vertices[i][..s.vertex_count()]);
+            if s.shape.radius() - d > limit {
+                return Err(file.error(
+                    format!("particles[{i}]"),
+                    format!(
+                        "overlaps wall {w} by {:e} m, more than max_overlap",
+                        s.shape.radius() - d
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A built simulation: the ECS world and the step's schedule.
+pub struct Simulation {
+    /// The world: entities and resources.
+    pub world: World,
+    schedule: Schedule,
+    end_step: u64,
+    broad_name: &'static str,
+}
+
+impl Simulation {
+    /// One step. A failure (NaN, overlap beyond ξ_m) is returned once the
+    /// step has finished; the state is that of the failing step.
+    pub fn step(&mut self) -> Result<(), Failure> {
+        self.schedule.run(&mut self.world);
+        match &self.world.resource::<Halt>().0 {
+            Some(f) => Err(f.clone()),
+            None => Ok(()),
+        }
+    }
+
+    /// Steps until the scene's end (or `limit` steps if given).
+    pub fn run(&mut self, limit: Option<u64>) -> Result<(), Failure> {
+        let until = limit.map_or(self.end_step, |n| self.clock().step + n);
+        while self.clock().step < until {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// The step the scene ends at.
+    pub fn end_step(&self) -> u64 {
+        self.end_step
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> Clock {
+        *self.world.resource::<Clock>()
+    }
+
+    /// The particles' state.
+    pub fn bodies(&self) -> &Bodies {
+        self.world.resource::<Bodies>()
+    }
+
+    /// Mutable particle state (tests set up collisions this way).
+    pub fn bodies_mut(&mut self) -> Mut<'_, Bodies> {
+        self.world.resource_mut::<Bodies>()
+    }
+
+    /// The species.
+    pub fn species(&self) -> &[SpeciesData] {
+        &self.world.resource::<SpeciesTable>().0
+    }
+
+    /// This step's contacts.
+    pub fn contacts(&self) -> &Contacts {
+        self.world.resource::<Contacts>()
+    }
+
+    /// Run statistics.
+    pub fn stats(&self) -> &Stats {
+        self.world.resource::<Stats>()
+    }
+
+    /// The broad phase's name.
+    pub fn broad_phase_name(&self) -> &'static str {
+        self.broad_name
+    }
+
+    /// Send trace rows to `out` (the header is written first).
+    pub fn set_trace_output(
+        &mut self,
+        mut out: Box<dyn std::io::Write + Send + Sync>,
+    ) -> std::io::Result<()> {
+        writeln!(out, "{}", crate::systems::record::TRACE_HEADER)?;
+        let mut trace = self.world.resource_mut::<Trace>();
+        trace.out = out;
+        Ok(())
+    }
+
+    /// Write the current state's trace rows (the runner calls it at step 0).
+    pub fn write_trace(&mut self) {
+        let clock = self.clock();
+        self.world.resource_scope(|world, mut trace: Mut<Trace>| {
+            crate::systems::record::write_rows(&mut trace, world.resource::<Bodies>(), &clock);
+        });
+    }
+
+    /// Flush the trace and report its first write error.
+    pub fn finish_trace(&mut self) -> Result<(), String> {
+        let mut trace = self.world.resource_mut::<Trace>();
+        let flushed = trace.out.flush().map_err(|e| e.to_string());
+        match trace.error.take() {
+            Some(e) => Err(e),
+            None => flushed,
+        }
+    }
+
+    /// Kinetic energy, translational plus rotational, J.
+    pub fn kinetic_energy(&self) -> f64 {
+        let b = self.bodies();
+        let table = self.species();
+        (0..b.len())
+            .map(|i| {
+                let s = &table[b.species[i] as usize];
+                let q = b.orientation[i];
+                let l = q.inverse() * b.angular_momentum[i];
+                0.5 * s.mass * b.velocity[i].length_squared()
+                    + 0.5 * (l * l / s.inertia).element_sum()
+            })
+            .sum()
+    }
+
+    /// Total linear momentum, kg m/s.
+    pub fn momentum(&self) -> DVec3 {
+        let b = self.bodies();
+        let table = self.species();
+        (0..b.len())
+            .map(|i| b.velocity[i] * table[b.species[i] as usize].mass)
+            .sum()
+    }
+
+    /// Total angular momentum about the origin, kg m²/s.
+    pub fn angular_momentum(&self) -> DVec3 {
+        let b = self.bodies();
+        let table = self.species();
+        (0..b.len())
+            .map(|i| {
+                b.position[i].cross(b.velocity[i] * table[b.species[i] as usize].mass)
+                    + b.angular_momentum[i]
+            })
+            .sum()
+    }
+}

@@ -1,0 +1,128 @@
+//! Integrate stage: symplectic Euler for translation (kick, then drift), and
+//! for rotation a torque kick of the world-frame angular momentum followed by
+//! the free rigid-body rotation split into exact rotations about the body's
+//! principal axes (Strang splitting, Dullweber, Leimkuhler & McLachlan 1997):
+//! |L| is kept exactly and the energy error stays bounded for fast-spinning
+//! asymmetric bodies. Non-finite results stop the run with particle ids.
+
+use bevy_ecs::prelude::*;
+use glam::{DQuat, DVec3};
+use rayon::prelude::*;
+
+use super::MIN_LEN;
+
+use crate::components::{Bodies, Clock, Failure, Halt, Settings, SpeciesTable};
+
+/// Ids of non-finite entries (at most 16).
+fn non_finite(v: &[DVec3]) -> Vec<u32> {
+    v.par_iter()
+        .with_min_len(MIN_LEN)
+        .enumerate()
+        .filter(|(_, x)| !x.is_finite())
+        .map(|(i, _)| i as u32)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .take(16)
+        .collect()
+}
+
+/// Velocities and positions; advances the clock.
+pub fn translate(
+    mut bodies: ResMut<Bodies>,
+    species: Res<SpeciesTable>,
+    settings: Res<Settings>,
+    mut clock: ResMut<Clock>,
+    mut halt: ResMut<Halt>,
+) {
+    let dt = clock.dt;
+    let g = settings.gravity;
+    let b = &mut *bodies;
+    let table = &species.0;
+    let (force, kind) = (&b.force, &b.species);
+    b.velocity
+        .par_iter_mut()
+        .zip(b.position.par_iter_mut())
+        .with_min_len(MIN_LEN)
+        .enumerate()
+        .for_each(|(i, (v, x))| {
+            let m = table[kind[i] as usize].mass;
+            *v += (force[i] / m + g) * dt;
+            *x += *v * dt;
+        });
+    clock.step += 1;
+    clock.time = clock.step as f64 * dt;
+    for (what, values) in [("velocity", &b.velocity), ("position", &b.position)] {
+        let ids = non_finite(values);
+        if !ids.is_empty() && halt.0.is_none() {
+            halt.0 = Some(Failure::NonFinite {
+                step: clock.step,
+                ids,
+                what,
+            });
+        }
+    }
+}
+
+/// Rotate by `angle` about body axis `k`: q ← q·R, body-frame L ← R⁻¹ L.
+#[inline]
+fn axis_rotation(q: &mut DQuat, body_l: &mut DVec3, k: usize, angle: f64) {
+    let axis = [DVec3::X, DVec3::Y, DVec3::Z][k];
+    let r = DQuat::from_axis_angle(axis, angle);
+    *q *= r;
+    *body_l = r.inverse() * *body_l;
+}
+
+/// One step of free rotation of a body with principal moments `inertia`.
+#[inline]
+pub fn free_rotation(q: DQuat, angular_momentum: DVec3, inertia: DVec3, dt: f64) -> DQuat {
+    let spherical = inertia.x == inertia.y && inertia.y == inertia.z;
+    if spherical {
+        let w = angular_momentum / inertia.x;
+        let angle = w.length() * dt;
+        if angle == 0.0 {
+            return q;
+        }
+        return (DQuat::from_axis_angle(w / w.length(), angle) * q).normalize();
+    }
+    let mut q = q;
+    let mut l = q.inverse() * angular_momentum;
+    for (k, h) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
+        let angle = h * dt * l[k] / inertia[k];
+        axis_rotation(&mut q, &mut l, k, angle);
+    }
+    q.normalize()
+}
+
+/// Angular momenta and orientations.
+pub fn rotate(
+    mut bodies: ResMut<Bodies>,
+    species: Res<SpeciesTable>,
+    settings: Res<Settings>,
+    clock: Res<Clock>,
+    mut halt: ResMut<Halt>,
+) {
+    let dt = clock.dt;
+    let b = &mut *bodies;
+    let table = &species.0;
+    let orient = settings.orient;
+    let (torque, kind) = (&b.torque, &b.species);
+    b.angular_momentum
+        .par_iter_mut()
+        .zip(b.orientation.par_iter_mut())
+        .with_min_len(MIN_LEN)
+        .enumerate()
+        .for_each(|(i, (l, q))| {
+            *l += torque[i] * dt;
+            if orient {
+                *q = free_rotation(*q, *l, table[kind[i] as usize].inertia, dt);
+            }
+        });
+    let ids = non_finite(&b.angular_momentum);
+    if !ids.is_empty() && halt.0.is_none() {
+        halt.0 = Some(Failure::NonFinite {
+            step: clock.step,
+            ids,
+            what: "angular momentum",
+        });
+    }
+}

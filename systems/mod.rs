@@ -1,0 +1,117 @@
+//! The systems of one step and their order. Each [`Stage`] reads what the
+//! stages before it wrote and nothing later; [`schedule`] adds only the
+//! systems a scene needs (no pouring without sources, no wall contacts
+//! without walls, no rotation where nothing can turn). The force system is
+//! added by the scene's force-law plugin.
+
+pub mod broad_phase;
+pub mod forces;
+pub mod insert;
+pub mod integrate;
+pub mod narrow_phase;
+pub mod record;
+
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::SingleThreadedExecutor;
+
+/// Items per rayon task in the per-particle and per-contact loops: below this
+/// a loop runs on one thread, where splitting would cost more than it saves.
+pub const MIN_LEN: usize = 1024;
+
+/// The stages of a step, run in this order.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Reads the pouring sources and [`Bodies`](crate::components::Bodies);
+    /// spawns new particles (entities and rows of `Bodies`) where they do not
+    /// overlap anything. System: [`insert::pour`].
+    Insert,
+    /// Reads `Bodies`; writes [`Posed`](crate::components::Posed) (world
+    /// skeletons, covering spheres, angular velocities) and
+    /// [`Candidates`](crate::components::Candidates). Systems:
+    /// [`broad_phase::pose`], [`broad_phase::broad_phase`].
+    BroadPhase,
+    /// Reads `Candidates` and `Posed`; writes
+    /// [`Contacts`](crate::components::Contacts) with tangential histories
+    /// carried over, and checks overlaps against ξ_m. Systems:
+    /// [`narrow_phase::narrow_phase`], [`narrow_phase::wall_contacts`],
+    /// [`narrow_phase::monitor`].
+    NarrowPhase,
+    /// Reads `Contacts` and `Bodies`; writes contact forces and the force and
+    /// torque of every body. System: [`forces::forces`] for the scene's law.
+    Forces,
+    /// Reads forces; writes velocities, positions, angular momenta and
+    /// orientations, and advances the clock. Systems:
+    /// [`integrate::translate`], [`integrate::rotate`].
+    Integrate,
+    /// Reads everything; writes trace rows every k steps. System:
+    /// [`record::trace`].
+    Record,
+}
+
+/// What the schedule must contain for a scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Needs {
+    /// The scene pours particles.
+    pub sources: bool,
+    /// The scene has walls.
+    pub walls: bool,
+    /// Contacts exert torques (friction or non-spheres).
+    pub spin: bool,
+    /// The run traces particles.
+    pub trace: bool,
+}
+
+/// The schedule of a scene, without its force system.
+pub fn schedule(needs: Needs) -> Schedule {
+    let mut s = Schedule::default();
+    let _ = s.set_executor(SingleThreadedExecutor::new());
+    s.configure_sets(
+        (
+            Stage::Insert,
+            Stage::BroadPhase,
+            Stage::NarrowPhase,
+            Stage::Forces,
+            Stage::Integrate,
+            Stage::Record,
+        )
+            .chain(),
+    );
+    if needs.sources {
+        s.add_systems(insert::pour.in_set(Stage::Insert));
+    }
+    s.add_systems(
+        (broad_phase::pose, broad_phase::broad_phase)
+            .chain()
+            .in_set(Stage::BroadPhase),
+    );
+    if needs.walls {
+        s.add_systems(
+            (
+                narrow_phase::narrow_phase,
+                narrow_phase::wall_contacts,
+                narrow_phase::monitor,
+            )
+                .chain()
+                .in_set(Stage::NarrowPhase),
+        );
+    } else {
+        s.add_systems(
+            (narrow_phase::narrow_phase, narrow_phase::monitor)
+                .chain()
+                .in_set(Stage::NarrowPhase),
+        );
+    }
+    if needs.spin {
+        s.add_systems(
+            (integrate::translate, integrate::rotate)
+                .chain()
+                .in_set(Stage::Integrate),
+        );
+    } else {
+        s.add_systems(integrate::translate.in_set(Stage::Integrate));
+    }
+    if needs.trace {
+        s.add_systems(record::trace.in_set(Stage::Record));
+    }
+    s
+}

@@ -1,0 +1,272 @@
+//! Narrow-phase stage: closest points of candidate skeletons become contacts
+//! (the paper's §2), wall contacts come from each skeleton's closest point to
+//! the wall, tangential histories carry over from the last step, and the
+//! largest overlap is checked against ξ_m.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::MIN_LEN;
+
+use crate::components::{
+    Bodies, Candidates, Clock, Contact, Contacts, Failure, Halt, Posed, Settings, SpeciesTable,
+    Stats, Wall, WallContact, Walls,
+};
+use crate::contact::ContactGeometry;
+use crate::geometry::closest::closest_vertices;
+use crate::scene::OverlapPolicy;
+
+/// Pairs whose skeletons intersected this step (first one kept).
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Intersections(pub Option<(u32, u32)>);
+
+/// Contact geometry of a pair of posed particles, `None` when apart.
+#[inline]
+pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
+    if let ([a], [b]) = (va, vb) {
+        let d2 = (*b - *a).length_squared();
+        let reach = ra + rb;
+        if d2 >= reach * reach {
+            return None;
+        }
+        if d2 > 0.0 {
+            return Some(ContactGeometry::of_spheres(*a, *b, d2.sqrt(), ra, rb));
+        }
+    }
+    let g = ContactGeometry::from_closest(&closest_vertices(va, vb), ra, rb);
+    (g.overlap > 0.0).then_some(g)
+}
+
+/// Particle–particle contacts of the candidate pairs.
+pub fn narrow_phase(
+    candidates: Res<Candidates>,
+    posed: Res<Posed>,
+    bodies: Res<Bodies>,
+    species: Res<SpeciesTable>,
+    settings: Res<Settings>,
+    mut contacts: ResMut<Contacts>,
+    mut intersections: ResMut<Intersections>,
+) {
+    let table = &species.0;
+    let found: Vec<Vec<(Contact, bool)>> = candidates
+        .0
+        .par_chunks(MIN_LEN)
+        .map(|chunk| {
+            chunk
+                .iter()
+                .filter_map(|&(i, j)| {
+                    let (si, sj) = (
+                        &table[bodies.species[i as usize] as usize],
+                        &table[bodies.species[j as usize] as usize],
+                    );
+                    let va = &posed.vertices[i as usize][..si.vertex_count()];
+                    let vb = &posed.vertices[j as usize][..sj.vertex_count()];
+                    let g = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())?;
+                    Some((
+                        Contact {
+                            i,
+                            j,
+                            overlap: g.overlap,
+                            normal: g.normal,
+                            point: g.point,
+                            history: DVec3::ZERO,
+                            force: DVec3::ZERO,
+                        },
+                        g.skeletons_intersect,
+                    ))
+                })
+                .collect()
+        })
+        .collect();
+    let c = &mut *contacts;
+    std::mem::swap(&mut c.previous, &mut c.pairs);
+    c.pairs.clear();
+    intersections.0 = None;
+    for chunk in found {
+        for (contact, bad) in chunk {
+            if bad && intersections.0.is_none() {
+                intersections.0 = Some((contact.i, contact.j));
+            }
+            c.pairs.push(contact);
+        }
+    }
+    if settings.history {
+        carry(
+            &c.previous,
+            &mut c.pairs,
+            |x| (x.i, x.j),
+            |x| x.history,
+            |x, h| x.history = h,
+        );
+    }
+}
+
+/// Copy histories from `old` to `new` for equal keys; both sorted by key.
+fn carry<T, K: Ord + Copy>(
+    old: &[T],
+    new: &mut [T],
+    key: impl Fn(&T) -> K,
+    get: impl Fn(&T) -> DVec3,
+    set: impl Fn(&mut T, DVec3),
+) {
+    let mut k = 0;
+    for c in new.iter_mut() {
+        let want = key(c);
+        while k < old.len() && key(&old[k]) < want {
+            k += 1;
+        }
+        if k < old.len() && key(&old[k]) == want {
+            set(c, get(&old[k]));
+        }
+    }
+}
+
+/// Closest point of a posed skeleton to a wall: (signed distance to the wall
+/// surface, unit normal from the particle towards the wall, the point). The
+/// vertices tied for closest (a face flat on a plane, a segment parallel to
+/// a cylinder's axis) give their barycenter.
+#[inline]
+pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
+    let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
+    let tol = 64.0 * f64::EPSILON * scale.max(1.0);
+    match *wall {
+        Wall::Plane { point, normal } => {
+            let d = |p: &DVec3| (*p - point).dot(normal);
+            let least = v.iter().map(d).fold(f64::INFINITY, f64::min);
+            let (sum, n) = v
+                .iter()
+                .filter(|p| d(p) <= least + tol)
+                .fold((DVec3::ZERO, 0.0), |(s, n), p| (s + *p, n + 1.0));
+            (least, -normal, sum / n)
+        }
+        Wall::Cylinder { centre, radius } => {
+            let rho = |p: &DVec3| ((*p - centre) * DVec3::new(1.0, 1.0, 0.0)).length();
+            let most = v.iter().map(rho).fold(0.0, f64::max);
+            let (sum, n) = v
+                .iter()
+                .filter(|p| rho(p) >= most - tol)
+                .fold((DVec3::ZERO, 0.0), |(s, n), p| (s + *p, n + 1.0));
+            let x = sum / n;
+            let radial = (x - centre) * DVec3::new(1.0, 1.0, 0.0);
+            let len = radial.length();
+            let normal = if len > 0.0 { radial / len } else { DVec3::X };
+            (radius - len, normal, x)
+        }
+    }
+}
+
+/// Particle–wall contacts.
+pub fn wall_contacts(
+    walls: Res<Walls>,
+    posed: Res<Posed>,
+    bodies: Res<Bodies>,
+    species: Res<SpeciesTable>,
+    settings: Res<Settings>,
+    mut contacts: ResMut<Contacts>,
+) {
+    let table = &species.0;
+    let found: Vec<Vec<WallContact>> = (0..bodies.len())
+        .into_par_iter()
+        .chunks(MIN_LEN)
+        .map(|chunk| {
+            let mut out = Vec::new();
+            for i in chunk {
+                let s = &table[bodies.species[i] as usize];
+                let v = &posed.vertices[i][..s.vertex_count()];
+                let r = s.shape.radius();
+                for (w, wall) in walls.0.iter().enumerate() {
+                    let (d, normal, x) = wall_distance(wall, v);
+                    if d < r {
+                        out.push(WallContact {
+                            i: i as u32,
+                            wall: w as u32,
+                            overlap: r - d,
+                            normal,
+                            point: x + normal * d,
+                            history: DVec3::ZERO,
+                            force: DVec3::ZERO,
+                        });
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let c = &mut *contacts;
+    std::mem::swap(&mut c.previous_walls, &mut c.walls);
+    c.walls.clear();
+    for f in found {
+        c.walls.extend(f);
+    }
+    if settings.history {
+        carry(
+            &c.previous_walls,
+            &mut c.walls,
+            |x| (x.i, x.wall),
+            |x| x.history,
+            |x, h| x.history = h,
+        );
+    }
+}
+
+/// Largest overlap of the step against ξ_m, and intersecting skeletons.
+pub fn monitor(
+    contacts: Res<Contacts>,
+    settings: Res<Settings>,
+    clock: Res<Clock>,
+    intersections: Res<Intersections>,
+    mut stats: ResMut<Stats>,
+    mut halt: ResMut<Halt>,
+) {
+    let mut worst = (0.0f64, u32::MAX, u32::MAX);
+    for c in &contacts.pairs {
+        if c.overlap > worst.0 {
+            worst = (c.overlap, c.i, c.j);
+        }
+    }
+    for c in &contacts.walls {
+        if c.overlap > worst.0 {
+            worst = (c.overlap, c.i, u32::MAX - c.wall);
+        }
+    }
+    stats.max_overlap = worst;
+    stats.max_overlap_run = stats.max_overlap_run.max(worst.0);
+    stats.contacts_total += (contacts.pairs.len() + contacts.walls.len()) as u64;
+    let step = clock.step;
+    if let Some((i, j)) = intersections.0
+        && settings.on_overlap == OverlapPolicy::Stop
+        && halt.0.is_none()
+    {
+        halt.0 = Some(Failure::Intersecting { step, i, j });
+    }
+    if worst.0 > settings.max_overlap {
+        let name = |k: u32| {
+            if k > u32::MAX / 2 {
+                format!("wall {}", u32::MAX - k)
+            } else {
+                format!("particle {k}")
+            }
+        };
+        let failure = Failure::Overlap {
+            step,
+            overlap: worst.0,
+            limit: settings.max_overlap,
+            a: name(worst.1),
+            b: name(worst.2),
+        };
+        match settings.on_overlap {
+            OverlapPolicy::Stop => {
+                if halt.0.is_none() {
+                    halt.0 = Some(failure);
+                }
+            }
+            OverlapPolicy::Warn => {
+                if !stats.warned {
+                    stats.warned = true;
+                    eprintln!("warning: {failure}");
+                }
+            }
+        }
+    }
+}
