@@ -1,0 +1,247 @@
+//! Whole-engine physics against closed forms: head-on impacts, resting
+//! overlap, oblique frictional impact, conservation laws, and a free
+//! asymmetric spinning body.
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use glam::{DQuat, DVec3};
+use spherodem::contact::damping_ratio;
+use spherodem::scene::SceneFile;
+use spherodem::sim::{Simulation, SimulationBuilder};
+use spherodem::systems::integrate::free_rotation;
+
+fn build(text: &str) -> Simulation {
+    let file = SceneFile::parse(Path::new("test.ron"), text).unwrap_or_else(|e| panic!("{e}"));
+    SimulationBuilder::default().build(&file).unwrap_or_else(|e| panic!("{e}"))
+}
+
+const R: f64 = 0.001;
+const RHO: f64 = 2500.0;
+const KN: f64 = 1e4;
+
+fn sphere_mass() -> f64 {
+    RHO * 4.0 / 3.0 * PI * R.powi(3)
+}
+
+/// Two spheres approaching head-on at ±v along x, no gravity.
+fn head_on(e: f64, dt: f64) -> Simulation {
+    build(&format!(
+        "(time_step: Seconds({dt:e}), end: Steps(1000000), max_overlap: 1e-4, gravity: (0.0, 0.0, 0.0),
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: {RHO}, law: (kn: {KN}, restitution: {e}))],
+          species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
+          particles: [
+            (species: \"s\", position: (-0.00101, 0.0, 0.0), velocity: (0.5, 0.0, 0.0)),
+            (species: \"s\", position: (0.00101, 0.0, 0.0), velocity: (-0.5, 0.0, 0.0)),
+          ])"
+    ))
+}
+
+/// Run until the spheres separate after a contact: (rebound speed ratio,
+/// contact duration).
+fn collide(sim: &mut Simulation) -> (f64, f64) {
+    let before = sim.bodies().velocity[1].x - sim.bodies().velocity[0].x;
+    let mut touching = 0u64;
+    let mut seen = false;
+    loop {
+        sim.step().unwrap();
+        let c = !sim.contacts().pairs.is_empty();
+        if c {
+            touching += 1;
+            seen = true;
+        } else if seen {
+            break;
+        }
+        assert!(sim.clock().step < 1_000_000, "no rebound");
+    }
+    let after = sim.bodies().velocity[1].x - sim.bodies().velocity[0].x;
+    (-after / before, touching as f64 * sim.clock().dt)
+}
+
+#[test]
+fn head_on_impact_restitution_and_duration() {
+    let e = 0.7;
+    let m_eff = sphere_mass() / 2.0;
+    let zeta = damping_ratio(e);
+    let omega = (KN / m_eff).sqrt();
+    let duration = PI / (omega * (1.0 - zeta * zeta).sqrt());
+    let mut sim = head_on(e, duration / 2000.0);
+    let (ratio, t) = collide(&mut sim);
+    assert!((ratio - e).abs() < 1e-3, "restitution {ratio} vs {e}");
+    assert!((t - duration).abs() < 0.01 * duration, "duration {t} vs {duration}");
+}
+
+#[test]
+fn elastic_impact_keeps_kinetic_energy() {
+    let m_eff = sphere_mass() / 2.0;
+    let duration = PI / (KN / m_eff).sqrt();
+    let mut sim = head_on(1.0, duration / 2000.0);
+    let before = sim.kinetic_energy();
+    let _ = collide(&mut sim);
+    let after = sim.kinetic_energy();
+    assert!(((after - before) / before).abs() < 1e-6, "{before} -> {after}");
+}
+
+fn resting(shape: &str, friction: f64, x0: (f64, f64, f64), v0: (f64, f64, f64), gravity: f64, steps: u64) -> Simulation {
+    build(&format!(
+        "(time_step: Critical(0.2), end: Steps({steps}), max_overlap: 1e-4, gravity: (0.0, 0.0, {gravity}),
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: {RHO}, law: (kn: {KN}, restitution: 0.3, friction: {friction}))],
+          species: [(name: \"s\", material: \"m\", shape: {shape})],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          particles: [(species: \"s\", position: {x0:?}, velocity: {v0:?})])"
+    ))
+}
+
+#[test]
+fn sphere_settles_to_weight_over_stiffness() {
+    let mut sim = resting(&format!("Sphere(radius: {R})"), 0.0, (0.0, 0.0, R * 1.001), (0.0, 0.0, 0.0), -9.81, 60_000);
+    sim.run(None).unwrap();
+    let overlap = R - sim.bodies().position[0].z;
+    let expect = sphere_mass() * 9.81 / KN;
+    assert!((overlap - expect).abs() < 1e-6 * expect, "{overlap} vs {expect}");
+}
+
+/// A spherosegment a billionth of its radius long behaves as the sphere,
+/// step for step, through bounces and rolling with friction. (A segment of
+/// exactly zero length is refused as degenerate by the shape constructor.)
+#[test]
+fn vanishing_spherosegment_moves_as_the_sphere() {
+    let x0 = (0.0, 0.0, 1.5 * R);
+    let v0 = (0.3, 0.1, -0.2);
+    let mut ball = resting(&format!("Sphere(radius: {R})"), 0.4, x0, v0, -9.81, 20_000);
+    let mut rod = resting(&format!("Regular(kind: Segment, l: {:e}, radius: {R})", 1e-9 * R), 0.4, x0, v0, -9.81, 20_000);
+    assert!((ball.clock().dt - rod.clock().dt).abs() < 1e-9 * ball.clock().dt);
+    let mut worst: f64 = 0.0;
+    for _ in 0..20_000 {
+        ball.step().unwrap();
+        rod.step().unwrap();
+        let (a, b) = (ball.bodies(), rod.bodies());
+        worst = worst.max((a.position[0] - b.position[0]).length());
+    }
+    // The rod is heavier by its cylinder, a relative 1.5e-9: over a bouncing,
+    // rolling path of centimetres that moves it by ~1e-11 m.
+    assert!(worst < 1e-6 * R, "deviation {worst:e} m");
+    // It rolled and bounced: the check was not vacuous.
+    assert!(ball.bodies().position[0].x > 2.0 * R);
+}
+
+#[test]
+fn oblique_impact_in_gross_sliding() {
+    // Stiff enough that the overlap (3e-6 m) leaves the lever arm R to 0.3 %.
+    let (mu, e, vn, vt, kn) = (0.3, 0.9, 1.0, 4.0, 1e6);
+    let mut sim = build(&format!(
+        "(time_step: Seconds(2e-8), end: Steps(100000), max_overlap: 2e-4, gravity: (0.0, 0.0, 0.0),
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: {RHO}, law: (kn: {kn}, restitution: {e}, friction: {mu}))],
+          species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          particles: [(species: \"s\", position: (0.0, 0.0, {z}), velocity: ({vt}, 0.0, {mvn}))])",
+        z = R * 1.0001,
+        mvn = -vn
+    ));
+    let mut seen = false;
+    loop {
+        sim.step().unwrap();
+        let c = !sim.contacts().walls.is_empty();
+        if c {
+            seen = true;
+        } else if seen {
+            break;
+        }
+    }
+    let v = sim.bodies().velocity[0];
+    let w = sim.bodies().angular_velocity[0];
+    let dvt = v.x - vt;
+    let expect = -mu * (1.0 + e) * vn;
+    assert!((dvt - expect).abs() < 0.01 * expect.abs(), "Δv_t {dvt} vs {expect}");
+    // Friction at the bottom pushes −x: the torque, and the spin, are +y.
+    let spin = w.y;
+    let expect_spin = 2.5 * mu * (1.0 + e) * vn / R;
+    assert!((spin - expect_spin).abs() < 0.01 * expect_spin, "spin {spin} vs {expect_spin}");
+    assert!((v.z - e * vn).abs() < 0.01 * e * vn, "rebound {}", v.z);
+}
+
+/// Many mixed particles colliding with no gravity and no walls: linear and
+/// angular momentum are conserved to round-off over 10⁴ steps.
+#[test]
+fn momentum_and_angular_momentum_are_conserved() {
+    let shapes = [
+        "Sphere(radius: 0.001)",
+        "EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002)",
+        "EqualVolume(kind: Triangle, l_over_r: 0.3, diameter: 0.002)",
+        "EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)",
+    ];
+    let species: Vec<String> = shapes
+        .iter()
+        .enumerate()
+        .map(|(k, s)| format!("(name: \"s{k}\", material: \"m\", shape: {s})"))
+        .collect();
+    let mut particles = Vec::new();
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for i in 0..4 {
+        for j in 0..4 {
+            for k in 0..4 {
+                let x = DVec3::new(i as f64, j as f64, k as f64) * 0.005;
+                let v = DVec3::new(rnd(), rnd(), rnd()) * 1.0 - x.normalize_or_zero() * 1.0;
+                let w = DVec3::new(rnd(), rnd(), rnd()) * 200.0;
+                particles.push(format!(
+                    "(species: \"s{}\", position: ({}, {}, {}), velocity: ({}, {}, {}), angular_velocity: ({}, {}, {}), orientation: ({}, {}, {}, {}))",
+                    (i + j + k) % 4, x.x, x.y, x.z, v.x, v.y, v.z, w.x, w.y, w.z, 1.0, rnd(), rnd(), rnd()
+                ));
+            }
+        }
+    }
+    let mut sim = build(&format!(
+        "(time_step: Critical(0.3), end: Steps(10000), max_overlap: 5e-5, gravity: (0.0, 0.0, 0.0), on_overlap: Warn,
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 5000.0, restitution: 0.6, friction: 0.4))],
+          species: [{}], particles: [{}])",
+        species.join(","),
+        particles.join(",")
+    ));
+    let (p0, l0) = (sim.momentum(), sim.angular_momentum());
+    let b = sim.bodies();
+    let scale_p: f64 = (0..b.len()).map(|i| sim.species()[b.species[i] as usize].mass * b.velocity[i].length()).sum();
+    let scale_l: f64 = (0..b.len())
+        .map(|i| sim.species()[b.species[i] as usize].mass * b.position[i].length() * b.velocity[i].length() + b.angular_momentum[i].length())
+        .sum();
+    let mut contacts = 0;
+    for _ in 0..10_000 {
+        sim.step().unwrap();
+        contacts += sim.contacts().pairs.len();
+    }
+    assert!(contacts > 1000, "too few collisions ({contacts}) to test anything");
+    let (p1, l1) = (sim.momentum(), sim.angular_momentum());
+    assert!((p1 - p0).length() < 1e-12 * scale_p, "momentum drift {}", (p1 - p0).length() / scale_p);
+    assert!((l1 - l0).length() < 1e-12 * scale_l, "angular momentum drift {}", (l1 - l0).length() / scale_l);
+}
+
+/// A free asymmetric body spinning fast keeps |L| exactly and its energy
+/// within a bounded error over 10⁶ steps.
+#[test]
+fn free_asymmetric_spin_is_bounded_over_a_million_steps() {
+    let inertia = DVec3::new(1.0, 2.0, 3.5) * 1e-10;
+    // Close to the unstable intermediate axis: the hardest case.
+    let l_world = DVec3::new(0.05, 1.0, 0.02) * 1e-7;
+    let energy = |q: DQuat| {
+        let l = q.inverse() * l_world;
+        0.5 * (l * l / inertia).element_sum()
+    };
+    let omega = (l_world.length() / inertia.x).max(1.0);
+    let dt = 0.01 / omega;
+    let mut q = DQuat::from_axis_angle(DVec3::new(0.3, 0.2, 0.9).normalize(), 0.4);
+    let e0 = energy(q);
+    let mut worst: f64 = 0.0;
+    for _ in 0..1_000_000 {
+        q = free_rotation(q, l_world, inertia, dt);
+        worst = worst.max(((energy(q) - e0) / e0).abs());
+    }
+    assert!(worst < 1e-3, "energy error {worst}");
+    assert!((q.length() - 1.0).abs() < 1e-12);
+}
