@@ -1,0 +1,65 @@
+//! The grid broad phase against the all-pairs oracle, every step of a
+//! 2000-particle mixed-shape pour; and bitwise determinism across thread
+//! counts.
+
+use std::path::Path;
+
+use spherodem::scene::SceneFile;
+use spherodem::sim::{Simulation, SimulationBuilder};
+
+fn pour(broad_phase: &str, count: u64) -> Simulation {
+    let text = format!(
+        "(seed: 3, time_step: Critical(0.5), end: Steps(100000), max_overlap: 5e-5,
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 20000.0, restitution: 0.5, friction: 0.5))],
+          species: [
+            (name: \"ball\", material: \"m\", shape: Sphere(radius: 0.001)),
+            (name: \"rod\", material: \"m\", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002)),
+            (name: \"flake\", material: \"m\", shape: EqualVolume(kind: Triangle, l_over_r: 0.3, diameter: 0.002)),
+            (name: \"chip\", material: \"m\", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)),
+          ],
+          sources: [(region: Box(min: (-0.04, -0.04, 0.0005), max: (0.04, 0.04, 0.02)), rate: 1e9, count: {count},
+                     mix: [(\"ball\", 1.0), (\"rod\", 1.0), (\"flake\", 1.0), (\"chip\", 1.0)], velocity: (0.0, 0.0, -1.5))],
+          walls: [Box(min: (-0.04, -0.04, 0.0), max: (0.04, 0.04, 0.06))],
+          broad_phase: {broad_phase})"
+    );
+    let file = SceneFile::parse(Path::new("pour.ron"), &text).unwrap();
+    SimulationBuilder::default().build(&file).unwrap()
+}
+
+#[test]
+fn grid_finds_exactly_the_all_pairs_contacts() {
+    let mut grid = pour("Grid()", 2000);
+    let mut oracle = pour("AllPairs", 2000);
+    let mut total = 0;
+    for _ in 0..1500 {
+        grid.step().unwrap();
+        oracle.step().unwrap();
+        let a: Vec<(u32, u32)> = grid.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        let b: Vec<(u32, u32)> = oracle.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        assert_eq!(a, b, "contact sets differ at step {}", grid.clock().step);
+        total += a.len();
+        assert_eq!(grid.bodies().position, oracle.bodies().position);
+    }
+    assert_eq!(grid.bodies().len(), 2000);
+    assert!(total > 10_000, "only {total} contacts: the pour did not collide");
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut sim = pour("Grid()", 3000);
+            for _ in 0..300 {
+                sim.step().unwrap();
+            }
+            let b = sim.bodies();
+            (b.position.clone(), b.velocity.clone(), b.angular_momentum.clone(), b.orientation.clone())
+        })
+    };
+    let one = run(1);
+    let two = run(2);
+    assert!(one == two, "trajectories differ between 1 and 2 threads");
+    assert_eq!(one, run(2), "two runs on 2 threads differ");
+}
