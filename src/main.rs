@@ -71,13 +71,22 @@ fn main() -> ExitCode {
             Ok((_, sim)) => {
                 let c = sim.clock();
                 println!(
-                    "{}: ok ({} species, {} steps of {:e} s; critical step {:e} s)",
+                    "{}: ok ({} steps of {:e} s; critical step {:e} s)",
                     scene.display(),
-                    sim.species().len(),
                     sim.end_step(),
                     c.dt,
                     c.critical_dt
                 );
+                for s in sim.species() {
+                    println!(
+                        "  species {}: {} skeleton, r = {:e} m, mass {:e} kg, {} covering sphere(s)",
+                        s.name,
+                        s.shape.skeleton().kind(),
+                        s.shape.radius(),
+                        s.mass,
+                        s.covering.len()
+                    );
+                }
                 ExitCode::SUCCESS
             }
             Err(e) => {

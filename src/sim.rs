@@ -343,7 +343,16 @@ impl SimulationBuilder {
                     Spherosimplex::new(Skel::from_vertices(vertices), *radius)
                 }
             }
-            .map_err(|e| file.error(&field, e.to_string()))?;
+            .map_err(|e| {
+                let at = match &e {
+                    crate::geometry::ShapeError::Radius(_) => format!("{field}.radius"),
+                    crate::geometry::ShapeError::Size { name: "l/r", .. } => format!("{field}.l_over_r"),
+                    crate::geometry::ShapeError::Size { name: "d", .. } => format!("{field}.diameter"),
+                    crate::geometry::ShapeError::Size { name, .. } => format!("{field}.{name}"),
+                    _ => field.clone(),
+                };
+                file.error(at, e.to_string())
+            })?;
             shapes.push(shape);
             if species_index.insert(s.name.as_str(), k).is_some() {
                 return Err(file.error(

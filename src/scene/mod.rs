@@ -373,7 +373,11 @@ impl SceneFile {
             }),
             Err(e) => {
                 let (line, col) = (e.position.line, e.position.col);
-                let field = locations.field_at((line, col)).unwrap_or("").to_string();
+                let field = match &e.code {
+                    // Reported at the end of the struct: name the field itself.
+                    ron::Error::MissingStructField { field, .. } => field.to_string(),
+                    _ => locations.field_at((line, col)).unwrap_or("").to_string(),
+                };
                 Err(SceneError {
                     file: path.to_path_buf(),
                     line,

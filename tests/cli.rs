@@ -1,0 +1,171 @@
+//! The command line on bad scenes: a located message (file:line:col: field),
+//! exit code 2, and nothing written. And every shipped scene checks.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const GOOD: &str = r#"(
+    time_step: Seconds(1e-6),
+    end: Steps(10),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [
+        (name: "glass", density: 2500.0, law: (kn: 5000.0, restitution: 0.5, friction: 0.5)),
+    ],
+    species: [
+        (name: "ball", material: "glass", shape: Sphere(radius: 0.001)),
+    ],
+    particles: [
+        (species: "ball", position: (0.0, 0.0, 0.002)),
+        (species: "ball", position: (0.0, 0.0, 0.005)),
+    ],
+    sources: [
+        (region: Cylinder(centre: (0.0, 0.0), radius: 0.004, bottom: 0.01, top: 0.02), rate: 1000.0, count: 5, mix: [("ball", 1.0)]),
+    ],
+    walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0))],
+)"#;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_spherodem")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("spherodem-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Run `spherodem run` on a scene text; (exit code, stderr, summary exists).
+fn run(name: &str, text: &str) -> (i32, String, bool) {
+    let scene = scratch(&format!("{name}.ron"));
+    std::fs::write(&scene, text).unwrap();
+    let summary = scratch(&format!("{name}.json"));
+    let trace = scratch(&format!("{name}.csv"));
+    let out = Command::new(bin())
+        .arg("run")
+        .arg(&scene)
+        .arg("--summary")
+        .arg(&summary)
+        .arg("--trace")
+        .arg(&trace)
+        .output()
+        .unwrap();
+    let written = summary.exists() || trace.exists();
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned(), written)
+}
+
+/// The scene with `from` replaced by `to`, which must occur once.
+fn mutate(from: &str, to: &str) -> String {
+    assert_eq!(GOOD.matches(from).count(), 1, "{from}");
+    GOOD.replacen(from, to, 1)
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect("needle in text") + 1
+}
+
+#[track_caller]
+fn refused(name: &str, text: &str, line: usize, field: &str, words: &str) {
+    let (code, err, written) = run(name, text);
+    assert_eq!(code, 2, "{name}: {err}");
+    assert!(!written, "{name}: output written for a bad scene");
+    let at = format!("{name}.ron:{line}:");
+    assert!(err.contains(&at), "{name}: no `{at}` in: {err}");
+    assert!(err.contains(field), "{name}: no field `{field}` in: {err}");
+    assert!(err.to_lowercase().contains(words), "{name}: no `{words}` in: {err}");
+}
+
+#[test]
+fn good_scene_runs_and_writes() {
+    let (code, err, written) = run("good", GOOD);
+    assert_eq!(code, 0, "{err}");
+    assert!(written);
+    let summary = std::fs::read_to_string(scratch("good.json")).unwrap();
+    for key in ["particles", "steps", "simulated_time", "wall_seconds", "us_per_particle_step", "contacts", "kinetic_energy", "candidate_pairs_per_step"] {
+        assert!(summary.contains(key), "summary lacks {key}");
+    }
+}
+
+#[test]
+fn missing_and_unknown_fields() {
+    let t = mutate("    end: Steps(10),\n", "");
+    refused("missing", &t, t.lines().count(), ": end:", "missing field");
+    let t = mutate("density: 2500.0,", "density: 2500.0, colour: 3,");
+    refused("unknown", &t, line_of(&t, "colour"), "materials[0]", "colour");
+    let t = mutate("friction: 0.5)", "friction: 0.5, stiffness: 1.0)");
+    refused("unknown_law_field", &t, line_of(&t, "stiffness"), "materials[0].law", "stiffness");
+}
+
+#[test]
+fn wrong_sizes() {
+    let t = mutate("Sphere(radius: 0.001)", "Sphere(radius: -0.001)");
+    refused("radius", &t, line_of(&t, "radius: -0.001"), "species[0].shape.radius", "radius");
+    let t = mutate("density: 2500.0", "density: 0.0");
+    refused("density", &t, line_of(&t, "density: 0.0"), "materials[0].density", "> 0");
+    let t = mutate("kn: 5000.0", "kn: -5.0");
+    refused("stiffness", &t, line_of(&t, "kn: -5.0"), "materials[0].law", "kn");
+}
+
+#[test]
+fn unstable_time_step() {
+    let t = mutate("Seconds(1e-6)", "Seconds(1e-3)");
+    refused("dt", &t, line_of(&t, "time_step"), "time_step", "critical step");
+}
+
+#[test]
+fn initial_overlap() {
+    let t = mutate("position: (0.0, 0.0, 0.005)", "position: (0.0, 0.0, 0.0025)");
+    refused("overlap", &t, line_of(&t, "0.0025"), "particles[1]", "overlaps particle 0");
+}
+
+#[test]
+fn source_outside_the_container() {
+    let t = mutate("radius: 0.004, bottom", "radius: 0.009, bottom");
+    refused("source", &t, line_of(&t, "radius: 0.009"), "sources[0].region", "outside wall");
+}
+
+#[test]
+fn unknown_names() {
+    let t = mutate("material: \"glass\"", "material: \"steel\"");
+    refused("material", &t, line_of(&t, "steel"), "species[0].material", "unknown material");
+    let t = mutate("[(\"ball\", 1.0)]", "[(\"cube\", 1.0)]");
+    refused("species", &t, line_of(&t, "cube"), "sources[0].mix[0]", "unknown species");
+    let t = mutate("force_law: \"linear\"", "force_law: \"magic\"");
+    refused("law", &t, line_of(&t, "magic"), "force_law", "unknown force law");
+}
+
+#[test]
+fn syntax_error_is_located() {
+    let t = mutate("rate: 1000.0,", "rate: 1000.0,,");
+    refused("syntax", &t, line_of(&t, ",,"), "", "");
+}
+
+#[test]
+fn shipped_scenes_check() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "ron") {
+            let out = Command::new(bin()).arg("check").arg(&path).output().unwrap();
+            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+            n += 1;
+        }
+    }
+    assert!(n >= 5);
+}
+
+#[test]
+fn paper_scenes_use_the_paper_coverings() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    for (scene, counts) in [("paper_exp1.ron", "1 1 1 1"), ("paper_exp2.ron", "1 1"), ("paper_exp3.ron", "4"), ("paper_exp4.ron", "8")] {
+        let out = Command::new(bin()).arg("check").arg(dir.join(scene)).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        let got: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_suffix(" covering sphere(s)"))
+            .map(|l| l.rsplit(' ').next().unwrap())
+            .collect();
+        assert_eq!(got.join(" "), counts, "{scene}");
+    }
+}
