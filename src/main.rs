@@ -101,16 +101,22 @@ fn main() -> ExitCode {
             summary,
             threads,
         } => {
-            if let Some(n) = threads
-                && (n == 0
-                    || rayon::ThreadPoolBuilder::new()
-                        .num_threads(n)
-                        .build_global()
-                        .is_err())
-            {
+            if threads == Some(0) {
                 eprintln!("error: --threads must be at least 1");
                 return ExitCode::from(BAD_INPUT);
             }
+            // The whole run executes on the pool, so that with one thread
+            // every parallel loop runs inline instead of handing off.
+            let pool = match rayon::ThreadPoolBuilder::new()
+                .num_threads(threads.unwrap_or(0))
+                .build()
+            {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("error: cannot start worker threads: {e}");
+                    return ExitCode::from(FAILED_RUN);
+                }
+            };
             let (_, mut sim) = match load(&scene) {
                 Ok(x) => x,
                 Err(e) => {
@@ -118,7 +124,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(BAD_INPUT);
                 }
             };
-            match run(&mut sim, steps, trace.as_deref(), summary.as_deref()) {
+            match pool.install(|| run(&mut sim, steps, trace.as_deref(), summary.as_deref())) {
                 Ok(None) => ExitCode::SUCCESS,
                 Ok(Some(failure)) => {
                     eprintln!("error: run stopped: {failure}");
@@ -131,6 +137,14 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// Peak resident memory of this process (Linux VmHWM), bytes.
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 /// Run to the end; `Ok(Some(..))` when a numerical failure stopped it.
@@ -160,6 +174,7 @@ fn run(
     let first = sim.clock().step;
     let mut particle_steps = 0u64;
     let mut peak_contacts = 0usize;
+    let mut peak_energy = sim.kinetic_energy();
     let mut failure = None;
     while sim.clock().step - first < total {
         particle_steps += sim.bodies().len() as u64;
@@ -169,6 +184,9 @@ fn run(
         }
         let c = sim.contacts();
         peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
+        if sim.clock().step.is_multiple_of(16) {
+            peak_energy = peak_energy.max(sim.kinetic_energy());
+        }
         if sim.clock().step.is_multiple_of(64) {
             bar.set_position(sim.clock().step - first);
         }
@@ -194,12 +212,15 @@ fn run(
                 "peak": peak_contacts,
             },
             "kinetic_energy": sim.kinetic_energy(),
+            "kinetic_energy_peak": peak_energy,
+            "outside_walls": sim.particles_outside_walls().len(),
             "max_overlap": stats.max_overlap_run,
             "broad_phase": {
                 "name": sim.broad_phase_name(),
                 "candidate_pairs_per_step": stats.candidates_total as f64 / done.max(1) as f64,
                 "rebuilds": stats.rebuilds,
             },
+            "peak_rss_bytes": peak_rss_bytes(),
             "failure": failure,
         });
         let mut out = create(path)?;

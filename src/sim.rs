@@ -895,6 +895,19 @@ impl Simulation {
             .sum()
     }
 
+    /// Ids of particles whose mass centre is beyond some wall (escaped).
+    pub fn particles_outside_walls(&self) -> Vec<u32> {
+        let walls = &self.world.resource::<Walls>().0;
+        let b = self.bodies();
+        (0..b.len() as u32)
+            .filter(|&i| {
+                walls
+                    .iter()
+                    .any(|w| wall_distance(w, std::slice::from_ref(&b.position[i as usize])).0 < 0.0)
+            })
+            .collect()
+    }
+
     /// Total linear momentum, kg m/s.
     pub fn momentum(&self) -> DVec3 {
         let b = self.bodies();

@@ -49,48 +49,48 @@ pub fn narrow_phase(
     mut intersections: ResMut<Intersections>,
 ) {
     let table = &species.0;
-    let found: Vec<Vec<(Contact, bool)>> = candidates
+    let found: Vec<Vec<Contact>> = candidates
         .0
         .par_chunks(MIN_LEN)
         .map(|chunk| {
-            chunk
-                .iter()
-                .filter_map(|&(i, j)| {
-                    let (si, sj) = (
-                        &table[bodies.species[i as usize] as usize],
-                        &table[bodies.species[j as usize] as usize],
-                    );
-                    let va = &posed.vertices[i as usize][..si.vertex_count()];
-                    let vb = &posed.vertices[j as usize][..sj.vertex_count()];
-                    let g = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())?;
-                    Some((
-                        Contact {
-                            i,
-                            j,
-                            overlap: g.overlap,
-                            normal: g.normal,
-                            point: g.point,
-                            history: DVec3::ZERO,
-                            force: DVec3::ZERO,
-                        },
-                        g.skeletons_intersect,
-                    ))
-                })
-                .collect()
+            let mut out = Vec::with_capacity(chunk.len());
+            for &(i, j) in chunk {
+                let (si, sj) = (
+                    &table[bodies.species[i as usize] as usize],
+                    &table[bodies.species[j as usize] as usize],
+                );
+                let va = &posed.vertices[i as usize][..si.vertex_count()];
+                let vb = &posed.vertices[j as usize][..sj.vertex_count()];
+                if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {
+                    out.push(Contact {
+                        i,
+                        j,
+                        overlap: g.overlap,
+                        normal: g.normal,
+                        point: g.point,
+                        history: DVec3::ZERO,
+                        force: DVec3::ZERO,
+                    });
+                }
+            }
+            out
         })
         .collect();
     let c = &mut *contacts;
     std::mem::swap(&mut c.previous, &mut c.pairs);
     c.pairs.clear();
-    intersections.0 = None;
     for chunk in found {
-        for (contact, bad) in chunk {
-            if bad && intersections.0.is_none() {
-                intersections.0 = Some((contact.i, contact.j));
-            }
-            c.pairs.push(contact);
-        }
+        c.pairs.extend(chunk);
     }
+    // Skeletons intersect exactly when ξ_n ≥ r_P + r_Q (see ContactGeometry).
+    intersections.0 = c
+        .pairs
+        .iter()
+        .find(|x| {
+            let r = |k: u32| table[bodies.species[k as usize] as usize].shape.radius();
+            x.overlap >= r(x.i) + r(x.j)
+        })
+        .map(|x| (x.i, x.j));
     if settings.history {
         carry(
             &c.previous,
@@ -128,6 +128,17 @@ fn carry<T, K: Ord + Copy>(
 /// a cylinder's axis) give their barycenter.
 #[inline]
 pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
+    if let [p] = v {
+        return match *wall {
+            Wall::Plane { point, normal } => ((*p - point).dot(normal), -normal, *p),
+            Wall::Cylinder { centre, radius } => {
+                let radial = (*p - centre) * DVec3::new(1.0, 1.0, 0.0);
+                let len = radial.length();
+                let normal = if len > 0.0 { radial / len } else { DVec3::X };
+                (radius - len, normal, *p)
+            }
+        };
+    }
     let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
     let tol = 64.0 * f64::EPSILON * scale.max(1.0);
     match *wall {

@@ -19,8 +19,10 @@ pub struct BroadPhaseCounters {
 pub trait BroadPhase: Send + Sync {
     /// Name reported in summaries.
     fn name(&self) -> &'static str;
-    /// Write into `pairs` every candidate pair (i < j), sorted, each once.
-    /// `bounding` holds each particle's bounding radius about `centres`.
+    /// Bring `pairs` up to date: every candidate pair (i < j), sorted, each
+    /// once. `pairs` holds this broad phase's previous answer (a broad phase
+    /// with a valid pair list may leave it as it is). `bounding` holds each
+    /// particle's bounding radius about `centres`.
     fn update(
         &mut self,
         posed: &Posed,
@@ -81,7 +83,6 @@ impl BroadPhase for AllPairs {
 pub struct Grid {
     skin: f64,
     reference: Vec<DVec3>,
-    pairs: Vec<(u32, u32)>,
     rebuilds: u64,
     // Reused buffers.
     cell_of: Vec<u32>,
@@ -95,7 +96,6 @@ impl Grid {
         Grid {
             skin,
             reference: Vec::new(),
-            pairs: Vec::new(),
             rebuilds: 0,
             cell_of: Vec::new(),
             start: Vec::new(),
@@ -115,13 +115,13 @@ impl Grid {
             .any(|(c, r)| (*c - *r).length_squared() > limit)
     }
 
-    fn rebuild(&mut self, posed: &Posed) {
+    fn rebuild(&mut self, posed: &Posed, pairs: &mut Vec<(u32, u32)>) {
         self.rebuilds += 1;
         let centres = &posed.sphere_centres;
         let radii = &posed.sphere_radii;
         self.reference.clear();
         self.reference.extend_from_slice(centres);
-        self.pairs.clear();
+        pairs.clear();
         let n = centres.len();
         if n == 0 {
             return;
@@ -209,7 +209,7 @@ impl Grid {
             })
             .collect();
         for f in found {
-            self.pairs.extend(f);
+            pairs.extend(f);
         }
     }
 }
@@ -221,10 +221,8 @@ impl BroadPhase for Grid {
 
     fn update(&mut self, posed: &Posed, _: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
         if self.needs_rebuild(&posed.sphere_centres) {
-            self.rebuild(posed);
+            self.rebuild(posed, pairs);
         }
-        pairs.clear();
-        pairs.extend_from_slice(&self.pairs);
     }
 
     fn counters(&self) -> BroadPhaseCounters {

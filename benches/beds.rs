@@ -1,0 +1,73 @@
+//! µs per particle-step on settled beds: the peers' sphere beds (same
+//! positions, model and step counts as `../shared/peers/lammps_bed.sh`) and a
+//! settled bed of 8000 spherosegments, on 1 and 2 threads. Criterion reports
+//! the time per step; throughput is in particles.
+//!
+//! `cargo bench --bench beds` (set `SPHERODEM_BEDS=1000,8000` to pick beds).
+
+mod support {
+    pub mod beds;
+}
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use spherodem::scene::SceneFile;
+use spherodem::sim::{Simulation, SimulationBuilder};
+use support::beds::{rod_bed, sphere_bed};
+
+fn peers() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers/beds")
+}
+
+fn build(text: &str) -> Simulation {
+    let file = SceneFile::parse(Path::new("bed.ron"), text).unwrap_or_else(|e| panic!("{e}"));
+    SimulationBuilder::default().build(&file).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Warm up 500 steps (as the LAMMPS run does), then let criterion time steps.
+fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
+    let mut group = c.benchmark_group("beds");
+    group.sample_size(10).measurement_time(Duration::from_secs(20)).warm_up_time(Duration::from_secs(1));
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut sim = pool.install(|| {
+            let mut sim = build(text);
+            sim.run(Some(500)).unwrap_or_else(|f| panic!("{f}"));
+            sim
+        });
+        let n = sim.bodies().len() as u64;
+        group.throughput(Throughput::Elements(n));
+        group.bench_function(format!("{name}/{threads}thread"), |b| {
+            b.iter_custom(|iters| {
+                pool.install(|| {
+                    let start = Instant::now();
+                    sim.run(Some(iters)).unwrap_or_else(|f| panic!("{f}"));
+                    start.elapsed()
+                })
+            })
+        });
+        // The LAMMPS comparison's unit: 2000 timed steps.
+        let start = Instant::now();
+        pool.install(|| sim.run(Some(2000))).unwrap_or_else(|f| panic!("{f}"));
+        let us = start.elapsed().as_secs_f64() * 1e6 / (2000.0 * n as f64);
+        println!("{name} threads={threads}: {us:.4} us per particle-step over 2000 steps ({} contacts)", sim.contacts().pairs.len() + sim.contacts().walls.len());
+    }
+    group.finish();
+}
+
+fn beds(c: &mut Criterion) {
+    let pick = std::env::var("SPHERODEM_BEDS").unwrap_or_else(|_| "1000,8000,32000,rods".into());
+    for name in pick.split(',') {
+        if name == "rods" {
+            bench_bed(c, "rods_8000", &rod_bed(20, 20, 20, 100_000));
+        } else {
+            let path = peers().join(format!("settled_{name}.txt"));
+            bench_bed(c, &format!("spheres_{name}"), &sphere_bed(&path, 100_000));
+        }
+    }
+}
+
+criterion_group!(benches, beds);
+criterion_main!(benches);

@@ -1,0 +1,55 @@
+//! Scenes for the speed comparisons: the peers' settled sphere beds
+//! (`../shared/peers/beds/settled_N.txt`, the model of
+//! `../shared/peers/common/params.txt`) and a settled bed of spherosegments.
+
+use std::fmt::Write;
+use std::path::Path;
+
+/// The peers' model: LAMMPS gran/hooke/history with these constants.
+const MODEL: &str = r#"time_step: Seconds(1e-5),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, kt: 1428.5714285714287, gamma_n: 6970.0, gamma_t: 3485.0, friction: 0.5))],"#;
+
+/// A settled bed of N spheres of diameter 2 mm in a cylinder of diameter
+/// 20 mm sqrt(N/1000), read from the peers' positions.
+pub fn sphere_bed(positions: &Path, steps: u64) -> String {
+    let text = std::fs::read_to_string(positions).unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
+    let mut particles = String::new();
+    let mut n = 0;
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let xyz: Vec<&str> = line.split_whitespace().collect();
+        writeln!(particles, "        (species: \"ball\", position: ({}, {}, {})),", xyz[0], xyz[1], xyz[2]).unwrap();
+        n += 1;
+    }
+    let radius = 0.010 * (n as f64 / 1000.0).sqrt();
+    format!(
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"ball\", material: \"glass\", shape: Sphere(radius: 0.001))],\n    particles: [\n{particles}    ],\n    walls: [Cylinder(centre: (0.0, 0.0), radius: {radius}, floor: Some(0.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
+    )
+}
+
+/// `layers` layers of spherosegments (l/r = 3, the volume of a 2 mm
+/// sphere) lying along x, side by side, each layer shifted by half a rod
+/// over the one below, in a box that fits them: a crystal bed that settles
+/// in a few hundred steps. `per_side` rods along y, `per_row` along x.
+pub fn rod_bed(per_row: usize, per_side: usize, layers: usize, steps: u64) -> String {
+    let r = 0.000_566_516_334_942_704_7;
+    let l = 3.0 * r;
+    let (dx, dy, dz) = (2.0 * (l + r) * 1.02, 2.0 * r * 1.02, 2.0 * r * 1.001);
+    let mut particles = String::new();
+    for k in 0..layers {
+        let shift = if k % 2 == 0 { 0.0 } else { 0.5 * dx };
+        for j in 0..per_side {
+            for i in 0..per_row {
+                let x = (i as f64 + 0.5) * dx + shift;
+                let y = (j as f64 + 0.5) * dy;
+                let z = r * 1.0005 + k as f64 * dz;
+                writeln!(particles, "        (species: \"rod\", position: ({x}, {y}, {z}), orientation: (0.7071067811865476, 0.0, 0.7071067811865476, 0.0)),").unwrap();
+            }
+        }
+    }
+    let (x1, y1) = ((per_row as f64 + 0.5) * dx, per_side as f64 * dy);
+    format!(
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"rod\", material: \"glass\", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002))],\n    particles: [\n{particles}    ],\n    walls: [Box(min: (0.0, 0.0, 0.0), max: ({x1}, {y1}, 1.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
+    )
+}
