@@ -23,15 +23,23 @@ fn peers() -> PathBuf {
 
 fn build(text: &str) -> Simulation {
     let file = SceneFile::parse(Path::new("bed.ron"), text).unwrap_or_else(|e| panic!("{e}"));
-    SimulationBuilder::default().build(&file).unwrap_or_else(|e| panic!("{e}"))
+    SimulationBuilder::default()
+        .build(&file)
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Warm up 500 steps (as the LAMMPS run does), then let criterion time steps.
 fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
     let mut group = c.benchmark_group("beds");
-    group.sample_size(10).measurement_time(Duration::from_secs(20)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20))
+        .warm_up_time(Duration::from_secs(1));
     for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let mut sim = pool.install(|| {
             let mut sim = build(text);
             sim.run(Some(500)).unwrap_or_else(|f| panic!("{f}"));
@@ -50,9 +58,13 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
         });
         // The LAMMPS comparison's unit: 2000 timed steps.
         let start = Instant::now();
-        pool.install(|| sim.run(Some(2000))).unwrap_or_else(|f| panic!("{f}"));
+        pool.install(|| sim.run(Some(2000)))
+            .unwrap_or_else(|f| panic!("{f}"));
         let us = start.elapsed().as_secs_f64() * 1e6 / (2000.0 * n as f64);
-        println!("{name} threads={threads}: {us:.4} us per particle-step over 2000 steps ({} contacts)", sim.contacts().pairs.len() + sim.contacts().walls.len());
+        println!(
+            "{name} threads={threads}: {us:.4} us per particle-step over 2000 steps ({} contacts)",
+            sim.contacts().pairs.len() + sim.contacts().walls.len()
+        );
     }
     group.finish();
 }

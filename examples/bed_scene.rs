@@ -13,7 +13,9 @@ fn main() {
         eprintln!("usage: bed_scene (POSITIONS.txt | rods) [STEPS]");
         std::process::exit(2)
     });
-    let steps = args.next().map_or(2500, |s| s.parse().expect("STEPS is a number"));
+    let steps = args
+        .next()
+        .map_or(2500, |s| s.parse().expect("STEPS is a number"));
     let text = if what == "rods" {
         beds::rod_bed(20, 20, 20, steps)
     } else {

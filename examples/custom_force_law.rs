@@ -45,7 +45,11 @@ impl ForceLaw for Cohesive {
     fn pair(a: &CohesiveMaterial, b: &CohesiveMaterial, c: &PairContext) -> CohesivePair {
         let kn = a.kn.min(b.kn);
         let zeta = damping_ratio(a.restitution.min(b.restitution));
-        CohesivePair { kn, cn: 2.0 * zeta * (c.effective_mass * kn).sqrt(), cohesion: a.cohesion.max(b.cohesion) }
+        CohesivePair {
+            kn,
+            cn: 2.0 * zeta * (c.effective_mass * kn).sqrt(),
+            cohesion: a.cohesion.max(b.cohesion),
+        }
     }
 
     fn critical_time_step(p: &CohesivePair, c: &PairContext) -> f64 {
@@ -85,6 +89,13 @@ fn main() {
     }
     let b = sim.bodies();
     let gap = (b.position[1] - b.position[0]).length() - 0.001;
-    println!("after {} steps the grains overlap by {:e} m: cohesion holds them together", sim.clock().step, -gap);
-    assert!(gap < 0.0, "the cohesive law should keep the grains in contact");
+    println!(
+        "after {} steps the grains overlap by {:e} m: cohesion holds them together",
+        sim.clock().step,
+        -gap
+    );
+    assert!(
+        gap < 0.0,
+        "the cohesive law should keep the grains in contact"
+    );
 }

@@ -346,8 +346,12 @@ impl SimulationBuilder {
             .map_err(|e| {
                 let at = match &e {
                     crate::geometry::ShapeError::Radius(_) => format!("{field}.radius"),
-                    crate::geometry::ShapeError::Size { name: "l/r", .. } => format!("{field}.l_over_r"),
-                    crate::geometry::ShapeError::Size { name: "d", .. } => format!("{field}.diameter"),
+                    crate::geometry::ShapeError::Size { name: "l/r", .. } => {
+                        format!("{field}.l_over_r")
+                    }
+                    crate::geometry::ShapeError::Size { name: "d", .. } => {
+                        format!("{field}.diameter")
+                    }
                     crate::geometry::ShapeError::Size { name, .. } => format!("{field}.{name}"),
                     _ => field.clone(),
                 };
@@ -901,9 +905,9 @@ impl Simulation {
         let b = self.bodies();
         (0..b.len() as u32)
             .filter(|&i| {
-                walls
-                    .iter()
-                    .any(|w| wall_distance(w, std::slice::from_ref(&b.position[i as usize])).0 < 0.0)
+                walls.iter().any(|w| {
+                    wall_distance(w, std::slice::from_ref(&b.position[i as usize])).0 < 0.0
+                })
             })
             .collect()
     }

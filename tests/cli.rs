@@ -51,7 +51,11 @@ fn run(name: &str, text: &str) -> (i32, String, bool) {
         .output()
         .unwrap();
     let written = summary.exists() || trace.exists();
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned(), written)
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        written,
+    )
 }
 
 /// The scene with `from` replaced by `to`, which must occur once.
@@ -61,7 +65,10 @@ fn mutate(from: &str, to: &str) -> String {
 }
 
 fn line_of(text: &str, needle: &str) -> usize {
-    text.lines().position(|l| l.contains(needle)).expect("needle in text") + 1
+    text.lines()
+        .position(|l| l.contains(needle))
+        .expect("needle in text")
+        + 1
 }
 
 #[track_caller]
@@ -72,7 +79,10 @@ fn refused(name: &str, text: &str, line: usize, field: &str, words: &str) {
     let at = format!("{name}.ron:{line}:");
     assert!(err.contains(&at), "{name}: no `{at}` in: {err}");
     assert!(err.contains(field), "{name}: no field `{field}` in: {err}");
-    assert!(err.to_lowercase().contains(words), "{name}: no `{words}` in: {err}");
+    assert!(
+        err.to_lowercase().contains(words),
+        "{name}: no `{words}` in: {err}"
+    );
 }
 
 #[test]
@@ -81,7 +91,16 @@ fn good_scene_runs_and_writes() {
     assert_eq!(code, 0, "{err}");
     assert!(written);
     let summary = std::fs::read_to_string(scratch("good.json")).unwrap();
-    for key in ["particles", "steps", "simulated_time", "wall_seconds", "us_per_particle_step", "contacts", "kinetic_energy", "candidate_pairs_per_step"] {
+    for key in [
+        "particles",
+        "steps",
+        "simulated_time",
+        "wall_seconds",
+        "us_per_particle_step",
+        "contacts",
+        "kinetic_energy",
+        "candidate_pairs_per_step",
+    ] {
         assert!(summary.contains(key), "summary lacks {key}");
     }
 }
@@ -91,47 +110,116 @@ fn missing_and_unknown_fields() {
     let t = mutate("    end: Steps(10),\n", "");
     refused("missing", &t, t.lines().count(), ": end:", "missing field");
     let t = mutate("density: 2500.0,", "density: 2500.0, colour: 3,");
-    refused("unknown", &t, line_of(&t, "colour"), "materials[0]", "colour");
+    refused(
+        "unknown",
+        &t,
+        line_of(&t, "colour"),
+        "materials[0]",
+        "colour",
+    );
     let t = mutate("friction: 0.5)", "friction: 0.5, stiffness: 1.0)");
-    refused("unknown_law_field", &t, line_of(&t, "stiffness"), "materials[0].law", "stiffness");
+    refused(
+        "unknown_law_field",
+        &t,
+        line_of(&t, "stiffness"),
+        "materials[0].law",
+        "stiffness",
+    );
 }
 
 #[test]
 fn wrong_sizes() {
     let t = mutate("Sphere(radius: 0.001)", "Sphere(radius: -0.001)");
-    refused("radius", &t, line_of(&t, "radius: -0.001"), "species[0].shape.radius", "radius");
+    refused(
+        "radius",
+        &t,
+        line_of(&t, "radius: -0.001"),
+        "species[0].shape.radius",
+        "radius",
+    );
     let t = mutate("density: 2500.0", "density: 0.0");
-    refused("density", &t, line_of(&t, "density: 0.0"), "materials[0].density", "> 0");
+    refused(
+        "density",
+        &t,
+        line_of(&t, "density: 0.0"),
+        "materials[0].density",
+        "> 0",
+    );
     let t = mutate("kn: 5000.0", "kn: -5.0");
-    refused("stiffness", &t, line_of(&t, "kn: -5.0"), "materials[0].law", "kn");
+    refused(
+        "stiffness",
+        &t,
+        line_of(&t, "kn: -5.0"),
+        "materials[0].law",
+        "kn",
+    );
 }
 
 #[test]
 fn unstable_time_step() {
     let t = mutate("Seconds(1e-6)", "Seconds(1e-3)");
-    refused("dt", &t, line_of(&t, "time_step"), "time_step", "critical step");
+    refused(
+        "dt",
+        &t,
+        line_of(&t, "time_step"),
+        "time_step",
+        "critical step",
+    );
 }
 
 #[test]
 fn initial_overlap() {
-    let t = mutate("position: (0.0, 0.0, 0.005)", "position: (0.0, 0.0, 0.0025)");
-    refused("overlap", &t, line_of(&t, "0.0025"), "particles[1]", "overlaps particle 0");
+    let t = mutate(
+        "position: (0.0, 0.0, 0.005)",
+        "position: (0.0, 0.0, 0.0025)",
+    );
+    refused(
+        "overlap",
+        &t,
+        line_of(&t, "0.0025"),
+        "particles[1]",
+        "overlaps particle 0",
+    );
 }
 
 #[test]
 fn source_outside_the_container() {
     let t = mutate("radius: 0.004, bottom", "radius: 0.009, bottom");
-    refused("source", &t, line_of(&t, "radius: 0.009"), "sources[0].region", "outside wall");
+    refused(
+        "source",
+        &t,
+        line_of(&t, "radius: 0.009"),
+        "sources[0].region",
+        "outside wall",
+    );
 }
 
 #[test]
 fn unknown_names() {
     let t = mutate("material: \"glass\"", "material: \"steel\"");
-    refused("material", &t, line_of(&t, "steel"), "species[0].material", "unknown material");
+    refused(
+        "material",
+        &t,
+        line_of(&t, "steel"),
+        "species[0].material",
+        "unknown material",
+    );
     let t = mutate("[(\"ball\", 1.0)]", "[(\"cube\", 1.0)]");
-    refused("species", &t, line_of(&t, "cube"), "sources[0].mix[0]", "unknown species");
+    refused(
+        "species",
+        &t,
+        line_of(&t, "cube"),
+        "sources[0].mix[0]",
+        "unknown species",
+    );
     let t = mutate("force_law: \"linear\"", "force_law: \"magic\"");
-    refused("law", &t, line_of(&t, "magic"), "force_law", "unknown force law");
+    refused(
+        "law",
+        &t,
+        line_of(&t, "magic"),
+        "force_law",
+        "unknown force law",
+    );
 }
 
 #[test]
@@ -147,8 +235,17 @@ fn shipped_scenes_check() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "ron") {
-            let out = Command::new(bin()).arg("check").arg(&path).output().unwrap();
-            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+            let out = Command::new(bin())
+                .arg("check")
+                .arg(&path)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                path.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
             n += 1;
         }
     }
@@ -158,8 +255,17 @@ fn shipped_scenes_check() {
 #[test]
 fn paper_scenes_use_the_paper_coverings() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
-    for (scene, counts) in [("paper_exp1.ron", "1 1 1 1"), ("paper_exp2.ron", "1 1"), ("paper_exp3.ron", "4"), ("paper_exp4.ron", "8")] {
-        let out = Command::new(bin()).arg("check").arg(dir.join(scene)).output().unwrap();
+    for (scene, counts) in [
+        ("paper_exp1.ron", "1 1 1 1"),
+        ("paper_exp2.ron", "1 1"),
+        ("paper_exp3.ron", "4"),
+        ("paper_exp4.ron", "8"),
+    ] {
+        let out = Command::new(bin())
+            .arg("check")
+            .arg(dir.join(scene))
+            .output()
+            .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
         let got: Vec<&str> = text
             .lines()

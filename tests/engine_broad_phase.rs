@@ -42,20 +42,31 @@ fn grid_finds_exactly_the_all_pairs_contacts() {
         assert_eq!(grid.bodies().position, oracle.bodies().position);
     }
     assert_eq!(grid.bodies().len(), 2000);
-    assert!(total > 10_000, "only {total} contacts: the pour did not collide");
+    assert!(
+        total > 10_000,
+        "only {total} contacts: the pour did not collide"
+    );
 }
 
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let mut sim = pour("Grid()", 3000);
             for _ in 0..300 {
                 sim.step().unwrap();
             }
             let b = sim.bodies();
-            (b.position.clone(), b.velocity.clone(), b.angular_momentum.clone(), b.orientation.clone())
+            (
+                b.position.clone(),
+                b.velocity.clone(),
+                b.angular_momentum.clone(),
+                b.orientation.clone(),
+            )
         })
     };
     let one = run(1);

@@ -13,7 +13,9 @@ use spherodem::systems::integrate::free_rotation;
 
 fn build(text: &str) -> Simulation {
     let file = SceneFile::parse(Path::new("test.ron"), text).unwrap_or_else(|e| panic!("{e}"));
-    SimulationBuilder::default().build(&file).unwrap_or_else(|e| panic!("{e}"))
+    SimulationBuilder::default()
+        .build(&file)
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 const R: f64 = 0.001;
@@ -69,7 +71,10 @@ fn head_on_impact_restitution_and_duration() {
     let mut sim = head_on(e, duration / 2000.0);
     let (ratio, t) = collide(&mut sim);
     assert!((ratio - e).abs() < 1e-3, "restitution {ratio} vs {e}");
-    assert!((t - duration).abs() < 0.01 * duration, "duration {t} vs {duration}");
+    assert!(
+        (t - duration).abs() < 0.01 * duration,
+        "duration {t} vs {duration}"
+    );
 }
 
 #[test]
@@ -80,10 +85,20 @@ fn elastic_impact_keeps_kinetic_energy() {
     let before = sim.kinetic_energy();
     let _ = collide(&mut sim);
     let after = sim.kinetic_energy();
-    assert!(((after - before) / before).abs() < 1e-6, "{before} -> {after}");
+    assert!(
+        ((after - before) / before).abs() < 1e-6,
+        "{before} -> {after}"
+    );
 }
 
-fn resting(shape: &str, friction: f64, x0: (f64, f64, f64), v0: (f64, f64, f64), gravity: f64, steps: u64) -> Simulation {
+fn resting(
+    shape: &str,
+    friction: f64,
+    x0: (f64, f64, f64),
+    v0: (f64, f64, f64),
+    gravity: f64,
+    steps: u64,
+) -> Simulation {
     build(&format!(
         "(time_step: Critical(0.2), end: Steps({steps}), max_overlap: 1e-4, gravity: (0.0, 0.0, {gravity}),
           force_law: \"linear\",
@@ -96,11 +111,21 @@ fn resting(shape: &str, friction: f64, x0: (f64, f64, f64), v0: (f64, f64, f64),
 
 #[test]
 fn sphere_settles_to_weight_over_stiffness() {
-    let mut sim = resting(&format!("Sphere(radius: {R})"), 0.0, (0.0, 0.0, R * 1.001), (0.0, 0.0, 0.0), -9.81, 60_000);
+    let mut sim = resting(
+        &format!("Sphere(radius: {R})"),
+        0.0,
+        (0.0, 0.0, R * 1.001),
+        (0.0, 0.0, 0.0),
+        -9.81,
+        60_000,
+    );
     sim.run(None).unwrap();
     let overlap = R - sim.bodies().position[0].z;
     let expect = sphere_mass() * 9.81 / KN;
-    assert!((overlap - expect).abs() < 1e-6 * expect, "{overlap} vs {expect}");
+    assert!(
+        (overlap - expect).abs() < 1e-6 * expect,
+        "{overlap} vs {expect}"
+    );
 }
 
 /// A spherosegment a billionth of its radius long behaves as the sphere,
@@ -111,7 +136,14 @@ fn vanishing_spherosegment_moves_as_the_sphere() {
     let x0 = (0.0, 0.0, 1.5 * R);
     let v0 = (0.3, 0.1, -0.2);
     let mut ball = resting(&format!("Sphere(radius: {R})"), 0.4, x0, v0, -9.81, 20_000);
-    let mut rod = resting(&format!("Regular(kind: Segment, l: {:e}, radius: {R})", 1e-9 * R), 0.4, x0, v0, -9.81, 20_000);
+    let mut rod = resting(
+        &format!("Regular(kind: Segment, l: {:e}, radius: {R})", 1e-9 * R),
+        0.4,
+        x0,
+        v0,
+        -9.81,
+        20_000,
+    );
     assert!((ball.clock().dt - rod.clock().dt).abs() < 1e-9 * ball.clock().dt);
     let mut worst: f64 = 0.0;
     for _ in 0..20_000 {
@@ -155,11 +187,17 @@ fn oblique_impact_in_gross_sliding() {
     let w = sim.bodies().angular_velocity[0];
     let dvt = v.x - vt;
     let expect = -mu * (1.0 + e) * vn;
-    assert!((dvt - expect).abs() < 0.01 * expect.abs(), "Δv_t {dvt} vs {expect}");
+    assert!(
+        (dvt - expect).abs() < 0.01 * expect.abs(),
+        "Δv_t {dvt} vs {expect}"
+    );
     // Friction at the bottom pushes −x: the torque, and the spin, are +y.
     let spin = w.y;
     let expect_spin = 2.5 * mu * (1.0 + e) * vn / R;
-    assert!((spin - expect_spin).abs() < 0.01 * expect_spin, "spin {spin} vs {expect_spin}");
+    assert!(
+        (spin - expect_spin).abs() < 0.01 * expect_spin,
+        "spin {spin} vs {expect_spin}"
+    );
     assert!((v.z - e * vn).abs() < 0.01 * e * vn, "rebound {}", v.z);
 }
 
@@ -181,7 +219,9 @@ fn momentum_and_angular_momentum_are_conserved() {
     let mut particles = Vec::new();
     let mut seed = 12345u64;
     let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
     for i in 0..4 {
@@ -207,19 +247,37 @@ fn momentum_and_angular_momentum_are_conserved() {
     ));
     let (p0, l0) = (sim.momentum(), sim.angular_momentum());
     let b = sim.bodies();
-    let scale_p: f64 = (0..b.len()).map(|i| sim.species()[b.species[i] as usize].mass * b.velocity[i].length()).sum();
+    let scale_p: f64 = (0..b.len())
+        .map(|i| sim.species()[b.species[i] as usize].mass * b.velocity[i].length())
+        .sum();
     let scale_l: f64 = (0..b.len())
-        .map(|i| sim.species()[b.species[i] as usize].mass * b.position[i].length() * b.velocity[i].length() + b.angular_momentum[i].length())
+        .map(|i| {
+            sim.species()[b.species[i] as usize].mass
+                * b.position[i].length()
+                * b.velocity[i].length()
+                + b.angular_momentum[i].length()
+        })
         .sum();
     let mut contacts = 0;
     for _ in 0..10_000 {
         sim.step().unwrap();
         contacts += sim.contacts().pairs.len();
     }
-    assert!(contacts > 1000, "too few collisions ({contacts}) to test anything");
+    assert!(
+        contacts > 1000,
+        "too few collisions ({contacts}) to test anything"
+    );
     let (p1, l1) = (sim.momentum(), sim.angular_momentum());
-    assert!((p1 - p0).length() < 1e-12 * scale_p, "momentum drift {}", (p1 - p0).length() / scale_p);
-    assert!((l1 - l0).length() < 1e-12 * scale_l, "angular momentum drift {}", (l1 - l0).length() / scale_l);
+    assert!(
+        (p1 - p0).length() < 1e-12 * scale_p,
+        "momentum drift {}",
+        (p1 - p0).length() / scale_p
+    );
+    assert!(
+        (l1 - l0).length() < 1e-12 * scale_l,
+        "angular momentum drift {}",
+        (l1 - l0).length() / scale_l
+    );
 }
 
 /// A free asymmetric body spinning fast keeps |L| exactly and its energy
@@ -244,4 +302,40 @@ fn free_asymmetric_spin_is_bounded_over_a_million_steps() {
     }
     assert!(worst < 1e-3, "energy error {worst}");
     assert!((q.length() - 1.0).abs() < 1e-12);
+}
+
+/// Hertz–Mindlin: an elastic head-on impact keeps its energy and lasts the
+/// closed-form Hertz time 2.868 (m*² / (R*² E*² v))^{1/5}; with damping the
+/// rebound follows the restitution coefficient to a few per cent (the
+/// damping of Tsuji et al. reproduces e only approximately).
+#[test]
+fn hertz_head_on_impact() {
+    let (young, nu, v) = (1e7, 0.3, 0.5);
+    let run = |e: f64| {
+        let mut sim = build(&format!(
+            "(time_step: Seconds(1e-8), end: Steps(1000000), max_overlap: 1e-4, gravity: (0.0, 0.0, 0.0),
+              force_law: \"hertz_mindlin\",
+              materials: [(name: \"m\", density: {RHO}, law: (young: {young}, poisson: {nu}, restitution: {e}))],
+              species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
+              particles: [
+                (species: \"s\", position: (-0.0010001, 0.0, 0.0), velocity: ({v}, 0.0, 0.0)),
+                (species: \"s\", position: (0.0010001, 0.0, 0.0), velocity: (-{v}, 0.0, 0.0)),
+              ])"
+        ));
+        let ke = sim.kinetic_energy();
+        let (ratio, t) = collide(&mut sim);
+        (ratio, t, sim.kinetic_energy() / ke)
+    };
+    let e_star = young / (2.0 * (1.0 - nu * nu));
+    let (m_star, r_star) = (sphere_mass() / 2.0, R / 2.0);
+    let closed = 2.868 * (m_star * m_star / (r_star * e_star * e_star * 2.0 * v)).powf(0.2);
+    let (ratio, t, kept) = run(1.0);
+    assert!((kept - 1.0).abs() < 1e-6, "energy kept {kept}");
+    assert!((ratio - 1.0).abs() < 1e-6);
+    assert!(
+        (t - closed).abs() < 0.01 * closed,
+        "duration {t:e} vs {closed:e}"
+    );
+    let (ratio, _, _) = run(0.7);
+    assert!((ratio - 0.7).abs() < 0.05, "restitution {ratio}");
 }

@@ -47,9 +47,8 @@ fn spherocylinder_matches_closed_form() {
         let (v, axial, transverse) = capsule_closed_form(l, r);
         assert!(close(shape.volume(), v, 1e-12), "{l} {r}");
         let i = shape.principal_inertia();
-        // Ascending order: the axial moment is the smallest when l is long.
-        let mut expect = [axial, transverse, transverse];
-        expect.sort_by(f64::total_cmp);
+        // The regular segment lies along body z.
+        let expect = [transverse, transverse, axial];
         for k in 0..3 {
             assert!(
                 close(i[k], expect[k], 1e-12),

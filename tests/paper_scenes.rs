@@ -15,11 +15,22 @@ fn paper_exp1_pours_and_comes_to_rest() {
         .arg(&summary)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["particles"], 1000);
     assert_eq!(s["outside_walls"], 0);
-    let (ke, peak) = (s["kinetic_energy"].as_f64().unwrap(), s["kinetic_energy_peak"].as_f64().unwrap());
-    assert!(ke < 1e-6 * peak, "kinetic energy {ke:e} J is not below 1e-6 of its peak {peak:e} J");
+    let (ke, peak) = (
+        s["kinetic_energy"].as_f64().unwrap(),
+        s["kinetic_energy_peak"].as_f64().unwrap(),
+    );
+    assert!(
+        ke < 1e-6 * peak,
+        "kinetic energy {ke:e} J is not below 1e-6 of its peak {peak:e} J"
+    );
     assert!(s["max_overlap"].as_f64().unwrap() < 5e-5);
 }

@@ -14,12 +14,18 @@ const MODEL: &str = r#"time_step: Seconds(1e-5),
 /// A settled bed of N spheres of diameter 2 mm in a cylinder of diameter
 /// 20 mm sqrt(N/1000), read from the peers' positions.
 pub fn sphere_bed(positions: &Path, steps: u64) -> String {
-    let text = std::fs::read_to_string(positions).unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
+    let text = std::fs::read_to_string(positions)
+        .unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
     let mut particles = String::new();
     let mut n = 0;
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
         let xyz: Vec<&str> = line.split_whitespace().collect();
-        writeln!(particles, "        (species: \"ball\", position: ({}, {}, {})),", xyz[0], xyz[1], xyz[2]).unwrap();
+        writeln!(
+            particles,
+            "        (species: \"ball\", position: ({}, {}, {})),",
+            xyz[0], xyz[1], xyz[2]
+        )
+        .unwrap();
         n += 1;
     }
     let radius = 0.010 * (n as f64 / 1000.0).sqrt();

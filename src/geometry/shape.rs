@@ -234,8 +234,9 @@ impl Skeleton {
 }
 
 /// A spherosimplex: skeleton ⊕ ball of radius r, in its body frame (mass
-/// centre at the origin, axes along the principal axes of inertia), with its
-/// exact mass properties per unit density.
+/// centre at the origin, axes along principal axes of inertia: those of the
+/// input frame when it is already principal, as for every regular shape),
+/// with its exact mass properties per unit density.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Spherosimplex {
     skeleton: Skeleton,
@@ -248,7 +249,7 @@ pub struct Spherosimplex {
 
 impl Spherosimplex {
     /// Build a spherosimplex from a skeleton given in any frame. The result is
-    /// re-expressed in its principal body frame; [`Spherosimplex::frame`]
+    /// re-expressed in its principal body frame; [`Spherosimplex::with_frame`]
     /// gives the rotation and offset from the input frame.
     pub fn new(skeleton: Skeleton, radius: f64) -> Result<Spherosimplex, ShapeError> {
         Ok(Spherosimplex::with_frame(skeleton, radius)?.0)
@@ -265,9 +266,22 @@ impl Spherosimplex {
         }
         skeleton.validate()?;
         let props = MassProperties::of(&skeleton, radius);
-        let (moments, axes) = props.principal();
-        let rotation = DQuat::from_mat3(&axes).normalize();
         let centre = props.centre;
+        let i = props.inertia;
+        let off = i.x_axis.y.abs().max(i.x_axis.z.abs()).max(i.y_axis.z.abs());
+        let trace = i.x_axis.x + i.y_axis.y + i.z_axis.z;
+        // A skeleton already given in a principal frame keeps its axes (so
+        // that a regular segment stays along z and a triangle in xy, as
+        // documented); otherwise the frame turns onto the principal axes.
+        let (moments, rotation) = if off <= 1e-12 * trace {
+            (
+                DVec3::new(i.x_axis.x, i.y_axis.y, i.z_axis.z),
+                DQuat::IDENTITY,
+            )
+        } else {
+            let (moments, axes) = props.principal();
+            (moments, DQuat::from_mat3(&axes).normalize())
+        };
         let inverse = rotation.inverse();
         let body = skeleton.map(|v| inverse * (v - centre));
         let shape = Spherosimplex {
