@@ -33,125 +33,10 @@ impl Locations {
     /// locations.
     pub fn scan(text: &str) -> Locations {
         let mut loc = Locations::default();
-        let chars: Vec<char> = text.chars().collect();
-        let (mut line, mut col) = (1usize, 1usize);
-        let mut stack: Vec<Frame> = Vec::new();
-        let mut i = 0;
-        let advance = |c: char, line: &mut usize, col: &mut usize| {
-            if c == '\n' {
-                *line += 1;
-                *col = 1;
-            } else {
-                *col += 1;
-            }
-        };
-        while i < chars.len() {
-            let c = chars[i];
-            if c.is_whitespace() {
-                advance(c, &mut line, &mut col);
-                i += 1;
-                continue;
-            }
-            if c == '/' && chars.get(i + 1) == Some(&'/') {
-                while i < chars.len() && chars[i] != '\n' {
-                    i += 1;
-                    col += 1;
-                }
-                continue;
-            }
-            if c == '/' && chars.get(i + 1) == Some(&'*') {
-                while i < chars.len() && !(chars[i] == '*' && chars.get(i + 1) == Some(&'/')) {
-                    advance(chars[i], &mut line, &mut col);
-                    i += 1;
-                }
-                i += 2;
-                col += 2;
-                continue;
-            }
-            let pos = (line, col);
-            // An element starts here: record its index path.
-            if let Some(top) = stack.last_mut()
-                && top.fresh
-                && !matches!(c, ')' | ']' | '}')
-            {
-                top.fresh = false;
-                if !top.named {
-                    let p = format!("{}[{}]", top.path, top.index);
-                    loc.record(p, pos);
-                }
-            }
-            if c.is_alphabetic() || c == '_' {
-                let start = i;
-                while i < chars.len() && (chars[i].is_alphanumeric() || chars[i] == '_') {
-                    i += 1;
-                }
-                let word: String = chars[start..i].iter().collect();
-                col += i - start;
-                // Look ahead for ':' (a field name) past whitespace.
-                let mut j = i;
-                while j < chars.len() && chars[j] == ' ' {
-                    j += 1;
-                }
-                if chars.get(j) == Some(&':')
-                    && let Some(top) = stack.last_mut()
-                {
-                    top.named = true;
-                    let p = if top.path.is_empty() {
-                        word.clone()
-                    } else {
-                        format!("{}.{}", top.path, word)
-                    };
-                    top.field = Some(p.clone());
-                    loc.record(p, pos);
-                }
-                continue;
-            }
-            if c == '"' {
-                i += 1;
-                col += 1;
-                while i < chars.len() && chars[i] != '"' {
-                    if chars[i] == '\\' {
-                        i += 1;
-                        col += 1;
-                    }
-                    if i < chars.len() {
-                        advance(chars[i], &mut line, &mut col);
-                        i += 1;
-                    }
-                }
-                i += 1;
-                col += 1;
-                continue;
-            }
-            match c {
-                '(' | '[' | '{' => {
-                    let path = match stack.last() {
-                        None => String::new(),
-                        Some(top) if top.named => top.field.clone().unwrap_or_default(),
-                        Some(top) => format!("{}[{}]", top.path, top.index),
-                    };
-                    stack.push(Frame {
-                        path,
-                        index: 0,
-                        named: false,
-                        field: None,
-                        fresh: true,
-                    });
-                }
-                ')' | ']' | '}' => {
-                    let _ = stack.pop();
-                }
-                ',' => {
-                    if let Some(top) = stack.last_mut() {
-                        top.index += 1;
-                        top.fresh = true;
-                    }
-                }
-                _ => {}
-            }
-            advance(c, &mut line, &mut col);
-            i += 1;
-        }
+        walk(text, |path, pos| {
+            loc.record(path, pos);
+            true
+        });
         loc
     }
 
@@ -182,6 +67,168 @@ impl Locations {
             .rev()
             .find(|(p, _)| *p <= pos)
             .map(|(_, path)| path.as_str())
+    }
+}
+
+/// Position of `path` in `text` (or of its longest prefix), scanning only as
+/// far as needed and keeping nothing else: cheap on scenes with many
+/// particles.
+pub fn find(text: &str, path: &str) -> (usize, usize) {
+    let mut best: Option<(usize, (usize, usize))> = None;
+    walk(text, |p, pos| {
+        if p == path {
+            best = Some((usize::MAX, pos));
+            return false;
+        }
+        let prefix = path.starts_with(p.as_str())
+            && matches!(path.as_bytes().get(p.len()), Some(b'.') | Some(b'['));
+        if prefix && best.is_none_or(|(len, _)| p.len() > len) {
+            best = Some((p.len(), pos));
+        }
+        true
+    });
+    best.map_or((1, 1), |(_, pos)| pos)
+}
+
+/// The innermost field that starts at or before `at`, scanning no further.
+pub fn field_at(text: &str, at: (usize, usize)) -> Option<String> {
+    let mut last = None;
+    walk(text, |p, pos| {
+        if pos > at {
+            return false;
+        }
+        last = Some(p);
+        true
+    });
+    last
+}
+
+/// Visit every field name and list element of a RON text in document order
+/// with its path and position, until `visit` returns false.
+fn walk(text: &str, mut visit: impl FnMut(String, (usize, usize)) -> bool) {
+    let chars = text.as_bytes();
+    let (mut line, mut col) = (1usize, 1usize);
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut i = 0;
+    // Columns count characters: UTF-8 continuation bytes do not advance.
+    let advance = |c: u8, line: &mut usize, col: &mut usize| {
+        if c == b'\n' {
+            *line += 1;
+            *col = 1;
+        } else if c & 0xC0 != 0x80 {
+            *col += 1;
+        }
+    };
+    while i < chars.len() {
+        let c = chars[i];
+        if c.is_ascii_whitespace() {
+            advance(c, &mut line, &mut col);
+            i += 1;
+            continue;
+        }
+        if c == b'/' && chars.get(i + 1) == Some(&b'/') {
+            while i < chars.len() && chars[i] != b'\n' {
+                i += 1;
+                col += 1;
+            }
+            continue;
+        }
+        if c == b'/' && chars.get(i + 1) == Some(&b'*') {
+            while i < chars.len() && !(chars[i] == b'*' && chars.get(i + 1) == Some(&b'/')) {
+                advance(chars[i], &mut line, &mut col);
+                i += 1;
+            }
+            i += 2;
+            col += 2;
+            continue;
+        }
+        let pos = (line, col);
+        // An element starts here: record its index path.
+        if let Some(top) = stack.last_mut()
+            && top.fresh
+            && !matches!(c, b')' | b']' | b'}')
+        {
+            top.fresh = false;
+            if !top.named {
+                let p = format!("{}[{}]", top.path, top.index);
+                if !visit(p, pos) {
+                    return;
+                }
+            }
+        }
+        if c.is_ascii_alphabetic() || c == b'_' {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_alphanumeric() || chars[i] == b'_') {
+                i += 1;
+            }
+            let word = String::from_utf8_lossy(&chars[start..i]).into_owned();
+            col += i - start;
+            // Look ahead for ':' (a field name) past spaces.
+            let mut j = i;
+            while j < chars.len() && chars[j] == b' ' {
+                j += 1;
+            }
+            if chars.get(j) == Some(&b':')
+                && let Some(top) = stack.last_mut()
+            {
+                top.named = true;
+                let p = if top.path.is_empty() {
+                    word.clone()
+                } else {
+                    format!("{}.{}", top.path, word)
+                };
+                top.field = Some(p.clone());
+                if !visit(p, pos) {
+                    return;
+                }
+            }
+            continue;
+        }
+        if c == b'"' {
+            i += 1;
+            col += 1;
+            while i < chars.len() && chars[i] != b'"' {
+                if chars[i] == b'\\' {
+                    i += 1;
+                    col += 1;
+                }
+                if i < chars.len() {
+                    advance(chars[i], &mut line, &mut col);
+                    i += 1;
+                }
+            }
+            i += 1;
+            col += 1;
+            continue;
+        }
+        match c {
+            b'(' | b'[' | b'{' => {
+                let path = match stack.last() {
+                    None => String::new(),
+                    Some(top) if top.named => top.field.clone().unwrap_or_default(),
+                    Some(top) => format!("{}[{}]", top.path, top.index),
+                };
+                stack.push(Frame {
+                    path,
+                    index: 0,
+                    named: false,
+                    field: None,
+                    fresh: true,
+                });
+            }
+            b')' | b']' | b'}' => {
+                let _ = stack.pop();
+            }
+            b',' => {
+                if let Some(top) = stack.last_mut() {
+                    top.index += 1;
+                    top.fresh = true;
+                }
+            }
+            _ => {}
+        }
+        advance(c, &mut line, &mut col);
+        i += 1;
     }
 }
 
@@ -271,6 +318,17 @@ mod tests {
         assert_eq!(loc.find("list[0].x"), (4, 6));
         assert_eq!(loc.find("list[1].missing"), (5, 5));
         assert_eq!(loc.field_at((5, 20)), Some("list[1].radius"));
+        for path in [
+            "a",
+            "list[1]",
+            "list[1].radius",
+            "list[0].x",
+            "list[1].missing",
+            "nothing",
+        ] {
+            assert_eq!(find(text, path), loc.find(path), "{path}");
+        }
+        assert_eq!(field_at(text, (5, 20)).as_deref(), Some("list[1].radius"));
         let (l, c) = loc.find("list[1].radius");
         let (a, b) = value_span(text, l, c).unwrap();
         assert_eq!(&text[a..b], "-1.0");

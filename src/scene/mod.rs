@@ -341,8 +341,6 @@ pub struct SceneFile {
     pub path: PathBuf,
     /// The scene.
     pub scene: Scene,
-    /// Field positions.
-    pub locations: Locations,
     /// The text.
     pub text: String,
 }
@@ -363,12 +361,10 @@ impl SceneFile {
 
     /// Parse scene text, `path` naming it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<SceneFile, SceneError> {
-        let locations = Locations::scan(text);
         match options().from_str::<Scene>(text) {
             Ok(scene) => Ok(SceneFile {
                 path: path.to_path_buf(),
                 scene,
-                locations,
                 text: text.to_string(),
             }),
             Err(e) => {
@@ -376,7 +372,10 @@ impl SceneFile {
                 let field = match &e.code {
                     // Reported at the end of the struct: name the field itself.
                     ron::Error::MissingStructField { field, .. } => field.to_string(),
-                    _ => locations.field_at((line, col)).unwrap_or("").to_string(),
+                    // The field being read there, found by scanning the text
+                    // only now: scenes with many particles need not pay for
+                    // the index unless something is wrong.
+                    _ => locate::field_at(text, (line, col)).unwrap_or_default(),
                 };
                 Err(SceneError {
                     file: path.to_path_buf(),
@@ -392,7 +391,7 @@ impl SceneFile {
     /// Deserialize the value of the field at `field` (e.g. a material's
     /// `law`) as `T`, with errors located in the file.
     pub fn field_as<T: serde::de::DeserializeOwned>(&self, field: &str) -> Result<T, SceneError> {
-        let (line, col) = self.locations.find(field);
+        let (line, col) = locate::find(&self.text, field);
         let Some((start, end)) = locate::value_span(&self.text, line, col) else {
             return Err(self.error(field, "cannot find this field's value"));
         };
@@ -419,7 +418,7 @@ impl SceneFile {
     /// An error about `field` (a path such as `species[1].shape.radius`).
     pub fn error(&self, field: impl Into<String>, message: impl Into<String>) -> SceneError {
         let field = field.into();
-        let (line, col) = self.locations.find(&field);
+        let (line, col) = locate::find(&self.text, &field);
         SceneError {
             file: self.path.clone(),
             line,
