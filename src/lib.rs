@@ -5,7 +5,10 @@ pub mod broad;
 pub mod components;
 pub mod contact;
 pub mod geometry;
+#[cfg(feature = "recording")]
+pub mod recording;
 pub mod scene;
 pub mod sim;
 #[path = "../systems/mod.rs"]
 pub mod systems;
+pub mod triangulation;

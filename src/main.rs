@@ -4,6 +4,8 @@ use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
@@ -35,6 +37,12 @@ enum Command {
         /// Write a run summary here (JSON).
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Write a rerun recording here (.rrd), overriding the scene's.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Stream the recording to a running rerun viewer instead.
+        #[arg(long, conflicts_with = "out")]
+        connect: bool,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -99,6 +107,8 @@ fn main() -> ExitCode {
             steps,
             trace,
             summary,
+            out,
+            connect,
             threads,
         } => {
             if threads == Some(0) {
@@ -117,14 +127,26 @@ fn main() -> ExitCode {
                     return ExitCode::from(FAILED_RUN);
                 }
             };
-            let (_, mut sim) = match load(&scene) {
+            let (file, mut sim) = match load(&scene) {
                 Ok(x) => x,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::from(BAD_INPUT);
                 }
             };
-            match pool.install(|| run(&mut sim, steps, trace.as_deref(), summary.as_deref())) {
+            let recording = out.or_else(|| file.scene.output.recording.as_ref().map(PathBuf::from));
+            let record = match Recording::start(&file, &sim, recording.as_deref(), connect) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(BAD_INPUT);
+                }
+            };
+            let paths = Outputs {
+                trace: trace.as_deref(),
+                summary: summary.as_deref(),
+            };
+            match pool.install(|| run(&mut sim, steps, paths, record)) {
                 Ok(None) => ExitCode::SUCCESS,
                 Ok(Some(failure)) => {
                     eprintln!("error: run stopped: {failure}");
@@ -147,13 +169,80 @@ fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// Run to the end; `Ok(Some(..))` when a numerical failure stopped it.
-fn run(
-    sim: &mut Simulation,
-    steps: Option<u64>,
-    trace: Option<&Path>,
-    summary: Option<&Path>,
-) -> Result<Option<String>, String> {
+/// Where a run writes besides its recording.
+struct Outputs<'a> {
+    trace: Option<&'a Path>,
+    summary: Option<&'a Path>,
+}
+
+/// The recording of a run, if any (a no-op without the `recording` feature).
+struct Recording {
+    #[cfg(feature = "recording")]
+    recorder: Option<spherodem::recording::Recorder>,
+}
+
+impl Recording {
+    #[cfg(feature = "recording")]
+    fn start(file: &SceneFile, sim: &Simulation, path: Option<&Path>, connect: bool) -> Result<Recording, String> {
+        use spherodem::recording::{Coloring, Recorder};
+        use spherodem::scene::ColorBy;
+        let output = &file.scene.output;
+        let coloring = match output.color {
+            ColorBy::Species => Coloring::Species,
+            ColorBy::Speed => Coloring::Speed,
+        };
+        let recorder = match (path, connect) {
+            (_, true) => Some(Recorder::connect(output.every, coloring).map_err(|e| e.to_string())?),
+            (Some(p), false) => Some(Recorder::to_file(p, output.every, coloring).map_err(|e| e.to_string())?),
+            (None, false) => None,
+        };
+        if let Some(r) = &recorder {
+            r.log_scene(&file.scene, sim).map_err(|e| e.to_string())?;
+        }
+        Ok(Recording { recorder })
+    }
+
+    #[cfg(not(feature = "recording"))]
+    fn start(_: &SceneFile, _: &Simulation, path: Option<&Path>, connect: bool) -> Result<Recording, String> {
+        if path.is_some() || connect {
+            return Err("this spherodem was built without the `recording` feature".into());
+        }
+        Ok(Recording {})
+    }
+
+    /// A frame if one is due (or `force`d, for the first and last states).
+    #[cfg_attr(not(feature = "recording"), allow(unused_variables))]
+    fn frame(&mut self, sim: &Simulation, wall_per_step: f64, force: bool) -> Result<(), String> {
+        #[cfg(feature = "recording")]
+        if let Some(r) = &mut self.recorder
+            && (force || r.due(sim.clock().step))
+        {
+            r.frame(sim, wall_per_step).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    fn finish(&self) -> Result<(), String> {
+        #[cfg(feature = "recording")]
+        if let Some(r) = &self.recorder {
+            r.flush().map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+/// Run to the end; `Ok(Some(..))` when a numerical failure (or Ctrl-C)
+/// stopped it. The recording is flushed in every case.
+fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Recording) -> Result<Option<String>, String> {
+    let (trace, summary) = (paths.trace, paths.summary);
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        // Only one handler per process can be installed; failing to install
+        // one only leaves Ctrl-C its default.
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    }
+    record.frame(sim, 0.0, true)?;
     if let Some(path) = trace {
         sim.set_trace_output(Box::new(create(path)?))
             .map_err(|e| e.to_string())?;
@@ -176,12 +265,20 @@ fn run(
     let mut peak_contacts = 0usize;
     let mut peak_energy = sim.kinetic_energy();
     let mut failure = None;
+    let mut last = Instant::now();
     while sim.clock().step - first < total {
         particle_steps += sim.bodies().len() as u64;
         if let Err(f) = sim.step() {
             failure = Some(f.to_string());
             break;
         }
+        if interrupted.load(Ordering::SeqCst) {
+            failure = Some(format!("interrupted at step {}", sim.clock().step));
+            break;
+        }
+        let now = Instant::now();
+        record.frame(sim, (now - last).as_secs_f64(), false)?;
+        last = now;
         let c = sim.contacts();
         peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
         if sim.clock().step.is_multiple_of(16) {
@@ -193,6 +290,8 @@ fn run(
     }
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
+    record.frame(sim, 0.0, true)?;
+    record.finish()?;
     sim.finish_trace().map_err(|e| format!("trace: {e}"))?;
     if let Some(path) = summary {
         let done = sim.clock().step - first;

@@ -13,6 +13,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 use crate::broad::{AllPairs, BroadPhase, Grid};
+use crate::triangulation::TriangulationBroadPhase;
 use crate::components::*;
 use crate::contact::hertz_mindlin::HertzMindlin;
 use crate::contact::linear::Linear;
@@ -583,29 +584,21 @@ impl SimulationBuilder {
                 ));
             }
         }
-        let skin = match sc.broad_phase {
+        let broad: Box<dyn BroadPhase> = match sc.broad_phase {
             BroadPhaseSpec::Grid { skin: Some(s) } => {
                 if !(s.is_finite() && s >= 0.0) {
-                    return Err(file.error(
-                        "broad_phase",
-                        format!("skin must be finite and >= 0, got {s}"),
-                    ));
+                    return Err(file.error("broad_phase", format!("skin must be finite and >= 0, got {s}")));
                 }
-                Some(s)
+                Box::new(Grid::new(s))
             }
             BroadPhaseSpec::Grid { skin: None } => {
-                let smallest = table
-                    .iter()
-                    .flat_map(|s| s.covering.iter().map(|c| c.radius))
-                    .fold(f64::INFINITY, f64::min);
-                Some(0.1 * smallest)
+                let smallest = table.iter().flat_map(|s| s.covering.iter().map(|c| c.radius)).fold(f64::INFINITY, f64::min);
+                Box::new(Grid::new(0.1 * smallest))
             }
-            BroadPhaseSpec::AllPairs => None,
+            BroadPhaseSpec::AllPairs => Box::new(AllPairs),
+            BroadPhaseSpec::Triangulation => Box::new(TriangulationBroadPhase::default()),
         };
-        let broad: Box<dyn BroadPhase> = match skin {
-            Some(s) => Box::new(Grid::new(s)),
-            None => Box::new(AllPairs),
-        };
+        let broad_name = broad.name();
         let settings = Settings {
             gravity: sc.gravity,
             max_overlap: sc.max_overlap,
@@ -646,7 +639,7 @@ impl SimulationBuilder {
             world,
             schedule,
             end_step,
-            broad_name: if skin.is_some() { "grid" } else { "all_pairs" },
+            broad_name,
         })
     }
 }

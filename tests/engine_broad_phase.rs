@@ -74,3 +74,22 @@ fn results_do_not_depend_on_the_thread_count() {
     assert!(one == two, "trajectories differ between 1 and 2 threads");
     assert_eq!(one, run(2), "two runs on 2 threads differ");
 }
+
+/// The triangulation broad phase yields exactly the grid's contact set at
+/// every step of a mixed-shape pour (both narrow-phased): the paper's claim
+/// that intersecting particles are joined by an edge of the triangulation.
+#[test]
+fn triangulation_finds_exactly_the_grid_contacts() {
+    let mut grid = pour("Grid()", 2000);
+    let mut tri = pour("Triangulation", 2000);
+    let mut total = 0;
+    for _ in 0..1500 {
+        grid.step().unwrap();
+        tri.step().unwrap();
+        let a: Vec<(u32, u32)> = grid.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        let b: Vec<(u32, u32)> = tri.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        assert_eq!(a, b, "contact sets differ at step {}", grid.clock().step);
+        total += a.len();
+    }
+    assert!(total > 10_000, "only {total} contacts");
+}

@@ -242,6 +242,9 @@ pub enum BroadPhaseSpec {
     },
     /// Every pair of particles: O(N²), the oracle of the tests.
     AllPairs,
+    /// The paper's regular triangulation of covering spheres (rebuilt every
+    /// step; candidates are particles joined by an edge).
+    Triangulation,
 }
 
 impl Default for BroadPhaseSpec {
@@ -264,6 +267,19 @@ pub struct OutputSpec {
     /// insertion order).
     #[serde(default)]
     pub trace: Vec<u64>,
+    /// How the recording colours particles.
+    #[serde(default)]
+    pub color: ColorBy,
+}
+
+/// Colouring of particles in recordings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+pub enum ColorBy {
+    /// One colour per species (default).
+    #[default]
+    Species,
+    /// By speed.
+    Speed,
 }
 
 fn thousand() -> u64 {
@@ -276,6 +292,7 @@ impl Default for OutputSpec {
             every: thousand(),
             recording: None,
             trace: Vec::new(),
+            color: ColorBy::Species,
         }
     }
 }

@@ -1,0 +1,324 @@
+//! Recordings of a run for the rerun viewer (`.rrd`): every particle with its
+//! true shape, the walls and pouring regions, and the scalars worth plotting,
+//! on a simulated-time timeline and a step sequence. Logging is columnar: one
+//! call per species and per scalar per frame, never one per particle. This
+//! module only reads the simulation; it never changes it.
+//!
+//! Entity paths: `particles/<species>` (spheres as points with radii,
+//! spherosegments as capsules, spherotriangles and spherotetrahedra as a
+//! rounded mesh logged once and posed per instance), `walls/<k>`,
+//! `sources/<k>`, and `plots/<name>` for scalars.
+
+use std::path::Path;
+
+use glam::{DQuat, DVec3, Vec3};
+use rerun::{
+    Boxes3D, Capsules3D, Color, InstancePoses3D, LineStrips3D, Mesh3D, Points3D, Quaternion,
+    RecordingStream, RecordingStreamBuilder, Scalars,
+};
+
+use crate::components::SpeciesData;
+use crate::geometry::Skeleton;
+use crate::scene::{Region, Scene, WallSpec};
+use crate::sim::Simulation;
+
+/// The application id recordings carry.
+pub const APP_ID: &str = "spherodem";
+
+/// How particles are coloured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coloring {
+    /// One colour per species.
+    Species,
+    /// By speed, blue (still) to red (the fastest of the frame).
+    Speed,
+}
+
+/// A recording under way.
+pub struct Recorder {
+    stream: RecordingStream,
+    every: u64,
+    coloring: Coloring,
+    frames: u64,
+    last_step: Option<u64>,
+}
+
+/// Why a recording could not start or write.
+#[derive(Debug, thiserror::Error)]
+#[error("recording: {0}")]
+pub struct RecordingError(String);
+
+fn v3(x: DVec3) -> Vec3 {
+    x.as_vec3()
+}
+
+fn quat(q: DQuat) -> Quaternion {
+    Quaternion::from_xyzw([q.x as f32, q.y as f32, q.z as f32, q.w as f32])
+}
+
+const PALETTE: [[u8; 3]; 8] = [
+    [230, 159, 0],
+    [86, 180, 233],
+    [0, 158, 115],
+    [240, 228, 66],
+    [0, 114, 178],
+    [213, 94, 0],
+    [204, 121, 167],
+    [120, 120, 120],
+];
+
+fn speed_color(s: f64, top: f64) -> Color {
+    let t = if top > 0.0 { (s / top).clamp(0.0, 1.0) } else { 0.0 };
+    Color::from_rgb((255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8)
+}
+
+/// A closed mesh of skeleton ⊕ B(0, r) in the body frame: a subdivided
+/// icosahedron of directions u mapped to the support point argmax_v(v·u) + r u.
+pub fn rounded_mesh(skeleton: &Skeleton, r: f64, subdivisions: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+    let t = (1.0 + 5f64.sqrt()) / 2.0;
+    let mut dirs: Vec<DVec3> = [
+        (-1.0, t, 0.0),
+        (1.0, t, 0.0),
+        (-1.0, -t, 0.0),
+        (1.0, -t, 0.0),
+        (0.0, -1.0, t),
+        (0.0, 1.0, t),
+        (0.0, -1.0, -t),
+        (0.0, 1.0, -t),
+        (t, 0.0, -1.0),
+        (t, 0.0, 1.0),
+        (-t, 0.0, -1.0),
+        (-t, 0.0, 1.0),
+    ]
+    .iter()
+    .map(|&(x, y, z)| DVec3::new(x, y, z).normalize())
+    .collect();
+    let mut faces: Vec<[u32; 3]> = vec![
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ];
+    for _ in 0..subdivisions {
+        let mut cache = std::collections::HashMap::new();
+        let mut mid = |a: u32, b: u32, dirs: &mut Vec<DVec3>| {
+            *cache.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                dirs.push((dirs[a as usize] + dirs[b as usize]).normalize());
+                (dirs.len() - 1) as u32
+            })
+        };
+        let mut next = Vec::with_capacity(faces.len() * 4);
+        for [a, b, c] in faces {
+            let (ab, bc, ca) = (mid(a, b, &mut dirs), mid(b, c, &mut dirs), mid(c, a, &mut dirs));
+            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+        }
+        faces = next;
+    }
+    let vertices = skeleton.vertices();
+    let points = dirs
+        .iter()
+        .map(|u| {
+            let top = vertices
+                .iter()
+                .copied()
+                .max_by(|a, b| a.dot(*u).total_cmp(&b.dot(*u)))
+                .expect("a skeleton has vertices");
+            v3(top + *u * r)
+        })
+        .collect();
+    (points, faces)
+}
+
+impl Recorder {
+    /// Start a recording written to `path`, incrementally.
+    pub fn to_file(path: &Path, every: u64, coloring: Coloring) -> Result<Recorder, RecordingError> {
+        let stream = RecordingStreamBuilder::new(APP_ID)
+            .save(path)
+            .map_err(|e| RecordingError(format!("{}: {e}", path.display())))?;
+        Ok(Recorder { stream, every, coloring, frames: 0, last_step: None })
+    }
+
+    /// Stream to a running viewer (`rerun` listening on its default port).
+    pub fn connect(every: u64, coloring: Coloring) -> Result<Recorder, RecordingError> {
+        let stream = RecordingStreamBuilder::new(APP_ID)
+            .connect_grpc()
+            .map_err(|e| RecordingError(e.to_string()))?;
+        Ok(Recorder { stream, every, coloring, frames: 0, last_step: None })
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    fn log<A: rerun::AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
+        self.stream.log(path, value).map_err(|e| RecordingError(e.to_string()))
+    }
+
+    fn log_static<A: rerun::AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
+        self.stream.log_static(path, value).map_err(|e| RecordingError(e.to_string()))
+    }
+
+    /// The static geometry: walls, pouring regions, and each mesh species'
+    /// rounded mesh (posed per frame).
+    pub fn log_scene(&self, scene: &Scene, sim: &Simulation) -> Result<(), RecordingError> {
+        let extent = sim
+            .bodies()
+            .position
+            .iter()
+            .map(|p| p.abs().max_element())
+            .fold(0.02, f64::max);
+        for (k, w) in scene.walls.iter().enumerate() {
+            let path = format!("walls/{k}");
+            match *w {
+                WallSpec::Box { min, max } => {
+                    self.log_static(&path, &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]))?;
+                }
+                WallSpec::Cylinder { centre, radius, floor } => {
+                    let z0 = floor.unwrap_or(0.0);
+                    let circle = |z: f64| -> Vec<Vec3> {
+                        (0..=64)
+                            .map(|i| {
+                                let a = std::f64::consts::TAU * i as f64 / 64.0;
+                                v3(DVec3::new(centre.0 + radius * a.cos(), centre.1 + radius * a.sin(), z))
+                            })
+                            .collect()
+                    };
+                    let strips = vec![circle(z0), circle(z0 + 2.0 * radius)];
+                    self.log_static(&path, &LineStrips3D::new(strips))?;
+                }
+                WallSpec::Plane { point, normal } => {
+                    let n = normal.normalize();
+                    let a = crate::geometry::mass::any_perpendicular(n);
+                    let b = n.cross(a);
+                    let s = extent;
+                    let corners: Vec<Vec3> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)]
+                        .iter()
+                        .map(|&(x, y)| v3(point + (a * x + b * y) * s))
+                        .collect();
+                    self.log_static(&path, &LineStrips3D::new([corners]))?;
+                }
+            }
+        }
+        for (k, s) in scene.sources.iter().enumerate() {
+            let (min, max) = match s.region {
+                Region::Box { min, max } => (min, max),
+                Region::Cylinder { centre, radius, bottom, top } => (
+                    DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
+                    DVec3::new(centre.0 + radius, centre.1 + radius, top),
+                ),
+            };
+            self.log_static(
+                &format!("sources/{k}"),
+                &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]).with_colors([Color::from_rgb(90, 90, 90)]),
+            )?;
+        }
+        for (k, s) in sim.species().iter().enumerate() {
+            if matches!(s.shape.skeleton(), Skeleton::Triangle(_) | Skeleton::Tetrahedron(_)) {
+                let (points, faces) = rounded_mesh(s.shape.skeleton(), s.shape.radius(), 2);
+                let c = PALETTE[k % PALETTE.len()];
+                let mesh = Mesh3D::new(points)
+                    .with_triangle_indices(faces)
+                    .with_albedo_factor(rerun::datatypes::Rgba32::from_rgb(c[0], c[1], c[2]));
+                self.log_static(&format!("particles/{}", s.name), &mesh)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the current step is a frame.
+    pub fn due(&self, step: u64) -> bool {
+        step.is_multiple_of(self.every)
+    }
+
+    /// One frame: every particle by species, and the scalars. A second call
+    /// at the same step writes nothing.
+    pub fn frame(&mut self, sim: &Simulation, wall_seconds_per_step: f64) -> Result<(), RecordingError> {
+        let clock = sim.clock();
+        if self.last_step == Some(clock.step) {
+            return Ok(());
+        }
+        self.last_step = Some(clock.step);
+        self.stream.set_time_sequence("step", clock.step as i64);
+        self.stream.set_duration_secs("sim_time", clock.time);
+        let b = sim.bodies();
+        let species = sim.species();
+        let top_speed = b.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);
+        for (k, s) in species.iter().enumerate() {
+            let ids: Vec<usize> = (0..b.len()).filter(|&i| b.species[i] as usize == k).collect();
+            let path = format!("particles/{}", s.name);
+            let colors: Vec<Color> = match self.coloring {
+                Coloring::Species => {
+                    let c = PALETTE[k % PALETTE.len()];
+                    vec![Color::from_rgb(c[0], c[1], c[2]); ids.len()]
+                }
+                Coloring::Speed => ids.iter().map(|&i| speed_color(b.velocity[i].length(), top_speed)).collect(),
+            };
+            self.log_species(&path, s, &ids, sim, colors)?;
+        }
+        let c = sim.contacts();
+        let stats = sim.stats();
+        let n = (c.pairs.len() + c.walls.len()).max(1) as f64;
+        let mean_overlap = (c.pairs.iter().map(|x| x.overlap).sum::<f64>() + c.walls.iter().map(|x| x.overlap).sum::<f64>()) / n;
+        let limit = sim.world.resource::<crate::components::Settings>().max_overlap;
+        for (name, value) in [
+            ("kinetic_energy", sim.kinetic_energy()),
+            ("contacts", (c.pairs.len() + c.walls.len()) as f64),
+            ("mean_overlap_over_xi_m", mean_overlap / limit),
+            ("max_overlap_over_xi_m", stats.max_overlap.0 / limit),
+            ("candidate_pairs", stats.candidates as f64),
+            ("broad_phase_rebuilds", stats.rebuilds as f64),
+            ("wall_seconds_per_step", wall_seconds_per_step),
+        ] {
+            self.log(&format!("plots/{name}"), &Scalars::single(value))?;
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    fn log_species(&self, path: &str, s: &SpeciesData, ids: &[usize], sim: &Simulation, colors: Vec<Color>) -> Result<(), RecordingError> {
+        let b = sim.bodies();
+        let r = s.shape.radius() as f32;
+        match s.shape.skeleton() {
+            Skeleton::Point(_) => {
+                let points = Points3D::new(ids.iter().map(|&i| v3(b.position[i])))
+                    .with_radii(std::iter::repeat_n(r, ids.len()))
+                    .with_colors(colors);
+                self.log(path, &points)
+            }
+            Skeleton::Segment([p0, p1]) => {
+                let ends = |p: &DVec3| -> Vec<Vec3> { ids.iter().map(|&i| v3(b.position[i] + b.orientation[i] * *p)).collect() };
+                let capsules = Capsules3D::from_endpoints_and_radii(ends(p0), ends(p1), std::iter::repeat_n(r, ids.len()))
+                    .with_colors(colors);
+                self.log(path, &capsules)
+            }
+            _ => {
+                let poses = InstancePoses3D::new()
+                    .with_translations(ids.iter().map(|&i| v3(b.position[i])))
+                    .with_quaternions(ids.iter().map(|&i| quat(b.orientation[i])));
+                self.log(path, &poses)
+            }
+        }
+    }
+
+    /// Flush everything written so far to its sink.
+    pub fn flush(&self) -> Result<(), RecordingError> {
+        self.stream.flush_blocking().map_err(|e| RecordingError(e.to_string()))
+    }
+}

@@ -1,0 +1,84 @@
+//! Regular (weighted Delaunay) triangulations of covering spheres, the
+//! paper's §3 broad phase: if two particles intersect, some covering spheres
+//! of theirs are joined by an edge. Self-contained: exact predicates
+//! ([`predicates`]), the triangulation ([`regular`]), and the broad-phase
+//! adapter below, which knows the engine only through [`Posed`].
+//!
+//! This broad phase rebuilds the triangulation every step (each build is
+//! counted as a rebuild). Kinetic repair by flips is not implemented yet.
+
+pub mod predicates;
+pub mod regular;
+
+use glam::DVec3;
+
+use crate::broad::{BroadPhase, BroadPhaseCounters};
+use crate::components::Posed;
+use predicates::WeightedPoint;
+use regular::Regular;
+
+/// The triangulation broad phase: candidate pairs are the particle pairs
+/// joined by an edge between two of their covering spheres.
+#[derive(Debug, Default)]
+pub struct TriangulationBroadPhase {
+    rebuilds: u64,
+    edges: u64,
+    spheres: u64,
+    failed: Option<String>,
+}
+
+impl TriangulationBroadPhase {
+    /// Edges of the last triangulation per covering sphere.
+    pub fn edges_per_sphere(&self) -> f64 {
+        self.edges as f64 / self.spheres.max(1) as f64
+    }
+
+    /// Why the last build failed, if it did (too few or coplanar spheres:
+    /// then every pair of particles is a candidate).
+    pub fn failure(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+}
+
+impl BroadPhase for TriangulationBroadPhase {
+    fn name(&self) -> &'static str {
+        "triangulation"
+    }
+
+    fn update(&mut self, posed: &Posed, centres: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
+        self.rebuilds += 1;
+        pairs.clear();
+        let points: Vec<WeightedPoint> = posed
+            .sphere_centres
+            .iter()
+            .zip(&posed.sphere_radii)
+            .map(|(c, r)| WeightedPoint { point: *c, weight: r * r })
+            .collect();
+        self.spheres = points.len() as u64;
+        match Regular::build(&points) {
+            Ok(t) => {
+                self.failed = None;
+                let edges = t.edges();
+                self.edges = edges.len() as u64;
+                let owner = &posed.sphere_owner;
+                pairs.extend(edges.iter().filter_map(|&(a, b)| {
+                    let (i, j) = (owner[a as usize], owner[b as usize]);
+                    (i != j).then(|| (i.min(j), i.max(j)))
+                }));
+                pairs.sort_unstable();
+                pairs.dedup();
+            }
+            Err(e) => {
+                // Fewer than four spheres, or all coplanar: every pair.
+                self.failed = Some(e.to_string());
+                self.edges = 0;
+                let n = centres.len() as u32;
+                pairs.extend((0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))));
+            }
+        }
+    }
+
+    fn counters(&self) -> BroadPhaseCounters {
+        BroadPhaseCounters { rebuilds: self.rebuilds }
+    }
+}

@@ -1,0 +1,400 @@
+//! Exact geometric predicates: orient3d and the power test of weighted
+//! points, each a floating-point evaluation with a forward error bound that
+//! decides the sign when it can, and an exact expansion-arithmetic
+//! evaluation (Shewchuk's two-sum and two-product, error-free with FMA) when
+//! it cannot. A zero power test is broken by symbolic perturbation of the
+//! weights (Devillers & Teillaud), so that every input — cospherical lattices,
+//! equal weights, coplanar cells — gets one consistent answer. There is no
+//! epsilon anywhere: the bounds below are proven bounds on rounding, not
+//! tolerances on geometry.
+//!
+//! Error bounds (Higham, *Accuracy and Stability of Numerical Algorithms*,
+//! §3.1): a sum of products evaluated in floating point along expression
+//! trees of depth at most k satisfies |fl(E) − E| ≤ γ_k · P, with
+//! γ_k = kε/(1 − kε) and P the same expression on absolute values. orient3d
+//! has depth 5 (difference, two products of the 2×2 minor, its difference,
+//! the product with the third row and the final sums): we use 8ε·P. The
+//! power test has depth 10 (difference; squares and their sums with the
+//! weight difference, 5; then the 4×4 cofactor expansion, 5 more): we use
+//! 16ε·P. P itself is computed in floating point and rounded upwards by the
+//! factor (1 + 16ε) in the comparison.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use glam::DVec3;
+
+static FILTER_FAILURES: AtomicU64 = AtomicU64::new(0);
+
+/// How many predicate calls the floating-point filter could not decide
+/// (each then ran the exact evaluation), since the start of the process.
+pub fn filter_failures() -> u64 {
+    FILTER_FAILURES.load(Ordering::Relaxed)
+}
+
+const EPS: f64 = f64::EPSILON / 2.0;
+
+// ---- Expansion arithmetic (non-overlapping sums of f64, increasing). ----
+
+#[inline]
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bv = s - a;
+    let av = s - bv;
+    (s, (a - av) + (b - bv))
+}
+
+#[inline]
+fn two_product(a: f64, b: f64) -> (f64, f64) {
+    let p = a * b;
+    (p, a.mul_add(b, -p))
+}
+
+/// An exact value as a sum of f64 terms.
+#[derive(Debug, Clone, Default)]
+struct Expansion(Vec<f64>);
+
+impl Expansion {
+    fn from(a: f64) -> Expansion {
+        Expansion(vec![a])
+    }
+
+    /// a − b exactly.
+    fn diff(a: f64, b: f64) -> Expansion {
+        let (s, e) = two_sum(a, -b);
+        Expansion(vec![e, s])
+    }
+
+    fn add(&self, other: &Expansion) -> Expansion {
+        // Grow by each term of the other (simple, exact).
+        let mut out = self.0.clone();
+        for &b in &other.0 {
+            let mut q = b;
+            let mut next = Vec::with_capacity(out.len() + 1);
+            for &e in &out {
+                let (s, err) = two_sum(q, e);
+                if err != 0.0 {
+                    next.push(err);
+                }
+                q = s;
+            }
+            next.push(q);
+            out = next;
+        }
+        Expansion(out)
+    }
+
+    fn neg(&self) -> Expansion {
+        Expansion(self.0.iter().map(|x| -x).collect())
+    }
+
+    fn sub(&self, other: &Expansion) -> Expansion {
+        self.add(&other.neg())
+    }
+
+    fn scale(&self, b: f64) -> Expansion {
+        let mut out = Expansion(Vec::new());
+        for &e in &self.0 {
+            let (p, err) = two_product(e, b);
+            out = out.add(&Expansion(vec![err, p]));
+        }
+        out
+    }
+
+    fn mul(&self, other: &Expansion) -> Expansion {
+        let mut out = Expansion(Vec::new());
+        for &b in &other.0 {
+            out = out.add(&self.scale(b));
+        }
+        out
+    }
+
+    /// The sign of the exact value: that of its largest nonzero term (terms
+    /// do not overlap, so the largest dominates the rest).
+    fn sign(&self) -> i32 {
+        let mut best = 0.0f64;
+        for &x in &self.0 {
+            if x != 0.0 && x.abs() >= best.abs() {
+                best = x;
+            }
+        }
+        if best > 0.0 {
+            1
+        } else if best < 0.0 {
+            -1
+        } else {
+            0
+        }
+    }
+}
+
+fn det3(m: [[&Expansion; 3]; 3]) -> Expansion {
+    let minor = |a: &Expansion, b: &Expansion, c: &Expansion, d: &Expansion| a.mul(d).sub(&b.mul(c));
+    let c0 = minor(m[1][1], m[1][2], m[2][1], m[2][2]);
+    let c1 = minor(m[1][0], m[1][2], m[2][0], m[2][2]);
+    let c2 = minor(m[1][0], m[1][1], m[2][0], m[2][1]);
+    m[0][0].mul(&c0).sub(&m[0][1].mul(&c1)).add(&m[0][2].mul(&c2))
+}
+
+// ---- orient3d ----
+
+/// Sign of the volume of (a, b, c, d): +1 when d lies on the side of plane
+/// (a, b, c) that (b − a) × (c − a) points to, −1 on the other, 0 if
+/// coplanar. Exact.
+#[inline]
+pub fn orient3d(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
+    let (ad, bd, cd) = (a - d, b - d, c - d);
+    let m1 = bd.y * cd.z - bd.z * cd.y;
+    let m2 = bd.z * cd.x - bd.x * cd.z;
+    let m3 = bd.x * cd.y - bd.y * cd.x;
+    let det = ad.x * m1 + ad.y * m2 + ad.z * m3;
+    let perm = ad.x.abs() * ((bd.y * cd.z).abs() + (bd.z * cd.y).abs())
+        + ad.y.abs() * ((bd.z * cd.x).abs() + (bd.x * cd.z).abs())
+        + ad.z.abs() * ((bd.x * cd.y).abs() + (bd.y * cd.x).abs());
+    let bound = 8.0 * EPS * perm * (1.0 + 16.0 * EPS);
+    if det > bound {
+        return -1;
+    }
+    if det < -bound {
+        return 1;
+    }
+    let _ = FILTER_FAILURES.fetch_add(1, Ordering::Relaxed);
+    -orient3d_exact(a, b, c, d)
+}
+
+/// Exact sign of det[a − d; b − d; c − d] (= −orient3d's convention).
+fn orient3d_exact(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
+    let row = |p: DVec3| {
+        [
+            Expansion::diff(p.x, d.x),
+            Expansion::diff(p.y, d.y),
+            Expansion::diff(p.z, d.z),
+        ]
+    };
+    let (ra, rb, rc) = (row(a), row(b), row(c));
+    det3([[&ra[0], &ra[1], &ra[2]], [&rb[0], &rb[1], &rb[2]], [&rc[0], &rc[1], &rc[2]]]).sign()
+}
+
+// ---- Power test ----
+
+/// A weighted point: centre and weight (a sphere's squared radius).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WeightedPoint {
+    /// Centre.
+    pub point: DVec3,
+    /// Weight w = R².
+    pub weight: f64,
+}
+
+/// Exact power test of `t` against the orthogonal sphere of the positively
+/// oriented tetrahedron (p, q, r, s) (orient3d(p, q, r, s) > 0): +1 when t
+/// is closer than orthogonal to it (the tetrahedron is in conflict with t),
+/// −1 when farther, never 0 — ties are broken by perturbing each weight
+/// symbolically, by an amount that decreases with its point's `rank` (lower
+/// ranks perturbed more), so that every input gives one consistent answer.
+pub fn power_test(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> i32 {
+    let s = power_sign(&p, &t);
+    if s != 0 {
+        return s;
+    }
+    // D(w + δ) with δ_k ≫ δ_l for rank k < rank l: the sign is that of the
+    // first nonzero partial derivative ∂D/∂w_k in rank order.
+    let mut order: Vec<usize> = (0..5).collect();
+    let rank = |k: usize| if k < 4 { p[k].1 } else { t.1 };
+    order.sort_by_key(|&k| rank(k));
+    // The derivative with respect to t's weight is orient3d(p, q, r, s) > 0,
+    // so the loop always ends.
+    order
+        .into_iter()
+        .map(|k| perturbed_sign(&p, &t, k))
+        .find(|&d| d != 0)
+        .expect("power_test needs a positively oriented tetrahedron")
+}
+
+/// Rows of the power-test matrix relative to t, in floating point.
+#[inline]
+fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
+    let tp = t.0.point;
+    let mut rows = [[0.0f64; 4]; 4];
+    let mut abs_rows = [[0.0f64; 4]; 4];
+    for k in 0..4 {
+        let d = p[k].0.point - tp;
+        let lift = d.length_squared() - (p[k].0.weight - t.0.weight);
+        rows[k] = [d.x, d.y, d.z, lift];
+        let alift = d.length_squared() + p[k].0.weight.abs() + t.0.weight.abs();
+        abs_rows[k] = [d.x.abs(), d.y.abs(), d.z.abs(), alift];
+    }
+    let det = det4(&rows);
+    let perm = det4_abs(&abs_rows);
+    let bound = 16.0 * EPS * perm * (1.0 + 16.0 * EPS);
+    // For a positively oriented tetrahedron D < 0 exactly when t is closer
+    // than orthogonal (Shewchuk's insphere with the opposite orientation
+    // convention, lifted by the weights); the tests check it against the
+    // orthosphere.
+    if det > bound {
+        return -1;
+    }
+    if det < -bound {
+        return 1;
+    }
+    let _ = FILTER_FAILURES.fetch_add(1, Ordering::Relaxed);
+    -power_exact(p, t)
+}
+
+fn det3f(m: [[f64; 3]; 3]) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+fn det3f_abs(m: [[f64; 3]; 3]) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] + m[1][2] * m[2][1])
+        + m[0][1] * (m[1][0] * m[2][2] + m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] + m[1][1] * m[2][0])
+}
+
+/// Cofactor expansion along the last column.
+fn det4(m: &[[f64; 4]; 4]) -> f64 {
+    let minor = |skip: usize| {
+        let r: Vec<[f64; 3]> = (0..4).filter(|&k| k != skip).map(|k| [m[k][0], m[k][1], m[k][2]]).collect();
+        det3f([r[0], r[1], r[2]])
+    };
+    -m[0][3] * minor(0) + m[1][3] * minor(1) - m[2][3] * minor(2) + m[3][3] * minor(3)
+}
+
+fn det4_abs(m: &[[f64; 4]; 4]) -> f64 {
+    let minor = |skip: usize| {
+        let r: Vec<[f64; 3]> = (0..4).filter(|&k| k != skip).map(|k| [m[k][0], m[k][1], m[k][2]]).collect();
+        det3f_abs([r[0], r[1], r[2]])
+    };
+    (0..4).map(|k| m[k][3] * minor(k)).sum()
+}
+
+/// Exact sign of det4 of the power-test rows.
+fn power_exact(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
+    let tp = t.0.point;
+    let rows: Vec<[Expansion; 4]> = p
+        .iter()
+        .map(|(w, _)| {
+            let dx = Expansion::diff(w.point.x, tp.x);
+            let dy = Expansion::diff(w.point.y, tp.y);
+            let dz = Expansion::diff(w.point.z, tp.z);
+            let lift = dx
+                .mul(&dx)
+                .add(&dy.mul(&dy))
+                .add(&dz.mul(&dz))
+                .sub(&Expansion::from(w.weight))
+                .add(&Expansion::from(t.0.weight));
+            [dx, dy, dz, lift]
+        })
+        .collect();
+    let minor = |skip: usize| {
+        let r: Vec<&[Expansion; 4]> = (0..4).filter(|&k| k != skip).map(|k| &rows[k]).collect();
+        det3([[&r[0][0], &r[0][1], &r[0][2]], [&r[1][0], &r[1][1], &r[1][2]], [&r[2][0], &r[2][1], &r[2][2]]])
+    };
+    let mut det = Expansion(Vec::new());
+    for k in 0..4 {
+        let term = rows[k][3].mul(&minor(k));
+        det = if k % 2 == 0 { det.sub(&term) } else { det.add(&term) };
+    }
+    det.sign()
+}
+
+/// The power test's answer when w_k alone is perturbed upwards: the sign of
+/// −∂D/∂w_k (the power test is −sign(D), see `power_sign`).
+///
+/// D = Σ_k lift_k C_k with C_k = (−1)^{k+3} M_k the cofactors of the lift
+/// column and M_k = det[p_a − t; p_b − t; p_c − t] over the other rows, whose
+/// sign is −orient3d(p_a, p_b, p_c, t). lift_k holds −w_k, so
+/// −∂D/∂w_k = C_k, of sign (−1)^k orient3d(p_a, p_b, p_c, t). Every lift
+/// holds +w_t, so −∂D/∂w_t = −det[p_k | 1] = orient3d(p_0, p_1, p_2, p_3).
+fn perturbed_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64), k: usize) -> i32 {
+    let pts = [p[0].0.point, p[1].0.point, p[2].0.point, p[3].0.point];
+    if k == 4 {
+        return orient3d(pts[0], pts[1], pts[2], pts[3]);
+    }
+    let others: Vec<DVec3> = (0..4).filter(|&j| j != k).map(|j| pts[j]).collect();
+    let o = orient3d(others[0], others[1], others[2], t.0.point);
+    if k % 2 == 0 { o } else { -o }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wp(x: f64, y: f64, z: f64, w: f64) -> WeightedPoint {
+        WeightedPoint { point: DVec3::new(x, y, z), weight: w }
+    }
+
+    /// The power distance of t to the orthogonal sphere of (p, q, r, s),
+    /// computed independently by solving for the orthocentre.
+    fn power_distance(p: [WeightedPoint; 4], t: WeightedPoint) -> f64 {
+        // |c − p_i|² − w_i = ρ for all i: linear in (c, ρ − |c|²).
+        let mut a = [[0.0f64; 3]; 3];
+        let mut b = [0.0f64; 3];
+        for i in 1..4 {
+            let d = p[i].point - p[0].point;
+            a[i - 1] = [2.0 * d.x, 2.0 * d.y, 2.0 * d.z];
+            b[i - 1] = p[i].point.length_squared() - p[i].weight - p[0].point.length_squared() + p[0].weight;
+        }
+        let det = det3f(a);
+        let solve = |col: usize| {
+            let mut m = a;
+            for r in 0..3 {
+                m[r][col] = b[r];
+            }
+            det3f(m) / det
+        };
+        let c = DVec3::new(solve(0), solve(1), solve(2));
+        let rho = (c - p[0].point).length_squared() - p[0].weight;
+        (c - t.point).length_squared() - t.weight - rho
+    }
+
+    #[test]
+    fn orient3d_signs() {
+        let (o, x, y, z) = (DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Z);
+        assert_eq!(orient3d(o, x, y, z), 1);
+        assert_eq!(orient3d(o, y, x, z), -1);
+        assert_eq!(orient3d(o, x, y, DVec3::new(0.3, 0.3, 0.0)), 0);
+        // Nearly coplanar: decided exactly.
+        let tiny = DVec3::new(0.5, 0.5, 1e-300);
+        assert_eq!(orient3d(o, x, y, tiny), 1);
+        let far = DVec3::splat(1e4);
+        assert_eq!(orient3d(o + far, x + far, y + far, DVec3::new(0.1, 0.2, 1e-12) + far), 1);
+    }
+
+    #[test]
+    fn power_test_agrees_with_the_orthosphere() {
+        let p = [wp(0.0, 0.0, 0.0, 0.1), wp(1.0, 0.0, 0.0, 0.2), wp(0.0, 1.0, 0.0, 0.0), wp(0.0, 0.0, 1.0, 0.3)];
+        assert_eq!(orient3d(p[0].point, p[1].point, p[2].point, p[3].point), 1);
+        let mut seed = 1u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 3.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let t = wp(rnd(), rnd(), rnd(), rnd().abs());
+            let pd = power_distance(p, t);
+            let ranked = [(p[0], 0), (p[1], 1), (p[2], 2), (p[3], 3)];
+            let s = power_test(ranked, (t, 4));
+            assert_eq!(s, if pd < 0.0 { 1 } else { -1 }, "pd {pd}");
+        }
+    }
+
+    #[test]
+    fn cospherical_points_get_consistent_perturbed_answers() {
+        // The eight corners of a cube are cospherical with equal weights:
+        // for the tetrahedron on four of them, each other corner gets a
+        // nonzero answer, the same on repeated calls.
+        let c: Vec<WeightedPoint> = (0..8)
+            .map(|k| wp((k & 1) as f64, ((k >> 1) & 1) as f64, ((k >> 2) & 1) as f64, 0.5))
+            .collect();
+        let tet = [c[0], c[1], c[2], c[4]];
+        let ranked = [(tet[0], 0), (tet[1], 1), (tet[2], 2), (tet[3], 4)];
+        assert_eq!(orient3d(tet[0].point, tet[1].point, tet[2].point, tet[3].point), 1);
+        for k in [3usize, 5, 6, 7] {
+            let a = power_test(ranked, (c[k], k as u64 + 10));
+            assert_ne!(a, 0);
+            assert_eq!(a, power_test(ranked, (c[k], k as u64 + 10)));
+        }
+        assert!(filter_failures() > 0);
+    }
+}

@@ -1,0 +1,427 @@
+//! The regular (weighted Delaunay) triangulation of weighted points in 3D,
+//! built by incremental Bowyer–Watson insertion after a spatial sort: each
+//! new point deletes the tetrahedra it conflicts with (power test) and
+//! re-triangulates the cavity from itself. An infinite vertex closes the
+//! convex hull, so that every facet has two tetrahedra. Points that conflict
+//! with nothing are hidden (redundant); points a heavier one hides leave the
+//! triangulation. Tetrahedra are compact arrays (4 vertices, 4 neighbours)
+//! with a free list: no allocation per tetrahedron.
+//!
+//! Degenerate input: cospherical points and equal weights are decided by the
+//! predicates' symbolic perturbation; a new point on the plane of a hull
+//! facet is in conflict with that facet's infinite tetrahedron exactly when
+//! it conflicts with the finite tetrahedron behind it (the orthosphere meets
+//! the facet's plane in the facet's orthocircle), which keeps the hull
+//! consistent on lattices. Input whose points are all coplanar or collinear
+//! has no tetrahedra and is refused.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+
+use super::predicates::{WeightedPoint, orient3d, power_test};
+
+/// The infinite vertex.
+pub const INFINITE: u32 = u32::MAX;
+/// No tetrahedron.
+const NONE: u32 = u32::MAX;
+
+/// A tetrahedron: vertices (positively oriented when finite; the infinite
+/// vertex stands for a point beyond the hull facet it closes) and the
+/// neighbour opposite each vertex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tet {
+    /// Vertex ids (point indices, or [`INFINITE`]).
+    pub v: [u32; 4],
+    /// Neighbour opposite v[k].
+    pub n: [u32; 4],
+}
+
+impl Tet {
+    /// Whether one vertex is the infinite one.
+    pub fn is_infinite(&self) -> bool {
+        self.v.contains(&INFINITE)
+    }
+}
+
+/// Why a triangulation could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TriangulationError {
+    /// All points are coplanar (or fewer than four distinct): no tetrahedron.
+    #[error("all {0} points are coplanar or collinear: no 3D triangulation")]
+    Flat(usize),
+    /// A coordinate or weight is not finite.
+    #[error("point {0} has a non-finite coordinate or weight")]
+    NonFinite(usize),
+}
+
+/// Counters of a build.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BuildCounters {
+    /// Tetrahedra created.
+    pub created: u64,
+    /// Conflict tests (power tests and hull tests).
+    pub conflict_tests: u64,
+    /// Steps of point location walks.
+    pub walk_steps: u64,
+}
+
+/// A regular triangulation.
+#[derive(Debug, Clone, Default)]
+pub struct Regular {
+    points: Vec<WeightedPoint>,
+    tets: Vec<Tet>,
+    alive: Vec<bool>,
+    free: Vec<u32>,
+    /// A tetrahedron incident to each vertex (NONE if hidden).
+    incident: Vec<u32>,
+    hidden: Vec<bool>,
+    counters: BuildCounters,
+    // Reused buffers of an insertion.
+    conflict: Vec<u32>,
+    mark: Vec<u32>,
+    stamp: u32,
+}
+
+/// Morton code of a point quantised on a 2^21 grid over the bounding box.
+fn morton(p: DVec3, lo: DVec3, scale: DVec3) -> u64 {
+    let q = ((p - lo) * scale).clamp(DVec3::ZERO, DVec3::splat(2_097_151.0));
+    let spread = |x: u64| {
+        let mut x = x & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        (x | x << 2) & 0x1249249249249249
+    };
+    spread(q.x as u64) | spread(q.y as u64) << 1 | spread(q.z as u64) << 2
+}
+
+/// Insertion order: biased randomised rounds (BRIO) of geometrically
+/// growing size, each sorted along a Morton curve, so that walks are short
+/// and the expected cost stays near linear.
+pub fn insertion_order(points: &[WeightedPoint]) -> Vec<u32> {
+    let n = points.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let lo = points.iter().fold(DVec3::INFINITY, |m, p| m.min(p.point));
+    let hi = points.iter().fold(DVec3::NEG_INFINITY, |m, p| m.max(p.point));
+    let extent = (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
+    let scale = DVec3::splat(2_097_151.0) / extent;
+    // A fixed pseudo-random permutation (deterministic across runs).
+    let mut ids: Vec<u32> = (0..n as u32).collect();
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    for i in (1..n).rev() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        ids.swap(i, (state % (i as u64 + 1)) as usize);
+    }
+    let mut order = Vec::with_capacity(n);
+    let mut start = 0;
+    let mut size = 1024.min(n);
+    while start < n {
+        let end = (start + size).min(n);
+        let mut round: Vec<(u64, u32)> = ids[start..end].iter().map(|&i| (morton(points[i as usize].point, lo, scale), i)).collect();
+        round.sort_unstable();
+        order.extend(round.into_iter().map(|(_, i)| i));
+        start = end;
+        size *= 4;
+    }
+    order
+}
+
+impl Regular {
+    /// The triangulation of `points` (weights are squared radii).
+    pub fn build(points: &[WeightedPoint]) -> Result<Regular, TriangulationError> {
+        if let Some(i) = points.iter().position(|p| !(p.point.is_finite() && p.weight.is_finite())) {
+            return Err(TriangulationError::NonFinite(i));
+        }
+        let n = points.len();
+        let mut t = Regular {
+            points: points.to_vec(),
+            incident: vec![NONE; n],
+            hidden: vec![false; n],
+            ..Regular::default()
+        };
+        let order = insertion_order(points);
+        // The first tetrahedron: the first point, then the first that makes a
+        // segment, a triangle and a tetrahedron with them.
+        let first = order.first().copied().ok_or(TriangulationError::Flat(n))?;
+        let pt = |i: u32| points[i as usize].point;
+        let second = order.iter().copied().find(|&i| pt(i) != pt(first)).ok_or(TriangulationError::Flat(n))?;
+        let third = order
+            .iter()
+            .copied()
+            .find(|&i| (pt(second) - pt(first)).cross(pt(i) - pt(first)).length_squared() > 0.0)
+            .ok_or(TriangulationError::Flat(n))?;
+        let fourth = order
+            .iter()
+            .copied()
+            .find(|&i| orient3d(pt(first), pt(second), pt(third), pt(i)) != 0)
+            .ok_or(TriangulationError::Flat(n))?;
+        t.initial([first, second, third, fourth]);
+        let mut last = 0u32;
+        for &i in &order {
+            if [first, second, third, fourth].contains(&i) {
+                continue;
+            }
+            last = t.insert(i, last);
+        }
+        Ok(t)
+    }
+
+    fn new_tet(&mut self, v: [u32; 4]) -> u32 {
+        self.counters.created += 1;
+        let tet = Tet { v, n: [NONE; 4] };
+        if let Some(k) = self.free.pop() {
+            self.tets[k as usize] = tet;
+            self.alive[k as usize] = true;
+            k
+        } else {
+            self.tets.push(tet);
+            self.alive.push(true);
+            self.mark.push(0);
+            (self.tets.len() - 1) as u32
+        }
+    }
+
+    fn initial(&mut self, mut v: [u32; 4]) {
+        let p = |i: u32| self.points[i as usize].point;
+        if orient3d(p(v[0]), p(v[1]), p(v[2]), p(v[3])) < 0 {
+            v.swap(0, 1);
+        }
+        let mut made = vec![self.new_tet(v)];
+        // The infinite tetrahedron on the face opposite v[k]: the infinite
+        // vertex replaces v[k] and two vertices swap, so that replacing the
+        // infinite vertex by a point beyond that face is positive.
+        for k in 0..4 {
+            let mut w = v;
+            w[k] = INFINITE;
+            w.swap((k + 1) % 4, (k + 2) % 4);
+            made.push(self.new_tet(w));
+        }
+        let mut faces: HashMap<[u32; 3], (u32, usize)> = HashMap::new();
+        for &t in &made {
+            for f in 0..4 {
+                let mut key: Vec<u32> = (0..4).filter(|&x| x != f).map(|x| self.tets[t as usize].v[x]).collect();
+                key.sort_unstable();
+                let key = [key[0], key[1], key[2]];
+                match faces.remove(&key) {
+                    Some((u, g)) => {
+                        self.tets[t as usize].n[f] = u;
+                        self.tets[u as usize].n[g] = t;
+                    }
+                    None => {
+                        let _ = faces.insert(key, (t, f));
+                    }
+                }
+            }
+        }
+        for &i in &v {
+            self.incident[i as usize] = made[0];
+        }
+    }
+
+    fn weighted(&self, i: u32) -> (WeightedPoint, u64) {
+        (self.points[i as usize], i as u64)
+    }
+
+    /// Whether tetrahedron `k` conflicts with point `i`.
+    fn conflicts(&mut self, k: u32, i: u32) -> bool {
+        self.counters.conflict_tests += 1;
+        let tet = self.tets[k as usize];
+        let p = self.points[i as usize].point;
+        if let Some(j) = tet.v.iter().position(|&x| x == INFINITE) {
+            let mut w = [DVec3::ZERO; 4];
+            for m in 0..4 {
+                w[m] = if m == j { p } else { self.points[tet.v[m] as usize].point };
+            }
+            return match orient3d(w[0], w[1], w[2], w[3]) {
+                1 => true,
+                -1 => false,
+                _ => {
+                    let behind = tet.n[j];
+                    self.conflicts(behind, i)
+                }
+            };
+        }
+        let v = tet.v.map(|x| self.weighted(x));
+        power_test(v, self.weighted(i)) > 0
+    }
+
+    /// A tetrahedron containing point `p` (or an infinite one whose hull
+    /// facet sees it), by a visibility walk from `start`.
+    fn locate(&mut self, p: DVec3, start: u32) -> u32 {
+        let mut k = if (start as usize) < self.tets.len() && self.alive[start as usize] {
+            start
+        } else {
+            (0..self.tets.len() as u32).find(|&x| self.alive[x as usize]).expect("a live tetrahedron")
+        };
+        // Walk from a finite tetrahedron: an infinite start would end the
+        // walk before it began.
+        if let Some(j) = self.tets[k as usize].v.iter().position(|&x| x == INFINITE) {
+            k = self.tets[k as usize].n[j];
+        }
+        let mut rot = 0usize;
+        'walk: loop {
+            self.counters.walk_steps += 1;
+            let tet = self.tets[k as usize];
+            if tet.is_infinite() {
+                return k;
+            }
+            rot = (rot + 1) & 3;
+            for f in 0..4 {
+                let face = (f + rot) & 3;
+                let mut w = tet.v.map(|x| self.points[x as usize].point);
+                w[face] = p;
+                // p beyond face `face` when replacing its opposite vertex by p
+                // turns the tetrahedron negative.
+                if orient3d(w[0], w[1], w[2], w[3]) < 0 {
+                    k = tet.n[face];
+                    continue 'walk;
+                }
+            }
+            return k;
+        }
+    }
+
+    /// Insert point `i`; returns a tetrahedron near it (the next walk's start).
+    fn insert(&mut self, i: u32, hint: u32) -> u32 {
+        let p = self.points[i as usize].point;
+        let mut start = self.locate(p, hint);
+        if !self.conflicts(start, i) {
+            if !self.tets[start as usize].is_infinite() {
+                // Inside a tetrahedron it does not conflict with: redundant.
+                self.hidden[i as usize] = true;
+                return start;
+            }
+            // On the plane of a hull facet it does not conflict with: it may
+            // still be beyond another facet. Rare (coplanar hull points), so
+            // a scan settles it.
+            match (0..self.tets.len() as u32).find(|&k| self.alive[k as usize] && self.conflicts(k, i)) {
+                Some(k) => start = k,
+                None => {
+                    self.hidden[i as usize] = true;
+                    return start;
+                }
+            }
+        }
+        self.stamp += 1;
+        let stamp = self.stamp;
+        self.conflict.clear();
+        self.conflict.push(start);
+        self.mark[start as usize] = stamp;
+        let mut head = 0;
+        let mut boundary: Vec<(u32, usize)> = Vec::new();
+        while head < self.conflict.len() {
+            let k = self.conflict[head];
+            head += 1;
+            for f in 0..4 {
+                let m = self.tets[k as usize].n[f];
+                if self.mark[m as usize] == stamp {
+                    continue;
+                }
+                if self.conflicts(m, i) {
+                    self.mark[m as usize] = stamp;
+                    self.conflict.push(m);
+                } else {
+                    boundary.push((k, f));
+                }
+            }
+        }
+        let mut edges: HashMap<(u32, u32), (u32, usize)> = HashMap::with_capacity(boundary.len() * 2);
+        let mut last = start;
+        for &(k, f) in &boundary {
+            let old = self.tets[k as usize];
+            let mut v = old.v;
+            v[f] = i;
+            let outside = old.n[f];
+            let new = self.new_tet(v);
+            last = new;
+            self.tets[new as usize].n[f] = outside;
+            let back = self.tets[outside as usize].n.iter().position(|&x| x == k).expect("neighbours are mutual");
+            self.tets[outside as usize].n[back] = new;
+            // The three faces through i: opposite each other vertex.
+            for g in 0..4 {
+                if g == f {
+                    continue;
+                }
+                // The face opposite v[g] holds i and the edge of the two
+                // remaining vertices.
+                let others: Vec<u32> = (0..4).filter(|&x| x != f && x != g).map(|x| v[x]).collect();
+                let key = (others[0].min(others[1]), others[0].max(others[1]));
+                match edges.remove(&key) {
+                    Some((other, h)) => {
+                        self.tets[new as usize].n[g] = other;
+                        self.tets[other as usize].n[h] = new;
+                    }
+                    None => {
+                        let _ = edges.insert(key, (new, g));
+                    }
+                }
+            }
+            for &x in &v {
+                if x != INFINITE {
+                    self.incident[x as usize] = new;
+                }
+            }
+        }
+        // Delete the region; its vertices left on no new tetrahedron are
+        // hidden by i now.
+        let region = std::mem::take(&mut self.conflict);
+        for &k in &region {
+            self.alive[k as usize] = false;
+            self.free.push(k);
+        }
+        for &k in &region {
+            for x in self.tets[k as usize].v {
+                if x != INFINITE && x != i && self.incident[x as usize] != NONE && !self.alive[self.incident[x as usize] as usize] {
+                    self.hidden[x as usize] = true;
+                    self.incident[x as usize] = NONE;
+                }
+            }
+        }
+        self.conflict = region;
+        last
+    }
+
+    /// The input points.
+    pub fn points(&self) -> &[WeightedPoint] {
+        &self.points
+    }
+
+    /// Live tetrahedra (finite and infinite).
+    pub fn tets(&self) -> impl Iterator<Item = &Tet> {
+        self.tets.iter().zip(&self.alive).filter(|(_, a)| **a).map(|(t, _)| t)
+    }
+
+    /// Whether point `i` is hidden (not a vertex).
+    pub fn is_hidden(&self, i: usize) -> bool {
+        self.hidden[i]
+    }
+
+    /// Counters of the build.
+    pub fn counters(&self) -> BuildCounters {
+        self.counters
+    }
+
+    /// Every finite edge once, as (smaller, larger) vertex ids, sorted.
+    pub fn edges(&self) -> Vec<(u32, u32)> {
+        let mut out = Vec::new();
+        for t in self.tets() {
+            for a in 0..4 {
+                for b in a + 1..4 {
+                    let (x, y) = (t.v[a], t.v[b]);
+                    if x != INFINITE && y != INFINITE {
+                        out.push((x.min(y), x.max(y)));
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}

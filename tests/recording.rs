@@ -1,0 +1,158 @@
+//! Recordings decoded with rerun's own reader: entity paths, frames,
+//! instances per frame and poses against the simulation; and partial files
+//! left by an interrupted run and by a numerical abort.
+#![cfg(feature = "recording")]
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use re_chunk::Chunk;
+use re_log_encoding::DecoderApp;
+use re_log_types::LogMsg;
+use rerun::components::Position3D;
+use spherodem::scene::SceneFile;
+use spherodem::sim::SimulationBuilder;
+
+fn scene(steps: u64, every: u64, speed: f64) -> String {
+    format!(
+        r#"(
+    seed: 5,
+    time_step: Critical(0.5),
+    end: Steps({steps}),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, restitution: 0.5, friction: 0.5))],
+    species: [
+        (name: "ball", material: "glass", shape: Sphere(radius: 0.001)),
+        (name: "rod", material: "glass", shape: EqualVolume(kind: Segment, l_over_r: 2.0, diameter: 0.002)),
+        (name: "chip", material: "glass", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)),
+    ],
+    particles: [
+        (species: "ball", position: (0.0, 0.0, 0.002), velocity: (0.0, 0.0, -{speed})),
+        (species: "ball", position: (0.003, 0.0, 0.004)),
+    ],
+    sources: [(region: Cylinder(centre: (0.0, 0.0), radius: 0.006, bottom: 0.01, top: 0.02), rate: 20000.0, count: 30,
+               mix: [("ball", 1.0), ("rod", 1.0), ("chip", 1.0)])],
+    walls: [Cylinder(centre: (0.0, 0.0), radius: 0.01, floor: Some(0.0))],
+    output: (every: {every}),
+)"#
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("spherodem-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Every chunk of a recording: (entity path, steps of its rows, the chunk).
+fn decode(path: &Path) -> Vec<(String, Vec<i64>, Chunk)> {
+    let file = std::fs::File::open(path).unwrap();
+    let mut out = Vec::new();
+    for msg in DecoderApp::decode_lazy(BufReader::new(file)) {
+        if let LogMsg::ArrowMsg(_, arrow) = msg.expect("a readable message") {
+            let chunk = Chunk::from_arrow_msg(&arrow).expect("a valid chunk");
+            let steps = chunk
+                .timelines()
+                .iter()
+                .find(|(name, _)| name.as_str() == "step")
+                .map(|(_, t)| t.times_raw().to_vec())
+                .unwrap_or_default();
+            out.push((chunk.entity_path().to_string(), steps, chunk));
+        }
+    }
+    out
+}
+
+/// Ball positions per recorded step, from the `particles/ball` chunks.
+fn ball_frames(chunks: &[(String, Vec<i64>, Chunk)]) -> BTreeMap<i64, Vec<[f32; 3]>> {
+    let component = rerun::Points3D::descriptor_positions().component;
+    let mut frames = BTreeMap::new();
+    for (path, steps, chunk) in chunks {
+        if path.trim_start_matches('/') != "particles/ball" {
+            continue;
+        }
+        for (step, positions) in steps.iter().zip(chunk.iter_component::<Position3D>(component)) {
+            let _ = frames.insert(*step, positions.iter().map(|p| [p.x(), p.y(), p.z()]).collect());
+        }
+    }
+    frames
+}
+
+fn run(scene_text: &str, name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
+    let path = scratch(&format!("{name}.ron"));
+    std::fs::write(&path, scene_text).unwrap();
+    let rrd = scratch(&format!("{name}.rrd"));
+    let out = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&path)
+        .arg("--out")
+        .arg(&rrd)
+        .args(extra)
+        .output()
+        .unwrap();
+    (out, rrd)
+}
+
+#[test]
+fn recording_holds_every_frame_and_pose() {
+    let text = scene(400, 100, 0.0);
+    let (out, rrd) = run(&text, "full", &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let chunks = decode(&rrd);
+    let paths: BTreeSet<String> = chunks.iter().map(|(p, _, _)| p.trim_start_matches('/').to_string()).collect();
+    for want in ["particles/ball", "particles/rod", "particles/chip", "walls/0", "sources/0", "plots/kinetic_energy", "plots/contacts"] {
+        assert!(paths.contains(want), "no entity {want} in {paths:?}");
+    }
+    let frames = ball_frames(&chunks);
+    assert_eq!(frames.keys().copied().collect::<Vec<_>>(), vec![0, 100, 200, 300, 400]);
+    // The same scene in process: ball poses at the recorded steps.
+    let file = SceneFile::parse(Path::new("full.ron"), &text).unwrap();
+    let mut sim = SimulationBuilder::default().build(&file).unwrap();
+    for (step, positions) in &frames {
+        sim.run(Some(*step as u64 - sim.clock().step)).unwrap();
+        let b = sim.bodies();
+        let want: Vec<[f32; 3]> = (0..b.len())
+            .filter(|&i| b.species[i] == 0)
+            .map(|i| b.position[i].as_vec3().to_array())
+            .collect();
+        assert_eq!(positions.len(), want.len(), "instances at step {step}");
+        assert_eq!(positions, &want, "ball positions at step {step}");
+    }
+    // Poured particles appear: more balls in the last frame than the first.
+    assert!(frames[&400].len() > frames[&0].len());
+}
+
+#[test]
+fn numerical_abort_leaves_a_readable_recording() {
+    // A ball thrown at the floor at 20 m/s overlaps it far beyond ξ_m.
+    let (out, rrd) = run(&scene(2000, 100, 20.0), "abort", &[]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exceeds max_overlap"));
+    let frames = ball_frames(&decode(&rrd));
+    let last = *frames.keys().last().unwrap();
+    assert!(last > 0 && last < 2000 && last % 100 != 0, "the failing step {last} is recorded");
+}
+
+#[test]
+fn interrupted_run_leaves_a_readable_recording() {
+    let path = scratch("sigint.ron");
+    std::fs::write(&path, scene(100_000_000, 50, 0.0)).unwrap();
+    let rrd = scratch("sigint.rrd");
+    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&path)
+        .arg("--out")
+        .arg(&rrd)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let status = Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let frames = ball_frames(&decode(&rrd));
+    assert!(frames.len() >= 2, "only {} frames", frames.len());
+}
