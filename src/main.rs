@@ -183,7 +183,12 @@ struct Recording {
 
 impl Recording {
     #[cfg(feature = "recording")]
-    fn start(file: &SceneFile, sim: &Simulation, path: Option<&Path>, connect: bool) -> Result<Recording, String> {
+    fn start(
+        file: &SceneFile,
+        sim: &Simulation,
+        path: Option<&Path>,
+        connect: bool,
+    ) -> Result<Recording, String> {
         use spherodem::recording::{Coloring, Recorder};
         use spherodem::scene::ColorBy;
         let output = &file.scene.output;
@@ -192,8 +197,12 @@ impl Recording {
             ColorBy::Speed => Coloring::Speed,
         };
         let recorder = match (path, connect) {
-            (_, true) => Some(Recorder::connect(output.every, coloring).map_err(|e| e.to_string())?),
-            (Some(p), false) => Some(Recorder::to_file(p, output.every, coloring).map_err(|e| e.to_string())?),
+            (_, true) => {
+                Some(Recorder::connect(output.every, coloring).map_err(|e| e.to_string())?)
+            }
+            (Some(p), false) => {
+                Some(Recorder::to_file(p, output.every, coloring).map_err(|e| e.to_string())?)
+            }
             (None, false) => None,
         };
         if let Some(r) = &recorder {
@@ -203,7 +212,12 @@ impl Recording {
     }
 
     #[cfg(not(feature = "recording"))]
-    fn start(_: &SceneFile, _: &Simulation, path: Option<&Path>, connect: bool) -> Result<Recording, String> {
+    fn start(
+        _: &SceneFile,
+        _: &Simulation,
+        path: Option<&Path>,
+        connect: bool,
+    ) -> Result<Recording, String> {
         if path.is_some() || connect {
             return Err("this spherodem was built without the `recording` feature".into());
         }
@@ -233,7 +247,12 @@ impl Recording {
 
 /// Run to the end; `Ok(Some(..))` when a numerical failure (or Ctrl-C)
 /// stopped it. The recording is flushed in every case.
-fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Recording) -> Result<Option<String>, String> {
+fn run(
+    sim: &mut Simulation,
+    steps: Option<u64>,
+    paths: Outputs,
+    mut record: Recording,
+) -> Result<Option<String>, String> {
     let (trace, summary) = (paths.trace, paths.summary);
     let interrupted = Arc::new(AtomicBool::new(false));
     {

@@ -68,13 +68,21 @@ const PALETTE: [[u8; 3]; 8] = [
 ];
 
 fn speed_color(s: f64, top: f64) -> Color {
-    let t = if top > 0.0 { (s / top).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if top > 0.0 {
+        (s / top).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     Color::from_rgb((255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8)
 }
 
 /// A closed mesh of skeleton ⊕ B(0, r) in the body frame: a subdivided
 /// icosahedron of directions u mapped to the support point argmax_v(v·u) + r u.
-pub fn rounded_mesh(skeleton: &Skeleton, r: f64, subdivisions: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+pub fn rounded_mesh(
+    skeleton: &Skeleton,
+    r: f64,
+    subdivisions: usize,
+) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let t = (1.0 + 5f64.sqrt()) / 2.0;
     let mut dirs: Vec<DVec3> = [
         (-1.0, t, 0.0),
@@ -125,7 +133,11 @@ pub fn rounded_mesh(skeleton: &Skeleton, r: f64, subdivisions: usize) -> (Vec<Ve
         };
         let mut next = Vec::with_capacity(faces.len() * 4);
         for [a, b, c] in faces {
-            let (ab, bc, ca) = (mid(a, b, &mut dirs), mid(b, c, &mut dirs), mid(c, a, &mut dirs));
+            let (ab, bc, ca) = (
+                mid(a, b, &mut dirs),
+                mid(b, c, &mut dirs),
+                mid(c, a, &mut dirs),
+            );
             next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
         }
         faces = next;
@@ -147,11 +159,21 @@ pub fn rounded_mesh(skeleton: &Skeleton, r: f64, subdivisions: usize) -> (Vec<Ve
 
 impl Recorder {
     /// Start a recording written to `path`, incrementally.
-    pub fn to_file(path: &Path, every: u64, coloring: Coloring) -> Result<Recorder, RecordingError> {
+    pub fn to_file(
+        path: &Path,
+        every: u64,
+        coloring: Coloring,
+    ) -> Result<Recorder, RecordingError> {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .save(path)
             .map_err(|e| RecordingError(format!("{}: {e}", path.display())))?;
-        Ok(Recorder { stream, every, coloring, frames: 0, last_step: None })
+        Ok(Recorder {
+            stream,
+            every,
+            coloring,
+            frames: 0,
+            last_step: None,
+        })
     }
 
     /// Stream to a running viewer (`rerun` listening on its default port).
@@ -159,7 +181,13 @@ impl Recorder {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .connect_grpc()
             .map_err(|e| RecordingError(e.to_string()))?;
-        Ok(Recorder { stream, every, coloring, frames: 0, last_step: None })
+        Ok(Recorder {
+            stream,
+            every,
+            coloring,
+            frames: 0,
+            last_step: None,
+        })
     }
 
     /// Frames written so far.
@@ -168,11 +196,19 @@ impl Recorder {
     }
 
     fn log<A: rerun::AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
-        self.stream.log(path, value).map_err(|e| RecordingError(e.to_string()))
+        self.stream
+            .log(path, value)
+            .map_err(|e| RecordingError(e.to_string()))
     }
 
-    fn log_static<A: rerun::AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
-        self.stream.log_static(path, value).map_err(|e| RecordingError(e.to_string()))
+    fn log_static<A: rerun::AsComponents>(
+        &self,
+        path: &str,
+        value: &A,
+    ) -> Result<(), RecordingError> {
+        self.stream
+            .log_static(path, value)
+            .map_err(|e| RecordingError(e.to_string()))
     }
 
     /// The static geometry: walls, pouring regions, and each mesh species'
@@ -188,15 +224,26 @@ impl Recorder {
             let path = format!("walls/{k}");
             match *w {
                 WallSpec::Box { min, max } => {
-                    self.log_static(&path, &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]))?;
+                    self.log_static(
+                        &path,
+                        &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]),
+                    )?;
                 }
-                WallSpec::Cylinder { centre, radius, floor } => {
+                WallSpec::Cylinder {
+                    centre,
+                    radius,
+                    floor,
+                } => {
                     let z0 = floor.unwrap_or(0.0);
                     let circle = |z: f64| -> Vec<Vec3> {
                         (0..=64)
                             .map(|i| {
                                 let a = std::f64::consts::TAU * i as f64 / 64.0;
-                                v3(DVec3::new(centre.0 + radius * a.cos(), centre.1 + radius * a.sin(), z))
+                                v3(DVec3::new(
+                                    centre.0 + radius * a.cos(),
+                                    centre.1 + radius * a.sin(),
+                                    z,
+                                ))
                             })
                             .collect()
                     };
@@ -208,10 +255,16 @@ impl Recorder {
                     let a = crate::geometry::mass::any_perpendicular(n);
                     let b = n.cross(a);
                     let s = extent;
-                    let corners: Vec<Vec3> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)]
-                        .iter()
-                        .map(|&(x, y)| v3(point + (a * x + b * y) * s))
-                        .collect();
+                    let corners: Vec<Vec3> = [
+                        (-1.0, -1.0),
+                        (1.0, -1.0),
+                        (1.0, 1.0),
+                        (-1.0, 1.0),
+                        (-1.0, -1.0),
+                    ]
+                    .iter()
+                    .map(|&(x, y)| v3(point + (a * x + b * y) * s))
+                    .collect();
                     self.log_static(&path, &LineStrips3D::new([corners]))?;
                 }
             }
@@ -219,18 +272,27 @@ impl Recorder {
         for (k, s) in scene.sources.iter().enumerate() {
             let (min, max) = match s.region {
                 Region::Box { min, max } => (min, max),
-                Region::Cylinder { centre, radius, bottom, top } => (
+                Region::Cylinder {
+                    centre,
+                    radius,
+                    bottom,
+                    top,
+                } => (
                     DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
                     DVec3::new(centre.0 + radius, centre.1 + radius, top),
                 ),
             };
             self.log_static(
                 &format!("sources/{k}"),
-                &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]).with_colors([Color::from_rgb(90, 90, 90)]),
+                &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)])
+                    .with_colors([Color::from_rgb(90, 90, 90)]),
             )?;
         }
         for (k, s) in sim.species().iter().enumerate() {
-            if matches!(s.shape.skeleton(), Skeleton::Triangle(_) | Skeleton::Tetrahedron(_)) {
+            if matches!(
+                s.shape.skeleton(),
+                Skeleton::Triangle(_) | Skeleton::Tetrahedron(_)
+            ) {
                 let (points, faces) = rounded_mesh(s.shape.skeleton(), s.shape.radius(), 2);
                 let c = PALETTE[k % PALETTE.len()];
                 let mesh = Mesh3D::new(points)
@@ -249,7 +311,11 @@ impl Recorder {
 
     /// One frame: every particle by species, and the scalars. A second call
     /// at the same step writes nothing.
-    pub fn frame(&mut self, sim: &Simulation, wall_seconds_per_step: f64) -> Result<(), RecordingError> {
+    pub fn frame(
+        &mut self,
+        sim: &Simulation,
+        wall_seconds_per_step: f64,
+    ) -> Result<(), RecordingError> {
         let clock = sim.clock();
         if self.last_step == Some(clock.step) {
             return Ok(());
@@ -261,22 +327,32 @@ impl Recorder {
         let species = sim.species();
         let top_speed = b.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);
         for (k, s) in species.iter().enumerate() {
-            let ids: Vec<usize> = (0..b.len()).filter(|&i| b.species[i] as usize == k).collect();
+            let ids: Vec<usize> = (0..b.len())
+                .filter(|&i| b.species[i] as usize == k)
+                .collect();
             let path = format!("particles/{}", s.name);
             let colors: Vec<Color> = match self.coloring {
                 Coloring::Species => {
                     let c = PALETTE[k % PALETTE.len()];
                     vec![Color::from_rgb(c[0], c[1], c[2]); ids.len()]
                 }
-                Coloring::Speed => ids.iter().map(|&i| speed_color(b.velocity[i].length(), top_speed)).collect(),
+                Coloring::Speed => ids
+                    .iter()
+                    .map(|&i| speed_color(b.velocity[i].length(), top_speed))
+                    .collect(),
             };
             self.log_species(&path, s, &ids, sim, colors)?;
         }
         let c = sim.contacts();
         let stats = sim.stats();
         let n = (c.pairs.len() + c.walls.len()).max(1) as f64;
-        let mean_overlap = (c.pairs.iter().map(|x| x.overlap).sum::<f64>() + c.walls.iter().map(|x| x.overlap).sum::<f64>()) / n;
-        let limit = sim.world.resource::<crate::components::Settings>().max_overlap;
+        let mean_overlap = (c.pairs.iter().map(|x| x.overlap).sum::<f64>()
+            + c.walls.iter().map(|x| x.overlap).sum::<f64>())
+            / n;
+        let limit = sim
+            .world
+            .resource::<crate::components::Settings>()
+            .max_overlap;
         for (name, value) in [
             ("kinetic_energy", sim.kinetic_energy()),
             ("contacts", (c.pairs.len() + c.walls.len()) as f64),
@@ -292,7 +368,14 @@ impl Recorder {
         Ok(())
     }
 
-    fn log_species(&self, path: &str, s: &SpeciesData, ids: &[usize], sim: &Simulation, colors: Vec<Color>) -> Result<(), RecordingError> {
+    fn log_species(
+        &self,
+        path: &str,
+        s: &SpeciesData,
+        ids: &[usize],
+        sim: &Simulation,
+        colors: Vec<Color>,
+    ) -> Result<(), RecordingError> {
         let b = sim.bodies();
         let r = s.shape.radius() as f32;
         match s.shape.skeleton() {
@@ -303,9 +386,17 @@ impl Recorder {
                 self.log(path, &points)
             }
             Skeleton::Segment([p0, p1]) => {
-                let ends = |p: &DVec3| -> Vec<Vec3> { ids.iter().map(|&i| v3(b.position[i] + b.orientation[i] * *p)).collect() };
-                let capsules = Capsules3D::from_endpoints_and_radii(ends(p0), ends(p1), std::iter::repeat_n(r, ids.len()))
-                    .with_colors(colors);
+                let ends = |p: &DVec3| -> Vec<Vec3> {
+                    ids.iter()
+                        .map(|&i| v3(b.position[i] + b.orientation[i] * *p))
+                        .collect()
+                };
+                let capsules = Capsules3D::from_endpoints_and_radii(
+                    ends(p0),
+                    ends(p1),
+                    std::iter::repeat_n(r, ids.len()),
+                )
+                .with_colors(colors);
                 self.log(path, &capsules)
             }
             _ => {
@@ -319,6 +410,8 @@ impl Recorder {
 
     /// Flush everything written so far to its sink.
     pub fn flush(&self) -> Result<(), RecordingError> {
-        self.stream.flush_blocking().map_err(|e| RecordingError(e.to_string()))
+        self.stream
+            .flush_blocking()
+            .map_err(|e| RecordingError(e.to_string()))
     }
 }

@@ -13,7 +13,6 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 use crate::broad::{AllPairs, BroadPhase, Grid};
-use crate::triangulation::TriangulationBroadPhase;
 use crate::components::*;
 use crate::contact::hertz_mindlin::HertzMindlin;
 use crate::contact::linear::Linear;
@@ -28,6 +27,7 @@ use crate::systems::insert::{SourceState, Sources};
 use crate::systems::narrow_phase::{Intersections, pair_geometry, wall_distance};
 use crate::systems::record::Trace;
 use crate::systems::{Needs, Stage, schedule};
+use crate::triangulation::TriangulationBroadPhase;
 
 /// An extension of the simulation builder: registers force laws (and, later,
 /// other extension points). Called once, when the builder is assembled.
@@ -587,12 +587,18 @@ impl SimulationBuilder {
         let broad: Box<dyn BroadPhase> = match sc.broad_phase {
             BroadPhaseSpec::Grid { skin: Some(s) } => {
                 if !(s.is_finite() && s >= 0.0) {
-                    return Err(file.error("broad_phase", format!("skin must be finite and >= 0, got {s}")));
+                    return Err(file.error(
+                        "broad_phase",
+                        format!("skin must be finite and >= 0, got {s}"),
+                    ));
                 }
                 Box::new(Grid::new(s))
             }
             BroadPhaseSpec::Grid { skin: None } => {
-                let smallest = table.iter().flat_map(|s| s.covering.iter().map(|c| c.radius)).fold(f64::INFINITY, f64::min);
+                let smallest = table
+                    .iter()
+                    .flat_map(|s| s.covering.iter().map(|c| c.radius))
+                    .fold(f64::INFINITY, f64::min);
                 Box::new(Grid::new(0.1 * smallest))
             }
             BroadPhaseSpec::AllPairs => Box::new(AllPairs),

@@ -74,8 +74,14 @@ fn ball_frames(chunks: &[(String, Vec<i64>, Chunk)]) -> BTreeMap<i64, Vec<[f32; 
         if path.trim_start_matches('/') != "particles/ball" {
             continue;
         }
-        for (step, positions) in steps.iter().zip(chunk.iter_component::<Position3D>(component)) {
-            let _ = frames.insert(*step, positions.iter().map(|p| [p.x(), p.y(), p.z()]).collect());
+        for (step, positions) in steps
+            .iter()
+            .zip(chunk.iter_component::<Position3D>(component))
+        {
+            let _ = frames.insert(
+                *step,
+                positions.iter().map(|p| [p.x(), p.y(), p.z()]).collect(),
+            );
         }
     }
     frames
@@ -100,14 +106,32 @@ fn run(scene_text: &str, name: &str, extra: &[&str]) -> (std::process::Output, P
 fn recording_holds_every_frame_and_pose() {
     let text = scene(400, 100, 0.0);
     let (out, rrd) = run(&text, "full", &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let chunks = decode(&rrd);
-    let paths: BTreeSet<String> = chunks.iter().map(|(p, _, _)| p.trim_start_matches('/').to_string()).collect();
-    for want in ["particles/ball", "particles/rod", "particles/chip", "walls/0", "sources/0", "plots/kinetic_energy", "plots/contacts"] {
+    let paths: BTreeSet<String> = chunks
+        .iter()
+        .map(|(p, _, _)| p.trim_start_matches('/').to_string())
+        .collect();
+    for want in [
+        "particles/ball",
+        "particles/rod",
+        "particles/chip",
+        "walls/0",
+        "sources/0",
+        "plots/kinetic_energy",
+        "plots/contacts",
+    ] {
         assert!(paths.contains(want), "no entity {want} in {paths:?}");
     }
     let frames = ball_frames(&chunks);
-    assert_eq!(frames.keys().copied().collect::<Vec<_>>(), vec![0, 100, 200, 300, 400]);
+    assert_eq!(
+        frames.keys().copied().collect::<Vec<_>>(),
+        vec![0, 100, 200, 300, 400]
+    );
     // The same scene in process: ball poses at the recorded steps.
     let file = SceneFile::parse(Path::new("full.ron"), &text).unwrap();
     let mut sim = SimulationBuilder::default().build(&file).unwrap();
@@ -129,11 +153,19 @@ fn recording_holds_every_frame_and_pose() {
 fn numerical_abort_leaves_a_readable_recording() {
     // A ball thrown at the floor at 20 m/s overlaps it far beyond ξ_m.
     let (out, rrd) = run(&scene(2000, 100, 20.0), "abort", &[]);
-    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("exceeds max_overlap"));
     let frames = ball_frames(&decode(&rrd));
     let last = *frames.keys().last().unwrap();
-    assert!(last > 0 && last < 2000 && last % 100 != 0, "the failing step {last} is recorded");
+    assert!(
+        last > 0 && last < 2000 && last % 100 != 0,
+        "the failing step {last} is recorded"
+    );
 }
 
 #[test]
@@ -149,7 +181,11 @@ fn interrupted_run_leaves_a_readable_recording() {
         .spawn()
         .unwrap();
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let status = Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
+    let status = Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
     assert!(status.success());
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(1));

@@ -21,14 +21,22 @@ fn check(points: &[WeightedPoint]) -> (usize, usize, usize) {
     let mut vertices = std::collections::BTreeSet::new();
     for tet in &tets {
         if !tet.is_infinite() {
-            assert_eq!(orient3d(pt(tet.v[0]), pt(tet.v[1]), pt(tet.v[2]), pt(tet.v[3])), 1, "tetrahedron not positive");
+            assert_eq!(
+                orient3d(pt(tet.v[0]), pt(tet.v[1]), pt(tet.v[2]), pt(tet.v[3])),
+                1,
+                "tetrahedron not positive"
+            );
             let corners = tet.v.map(|x| ranked(points, x));
             // Local regularity: the vertex opposite each facet, in the
             // neighbour, is not in conflict.
             for u in neighbours_of(&tets, tet) {
                 let opposite = u.v.iter().copied().find(|x| !tet.v.contains(x)).unwrap();
                 if opposite != INFINITE {
-                    assert_eq!(power_test(corners, ranked(points, opposite)), -1, "facet not locally regular");
+                    assert_eq!(
+                        power_test(corners, ranked(points, opposite)),
+                        -1,
+                        "facet not locally regular"
+                    );
                 }
             }
         }
@@ -42,14 +50,22 @@ fn check(points: &[WeightedPoint]) -> (usize, usize, usize) {
     for tet in tets.iter().filter(|t| t.is_infinite()) {
         let j = tet.v.iter().position(|&x| x == INFINITE).unwrap();
         for (i, p) in points.iter().enumerate() {
-            let mut w = tet.v.map(|x| if x == INFINITE { DVec3::ZERO } else { pt(x) });
+            let mut w = tet
+                .v
+                .map(|x| if x == INFINITE { DVec3::ZERO } else { pt(x) });
             w[j] = p.point;
-            assert!(orient3d(w[0], w[1], w[2], w[3]) <= 0, "point {i} beyond a hull facet");
+            assert!(
+                orient3d(w[0], w[1], w[2], w[3]) <= 0,
+                "point {i} beyond a hull facet"
+            );
         }
     }
     for (i, p) in points.iter().enumerate() {
         if t.is_hidden(i) {
-            assert!(!vertices.contains(&(i as u32)), "hidden point {i} is a vertex");
+            assert!(
+                !vertices.contains(&(i as u32)),
+                "hidden point {i} is a vertex"
+            );
             // Redundant: some finite tetrahedron containing it does not
             // conflict with it.
             let holder = tets.iter().filter(|x| !x.is_infinite()).find(|x| {
@@ -61,21 +77,39 @@ fn check(points: &[WeightedPoint]) -> (usize, usize, usize) {
                 })
             });
             let holder = holder.expect("a hidden point lies inside the hull");
-            assert_eq!(power_test(holder.v.map(|x| ranked(points, x)), ranked(points, i as u32)), -1, "hidden point {i} is not redundant");
+            assert_eq!(
+                power_test(
+                    holder.v.map(|x| ranked(points, x)),
+                    ranked(points, i as u32)
+                ),
+                -1,
+                "hidden point {i} is not redundant"
+            );
         } else {
-            assert!(vertices.contains(&(i as u32)), "point {i} neither hidden nor a vertex");
+            assert!(
+                vertices.contains(&(i as u32)),
+                "point {i} neither hidden nor a vertex"
+            );
         }
     }
-    (vertices.len(), tets.iter().filter(|x| !x.is_infinite()).count(), t.edges().len())
+    (
+        vertices.len(),
+        tets.iter().filter(|x| !x.is_infinite()).count(),
+        t.edges().len(),
+    )
 }
 
 /// Tetrahedra sharing a facet (three vertices) with `tet`.
 fn neighbours_of<'a>(tets: &'a [Tet], tet: &'a Tet) -> impl Iterator<Item = &'a Tet> + 'a {
-    tets.iter().filter(move |u| u.v.iter().filter(|x| tet.v.contains(x)).count() == 3)
+    tets.iter()
+        .filter(move |u| u.v.iter().filter(|x| tet.v.contains(x)).count() == 3)
 }
 
 fn wp(p: DVec3, w: f64) -> WeightedPoint {
-    WeightedPoint { point: p, weight: w }
+    WeightedPoint {
+        point: p,
+        weight: w,
+    }
 }
 
 proptest! {
@@ -124,7 +158,12 @@ fn fcc_lattice_far_from_the_origin() {
         for j in 0..4 {
             for k in 0..4 {
                 let c = DVec3::new(i as f64, j as f64, k as f64);
-                for d in [DVec3::ZERO, DVec3::new(0.5, 0.5, 0.0), DVec3::new(0.5, 0.0, 0.5), DVec3::new(0.0, 0.5, 0.5)] {
+                for d in [
+                    DVec3::ZERO,
+                    DVec3::new(0.5, 0.5, 0.0),
+                    DVec3::new(0.5, 0.0, 0.5),
+                    DVec3::new(0.0, 0.5, 0.5),
+                ] {
                     points.push(wp(o + c + d, 0.01));
                 }
             }
@@ -149,14 +188,22 @@ fn duplicates_and_heavy_points_hide_others() {
     points.push(wp(DVec3::new(0.35, 0.3, 0.3), 1e-6));
     let t = Regular::build(&points).unwrap();
     let hidden: Vec<usize> = (0..points.len()).filter(|&i| t.is_hidden(i)).collect();
-    assert!(hidden.contains(&7), "the light point next to the heavy one is hidden: {hidden:?}");
-    assert!(hidden.contains(&1) != hidden.contains(&5), "exactly one of two duplicates is hidden");
+    assert!(
+        hidden.contains(&7),
+        "the light point next to the heavy one is hidden: {hidden:?}"
+    );
+    assert!(
+        hidden.contains(&1) != hidden.contains(&5),
+        "exactly one of two duplicates is hidden"
+    );
     let _ = check(&points);
 }
 
 #[test]
 fn flat_input_is_refused() {
-    let points: Vec<WeightedPoint> = (0..20).map(|k| wp(DVec3::new(k as f64, (k * k) as f64, 0.0), 0.1)).collect();
+    let points: Vec<WeightedPoint> = (0..20)
+        .map(|k| wp(DVec3::new(k as f64, (k * k) as f64, 0.0), 0.1))
+        .collect();
     assert!(Regular::build(&points).is_err());
 }
 
@@ -169,7 +216,9 @@ fn random_unit_cube_has_about_seven_edges_per_vertex() {
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64
     };
-    let points: Vec<WeightedPoint> = (0..20_000).map(|_| wp(DVec3::new(rnd(), rnd(), rnd()), 0.0)).collect();
+    let points: Vec<WeightedPoint> = (0..20_000)
+        .map(|_| wp(DVec3::new(rnd(), rnd(), rnd()), 0.0))
+        .collect();
     let t = Regular::build(&points).unwrap();
     let per = t.edges().len() as f64 / points.len() as f64;
     // Random Delaunay in 3D: about 7.77 edges per vertex (less near the hull).

@@ -52,7 +52,10 @@ impl BroadPhase for TriangulationBroadPhase {
             .sphere_centres
             .iter()
             .zip(&posed.sphere_radii)
-            .map(|(c, r)| WeightedPoint { point: *c, weight: r * r })
+            .map(|(c, r)| WeightedPoint {
+                point: *c,
+                weight: r * r,
+            })
             .collect();
         self.spheres = points.len() as u64;
         match Regular::build(&points) {
@@ -79,6 +82,8 @@ impl BroadPhase for TriangulationBroadPhase {
     }
 
     fn counters(&self) -> BroadPhaseCounters {
-        BroadPhaseCounters { rebuilds: self.rebuilds }
+        BroadPhaseCounters {
+            rebuilds: self.rebuilds,
+        }
     }
 }

@@ -128,11 +128,15 @@ impl Expansion {
 }
 
 fn det3(m: [[&Expansion; 3]; 3]) -> Expansion {
-    let minor = |a: &Expansion, b: &Expansion, c: &Expansion, d: &Expansion| a.mul(d).sub(&b.mul(c));
+    let minor =
+        |a: &Expansion, b: &Expansion, c: &Expansion, d: &Expansion| a.mul(d).sub(&b.mul(c));
     let c0 = minor(m[1][1], m[1][2], m[2][1], m[2][2]);
     let c1 = minor(m[1][0], m[1][2], m[2][0], m[2][2]);
     let c2 = minor(m[1][0], m[1][1], m[2][0], m[2][1]);
-    m[0][0].mul(&c0).sub(&m[0][1].mul(&c1)).add(&m[0][2].mul(&c2))
+    m[0][0]
+        .mul(&c0)
+        .sub(&m[0][1].mul(&c1))
+        .add(&m[0][2].mul(&c2))
 }
 
 // ---- orient3d ----
@@ -171,7 +175,12 @@ fn orient3d_exact(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
         ]
     };
     let (ra, rb, rc) = (row(a), row(b), row(c));
-    det3([[&ra[0], &ra[1], &ra[2]], [&rb[0], &rb[1], &rb[2]], [&rc[0], &rc[1], &rc[2]]]).sign()
+    det3([
+        [&ra[0], &ra[1], &ra[2]],
+        [&rb[0], &rb[1], &rb[2]],
+        [&rc[0], &rc[1], &rc[2]],
+    ])
+    .sign()
 }
 
 // ---- Power test ----
@@ -241,7 +250,8 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
 }
 
 fn det3f(m: [[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
@@ -251,21 +261,29 @@ fn det3f_abs(m: [[f64; 3]; 3]) -> f64 {
         + m[0][2] * (m[1][0] * m[2][1] + m[1][1] * m[2][0])
 }
 
-/// Cofactor expansion along the last column.
-fn det4(m: &[[f64; 4]; 4]) -> f64 {
-    let minor = |skip: usize| {
-        let r: Vec<[f64; 3]> = (0..4).filter(|&k| k != skip).map(|k| [m[k][0], m[k][1], m[k][2]]).collect();
-        det3f([r[0], r[1], r[2]])
-    };
-    -m[0][3] * minor(0) + m[1][3] * minor(1) - m[2][3] * minor(2) + m[3][3] * minor(3)
+/// The rows other than `skip`, for the cofactors of the last column.
+const OTHERS: [[usize; 3]; 4] = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
+
+fn minor(m: &[[f64; 4]; 4], skip: usize, abs: bool) -> f64 {
+    let [a, b, c] = OTHERS[skip];
+    let r = |k: usize| [m[k][0], m[k][1], m[k][2]];
+    if abs {
+        det3f_abs([r(a), r(b), r(c)])
+    } else {
+        det3f([r(a), r(b), r(c)])
+    }
 }
 
+/// Cofactor expansion along the last column.
+#[inline]
+fn det4(m: &[[f64; 4]; 4]) -> f64 {
+    -m[0][3] * minor(m, 0, false) + m[1][3] * minor(m, 1, false) - m[2][3] * minor(m, 2, false)
+        + m[3][3] * minor(m, 3, false)
+}
+
+#[inline]
 fn det4_abs(m: &[[f64; 4]; 4]) -> f64 {
-    let minor = |skip: usize| {
-        let r: Vec<[f64; 3]> = (0..4).filter(|&k| k != skip).map(|k| [m[k][0], m[k][1], m[k][2]]).collect();
-        det3f_abs([r[0], r[1], r[2]])
-    };
-    (0..4).map(|k| m[k][3] * minor(k)).sum()
+    (0..4).map(|k| m[k][3] * minor(m, k, true)).sum()
 }
 
 /// Exact sign of det4 of the power-test rows.
@@ -288,12 +306,20 @@ fn power_exact(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
         .collect();
     let minor = |skip: usize| {
         let r: Vec<&[Expansion; 4]> = (0..4).filter(|&k| k != skip).map(|k| &rows[k]).collect();
-        det3([[&r[0][0], &r[0][1], &r[0][2]], [&r[1][0], &r[1][1], &r[1][2]], [&r[2][0], &r[2][1], &r[2][2]]])
+        det3([
+            [&r[0][0], &r[0][1], &r[0][2]],
+            [&r[1][0], &r[1][1], &r[1][2]],
+            [&r[2][0], &r[2][1], &r[2][2]],
+        ])
     };
     let mut det = Expansion(Vec::new());
     for k in 0..4 {
         let term = rows[k][3].mul(&minor(k));
-        det = if k % 2 == 0 { det.sub(&term) } else { det.add(&term) };
+        det = if k % 2 == 0 {
+            det.sub(&term)
+        } else {
+            det.add(&term)
+        };
     }
     det.sign()
 }
@@ -321,7 +347,10 @@ mod tests {
     use super::*;
 
     fn wp(x: f64, y: f64, z: f64, w: f64) -> WeightedPoint {
-        WeightedPoint { point: DVec3::new(x, y, z), weight: w }
+        WeightedPoint {
+            point: DVec3::new(x, y, z),
+            weight: w,
+        }
     }
 
     /// The power distance of t to the orthogonal sphere of (p, q, r, s),
@@ -333,7 +362,8 @@ mod tests {
         for i in 1..4 {
             let d = p[i].point - p[0].point;
             a[i - 1] = [2.0 * d.x, 2.0 * d.y, 2.0 * d.z];
-            b[i - 1] = p[i].point.length_squared() - p[i].weight - p[0].point.length_squared() + p[0].weight;
+            b[i - 1] = p[i].point.length_squared() - p[i].weight - p[0].point.length_squared()
+                + p[0].weight;
         }
         let det = det3f(a);
         let solve = |col: usize| {
@@ -358,16 +388,26 @@ mod tests {
         let tiny = DVec3::new(0.5, 0.5, 1e-300);
         assert_eq!(orient3d(o, x, y, tiny), 1);
         let far = DVec3::splat(1e4);
-        assert_eq!(orient3d(o + far, x + far, y + far, DVec3::new(0.1, 0.2, 1e-12) + far), 1);
+        assert_eq!(
+            orient3d(o + far, x + far, y + far, DVec3::new(0.1, 0.2, 1e-12) + far),
+            1
+        );
     }
 
     #[test]
     fn power_test_agrees_with_the_orthosphere() {
-        let p = [wp(0.0, 0.0, 0.0, 0.1), wp(1.0, 0.0, 0.0, 0.2), wp(0.0, 1.0, 0.0, 0.0), wp(0.0, 0.0, 1.0, 0.3)];
+        let p = [
+            wp(0.0, 0.0, 0.0, 0.1),
+            wp(1.0, 0.0, 0.0, 0.2),
+            wp(0.0, 1.0, 0.0, 0.0),
+            wp(0.0, 0.0, 1.0, 0.3),
+        ];
         assert_eq!(orient3d(p[0].point, p[1].point, p[2].point, p[3].point), 1);
         let mut seed = 1u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 * 3.0 - 1.0
         };
         for _ in 0..2000 {
@@ -385,11 +425,21 @@ mod tests {
         // for the tetrahedron on four of them, each other corner gets a
         // nonzero answer, the same on repeated calls.
         let c: Vec<WeightedPoint> = (0..8)
-            .map(|k| wp((k & 1) as f64, ((k >> 1) & 1) as f64, ((k >> 2) & 1) as f64, 0.5))
+            .map(|k| {
+                wp(
+                    (k & 1) as f64,
+                    ((k >> 1) & 1) as f64,
+                    ((k >> 2) & 1) as f64,
+                    0.5,
+                )
+            })
             .collect();
         let tet = [c[0], c[1], c[2], c[4]];
         let ranked = [(tet[0], 0), (tet[1], 1), (tet[2], 2), (tet[3], 4)];
-        assert_eq!(orient3d(tet[0].point, tet[1].point, tet[2].point, tet[3].point), 1);
+        assert_eq!(
+            orient3d(tet[0].point, tet[1].point, tet[2].point, tet[3].point),
+            1
+        );
         for k in [3usize, 5, 6, 7] {
             let a = power_test(ranked, (c[k], k as u64 + 10));
             assert_ne!(a, 0);

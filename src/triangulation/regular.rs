@@ -79,8 +79,40 @@ pub struct Regular {
     counters: BuildCounters,
     // Reused buffers of an insertion.
     conflict: Vec<u32>,
+    boundary: Vec<(u32, usize)>,
+    edges: HashMap<(u32, u32), (u32, usize), EdgeHash>,
     mark: Vec<u32>,
     stamp: u32,
+}
+
+/// A multiplicative hash of an edge's two vertex ids: the cavity's edge
+/// table is hot and needs no protection against adversarial keys.
+#[derive(Debug, Clone, Copy, Default)]
+struct EdgeHash;
+
+impl std::hash::BuildHasher for EdgeHash {
+    type Hasher = EdgeHasher;
+    fn build_hasher(&self) -> EdgeHasher {
+        EdgeHasher(0)
+    }
+}
+
+/// See [`EdgeHash`].
+#[derive(Debug, Clone, Copy, Default)]
+struct EdgeHasher(u64);
+
+impl std::hash::Hasher for EdgeHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    fn write_u32(&mut self, x: u32) {
+        self.0 = (self.0.rotate_left(29) ^ x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
 }
 
 /// Morton code of a point quantised on a 2^21 grid over the bounding box.
@@ -106,7 +138,9 @@ pub fn insertion_order(points: &[WeightedPoint]) -> Vec<u32> {
         return Vec::new();
     }
     let lo = points.iter().fold(DVec3::INFINITY, |m, p| m.min(p.point));
-    let hi = points.iter().fold(DVec3::NEG_INFINITY, |m, p| m.max(p.point));
+    let hi = points
+        .iter()
+        .fold(DVec3::NEG_INFINITY, |m, p| m.max(p.point));
     let extent = (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
     let scale = DVec3::splat(2_097_151.0) / extent;
     // A fixed pseudo-random permutation (deterministic across runs).
@@ -123,7 +157,10 @@ pub fn insertion_order(points: &[WeightedPoint]) -> Vec<u32> {
     let mut size = 1024.min(n);
     while start < n {
         let end = (start + size).min(n);
-        let mut round: Vec<(u64, u32)> = ids[start..end].iter().map(|&i| (morton(points[i as usize].point, lo, scale), i)).collect();
+        let mut round: Vec<(u64, u32)> = ids[start..end]
+            .iter()
+            .map(|&i| (morton(points[i as usize].point, lo, scale), i))
+            .collect();
         round.sort_unstable();
         order.extend(round.into_iter().map(|(_, i)| i));
         start = end;
@@ -135,7 +172,10 @@ pub fn insertion_order(points: &[WeightedPoint]) -> Vec<u32> {
 impl Regular {
     /// The triangulation of `points` (weights are squared radii).
     pub fn build(points: &[WeightedPoint]) -> Result<Regular, TriangulationError> {
-        if let Some(i) = points.iter().position(|p| !(p.point.is_finite() && p.weight.is_finite())) {
+        if let Some(i) = points
+            .iter()
+            .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
+        {
             return Err(TriangulationError::NonFinite(i));
         }
         let n = points.len();
@@ -150,11 +190,20 @@ impl Regular {
         // segment, a triangle and a tetrahedron with them.
         let first = order.first().copied().ok_or(TriangulationError::Flat(n))?;
         let pt = |i: u32| points[i as usize].point;
-        let second = order.iter().copied().find(|&i| pt(i) != pt(first)).ok_or(TriangulationError::Flat(n))?;
+        let second = order
+            .iter()
+            .copied()
+            .find(|&i| pt(i) != pt(first))
+            .ok_or(TriangulationError::Flat(n))?;
         let third = order
             .iter()
             .copied()
-            .find(|&i| (pt(second) - pt(first)).cross(pt(i) - pt(first)).length_squared() > 0.0)
+            .find(|&i| {
+                (pt(second) - pt(first))
+                    .cross(pt(i) - pt(first))
+                    .length_squared()
+                    > 0.0
+            })
             .ok_or(TriangulationError::Flat(n))?;
         let fourth = order
             .iter()
@@ -205,7 +254,10 @@ impl Regular {
         let mut faces: HashMap<[u32; 3], (u32, usize)> = HashMap::new();
         for &t in &made {
             for f in 0..4 {
-                let mut key: Vec<u32> = (0..4).filter(|&x| x != f).map(|x| self.tets[t as usize].v[x]).collect();
+                let mut key: Vec<u32> = (0..4)
+                    .filter(|&x| x != f)
+                    .map(|x| self.tets[t as usize].v[x])
+                    .collect();
                 key.sort_unstable();
                 let key = [key[0], key[1], key[2]];
                 match faces.remove(&key) {
@@ -236,7 +288,11 @@ impl Regular {
         if let Some(j) = tet.v.iter().position(|&x| x == INFINITE) {
             let mut w = [DVec3::ZERO; 4];
             for m in 0..4 {
-                w[m] = if m == j { p } else { self.points[tet.v[m] as usize].point };
+                w[m] = if m == j {
+                    p
+                } else {
+                    self.points[tet.v[m] as usize].point
+                };
             }
             return match orient3d(w[0], w[1], w[2], w[3]) {
                 1 => true,
@@ -257,7 +313,9 @@ impl Regular {
         let mut k = if (start as usize) < self.tets.len() && self.alive[start as usize] {
             start
         } else {
-            (0..self.tets.len() as u32).find(|&x| self.alive[x as usize]).expect("a live tetrahedron")
+            (0..self.tets.len() as u32)
+                .find(|&x| self.alive[x as usize])
+                .expect("a live tetrahedron")
         };
         // Walk from a finite tetrahedron: an infinite start would end the
         // walk before it began.
@@ -300,7 +358,9 @@ impl Regular {
             // On the plane of a hull facet it does not conflict with: it may
             // still be beyond another facet. Rare (coplanar hull points), so
             // a scan settles it.
-            match (0..self.tets.len() as u32).find(|&k| self.alive[k as usize] && self.conflicts(k, i)) {
+            match (0..self.tets.len() as u32)
+                .find(|&k| self.alive[k as usize] && self.conflicts(k, i))
+            {
                 Some(k) => start = k,
                 None => {
                     self.hidden[i as usize] = true;
@@ -314,7 +374,8 @@ impl Regular {
         self.conflict.push(start);
         self.mark[start as usize] = stamp;
         let mut head = 0;
-        let mut boundary: Vec<(u32, usize)> = Vec::new();
+        let mut boundary = std::mem::take(&mut self.boundary);
+        boundary.clear();
         while head < self.conflict.len() {
             let k = self.conflict[head];
             head += 1;
@@ -331,7 +392,8 @@ impl Regular {
                 }
             }
         }
-        let mut edges: HashMap<(u32, u32), (u32, usize)> = HashMap::with_capacity(boundary.len() * 2);
+        let mut edges = std::mem::take(&mut self.edges);
+        edges.clear();
         let mut last = start;
         for &(k, f) in &boundary {
             let old = self.tets[k as usize];
@@ -341,7 +403,11 @@ impl Regular {
             let new = self.new_tet(v);
             last = new;
             self.tets[new as usize].n[f] = outside;
-            let back = self.tets[outside as usize].n.iter().position(|&x| x == k).expect("neighbours are mutual");
+            let back = self.tets[outside as usize]
+                .n
+                .iter()
+                .position(|&x| x == k)
+                .expect("neighbours are mutual");
             self.tets[outside as usize].n[back] = new;
             // The three faces through i: opposite each other vertex.
             for g in 0..4 {
@@ -377,13 +443,19 @@ impl Regular {
         }
         for &k in &region {
             for x in self.tets[k as usize].v {
-                if x != INFINITE && x != i && self.incident[x as usize] != NONE && !self.alive[self.incident[x as usize] as usize] {
+                if x != INFINITE
+                    && x != i
+                    && self.incident[x as usize] != NONE
+                    && !self.alive[self.incident[x as usize] as usize]
+                {
                     self.hidden[x as usize] = true;
                     self.incident[x as usize] = NONE;
                 }
             }
         }
         self.conflict = region;
+        self.boundary = boundary;
+        self.edges = edges;
         last
     }
 
@@ -394,7 +466,11 @@ impl Regular {
 
     /// Live tetrahedra (finite and infinite).
     pub fn tets(&self) -> impl Iterator<Item = &Tet> {
-        self.tets.iter().zip(&self.alive).filter(|(_, a)| **a).map(|(t, _)| t)
+        self.tets
+            .iter()
+            .zip(&self.alive)
+            .filter(|(_, a)| **a)
+            .map(|(t, _)| t)
     }
 
     /// Whether point `i` is hidden (not a vertex).
