@@ -313,9 +313,9 @@ fn power_exact(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
         ])
     };
     let mut det = Expansion(Vec::new());
-    for k in 0..4 {
-        let term = rows[k][3].mul(&minor(k));
-        det = if k % 2 == 0 {
+    for (k, row) in rows.iter().enumerate() {
+        let term = row[3].mul(&minor(k));
+        det = if k.is_multiple_of(2) {
             det.sub(&term)
         } else {
             det.add(&term)
@@ -339,7 +339,7 @@ fn perturbed_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64), k: us
     }
     let others: Vec<DVec3> = (0..4).filter(|&j| j != k).map(|j| pts[j]).collect();
     let o = orient3d(others[0], others[1], others[2], t.0.point);
-    if k % 2 == 0 { o } else { -o }
+    if k.is_multiple_of(2) { o } else { -o }
 }
 
 #[cfg(test)]

@@ -286,14 +286,13 @@ impl Regular {
         let tet = self.tets[k as usize];
         let p = self.points[i as usize].point;
         if let Some(j) = tet.v.iter().position(|&x| x == INFINITE) {
-            let mut w = [DVec3::ZERO; 4];
-            for m in 0..4 {
-                w[m] = if m == j {
+            let w = tet.v.map(|x| {
+                if x == INFINITE {
                     p
                 } else {
-                    self.points[tet.v[m] as usize].point
-                };
-            }
+                    self.points[x as usize].point
+                }
+            });
             return match orient3d(w[0], w[1], w[2], w[3]) {
                 1 => true,
                 -1 => false,
