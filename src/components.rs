@@ -250,6 +250,8 @@ pub struct Stats {
     pub warned: bool,
     /// Broad-phase rebuilds.
     pub rebuilds: u64,
+    /// Edges of the broad phase's triangulation, if it has one.
+    pub edges: u64,
 }
 
 /// Why a run stopped early: what was seen, at which step, on which

@@ -100,5 +100,7 @@ pub fn broad_phase(
         .update(&posed, &bodies.position, &bounding.0, &mut candidates.0);
     stats.candidates = candidates.0.len();
     stats.candidates_total += candidates.0.len() as u64;
-    stats.rebuilds = active.0.counters().rebuilds;
+    let counters = active.0.counters();
+    stats.rebuilds = counters.rebuilds;
+    stats.edges = counters.edges;
 }

@@ -13,6 +13,8 @@ use crate::components::Posed;
 pub struct BroadPhaseCounters {
     /// Full rebuilds of the structure since the start.
     pub rebuilds: u64,
+    /// Edges of the current triangulation (0 for broad phases without one).
+    pub edges: u64,
 }
 
 /// A broad phase over covering spheres.
@@ -228,6 +230,7 @@ impl BroadPhase for Grid {
     fn counters(&self) -> BroadPhaseCounters {
         BroadPhaseCounters {
             rebuilds: self.rebuilds,
+            edges: 0,
         }
     }
 }

@@ -84,6 +84,7 @@ impl BroadPhase for TriangulationBroadPhase {
     fn counters(&self) -> BroadPhaseCounters {
         BroadPhaseCounters {
             rebuilds: self.rebuilds,
+            edges: self.edges,
         }
     }
 }
