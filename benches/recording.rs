@@ -4,6 +4,8 @@
 //! frame / (1000 steps).
 
 mod support {
+    // Shared with the beds bench, which uses the sphere beds too.
+    #[allow(dead_code)]
     pub mod beds;
 }
 
