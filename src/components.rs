@@ -242,7 +242,8 @@ pub struct Stats {
     pub candidates_total: u64,
     /// Sum of contacts (pairs and walls) over all steps.
     pub contacts_total: u64,
-    /// Largest overlap this step, and the pair (j = u32::MAX for a wall).
+    /// Largest overlap this step and its pair (i, j); a wall k is coded as
+    /// j = u32::MAX − k.
     pub max_overlap: (f64, u32, u32),
     /// Largest overlap over the run.
     pub max_overlap_run: f64,

@@ -167,13 +167,17 @@ impl Recorder {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .save(path)
             .map_err(|e| RecordingError(format!("{}: {e}", path.display())))?;
-        Ok(Recorder {
+        Ok(Recorder::over(stream, every, coloring))
+    }
+
+    fn over(stream: RecordingStream, every: u64, coloring: Coloring) -> Recorder {
+        Recorder {
             stream,
             every,
             coloring,
             frames: 0,
             last_step: None,
-        })
+        }
     }
 
     /// Stream to a running viewer (`rerun` listening on its default port).
@@ -181,13 +185,7 @@ impl Recorder {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .connect_grpc()
             .map_err(|e| RecordingError(e.to_string()))?;
-        Ok(Recorder {
-            stream,
-            every,
-            coloring,
-            frames: 0,
-            last_step: None,
-        })
+        Ok(Recorder::over(stream, every, coloring))
     }
 
     /// Frames written so far.
