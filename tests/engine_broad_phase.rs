@@ -27,20 +27,27 @@ fn pour(broad_phase: &str, count: u64) -> Simulation {
     SimulationBuilder::default().build(&file).unwrap()
 }
 
+/// Step two simulations of the same pour with different broad phases and
+/// assert, every step, equal contact sets and equal trajectories; returns
+/// the number of contacts seen.
+fn same_contacts(a: &mut Simulation, b: &mut Simulation, steps: usize) -> usize {
+    let mut total = 0;
+    for _ in 0..steps {
+        a.step().unwrap();
+        b.step().unwrap();
+        let x: Vec<(u32, u32)> = a.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        let y: Vec<(u32, u32)> = b.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
+        assert_eq!(x, y, "contact sets differ at step {}", a.clock().step);
+        assert_eq!(a.bodies().position, b.bodies().position);
+        total += x.len();
+    }
+    total
+}
+
 #[test]
 fn grid_finds_exactly_the_all_pairs_contacts() {
-    let mut grid = pour("Grid()", 2000);
-    let mut oracle = pour("AllPairs", 2000);
-    let mut total = 0;
-    for _ in 0..1500 {
-        grid.step().unwrap();
-        oracle.step().unwrap();
-        let a: Vec<(u32, u32)> = grid.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
-        let b: Vec<(u32, u32)> = oracle.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
-        assert_eq!(a, b, "contact sets differ at step {}", grid.clock().step);
-        total += a.len();
-        assert_eq!(grid.bodies().position, oracle.bodies().position);
-    }
+    let (mut grid, mut oracle) = (pour("Grid()", 2000), pour("AllPairs", 2000));
+    let total = same_contacts(&mut grid, &mut oracle, 1500);
     assert_eq!(grid.bodies().len(), 2000);
     assert!(
         total > 10_000,
@@ -80,16 +87,7 @@ fn results_do_not_depend_on_the_thread_count() {
 /// that intersecting particles are joined by an edge of the triangulation.
 #[test]
 fn triangulation_finds_exactly_the_grid_contacts() {
-    let mut grid = pour("Grid()", 2000);
-    let mut tri = pour("Triangulation", 2000);
-    let mut total = 0;
-    for _ in 0..1500 {
-        grid.step().unwrap();
-        tri.step().unwrap();
-        let a: Vec<(u32, u32)> = grid.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
-        let b: Vec<(u32, u32)> = tri.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
-        assert_eq!(a, b, "contact sets differ at step {}", grid.clock().step);
-        total += a.len();
-    }
+    let (mut grid, mut tri) = (pour("Grid()", 2000), pour("Triangulation", 2000));
+    let total = same_contacts(&mut grid, &mut tri, 1500);
     assert!(total > 10_000, "only {total} contacts");
 }
