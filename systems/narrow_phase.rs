@@ -38,6 +38,9 @@ pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<Con
     (g.overlap > 0.0).then_some(g)
 }
 
+/// A chunk's contacts, and its first pair of intersecting skeletons.
+type ChunkContacts = (Vec<Contact>, Option<(u32, u32)>);
+
 /// Particle–particle contacts of the candidate pairs.
 pub fn narrow_phase(
     candidates: Res<Candidates>,
@@ -49,11 +52,12 @@ pub fn narrow_phase(
     mut intersections: ResMut<Intersections>,
 ) {
     let table = &species.0;
-    let found: Vec<Vec<Contact>> = candidates
+    let found: Vec<ChunkContacts> = candidates
         .0
         .par_chunks(MIN_LEN)
         .map(|chunk| {
             let mut out = Vec::with_capacity(chunk.len());
+            let mut bad = None;
             for &(i, j) in chunk {
                 let (si, sj) = (
                     &table[bodies.species[i as usize] as usize],
@@ -62,6 +66,9 @@ pub fn narrow_phase(
                 let va = &posed.vertices[i as usize][..si.vertex_count()];
                 let vb = &posed.vertices[j as usize][..sj.vertex_count()];
                 if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {
+                    if g.skeletons_intersect && bad.is_none() {
+                        bad = Some((i, j));
+                    }
                     out.push(Contact {
                         i,
                         j,
@@ -73,24 +80,17 @@ pub fn narrow_phase(
                     });
                 }
             }
-            out
+            (out, bad)
         })
         .collect();
     let c = &mut *contacts;
     std::mem::swap(&mut c.previous, &mut c.pairs);
     c.pairs.clear();
-    for chunk in found {
+    intersections.0 = None;
+    for (chunk, bad) in found {
         c.pairs.extend(chunk);
+        intersections.0 = intersections.0.or(bad);
     }
-    // Skeletons intersect exactly when ξ_n ≥ r_P + r_Q (see ContactGeometry).
-    intersections.0 = c
-        .pairs
-        .iter()
-        .find(|x| {
-            let r = |k: u32| table[bodies.species[k as usize] as usize].shape.radius();
-            x.overlap >= r(x.i) + r(x.j)
-        })
-        .map(|x| (x.i, x.j));
     if settings.history {
         carry(
             &c.previous,

@@ -115,6 +115,14 @@ impl std::hash::Hasher for EdgeHasher {
     }
 }
 
+/// For distinct positions f and g of a tetrahedron, the two other positions.
+const EDGE_OPPOSITE: [[(usize, usize); 4]; 4] = [
+    [(0, 0), (2, 3), (1, 3), (1, 2)],
+    [(2, 3), (0, 0), (0, 3), (0, 2)],
+    [(1, 3), (0, 3), (0, 0), (0, 1)],
+    [(1, 2), (0, 2), (0, 1), (0, 0)],
+];
+
 /// Morton code of a point quantised on a 2^21 grid over the bounding box.
 fn morton(p: DVec3, lo: DVec3, scale: DVec3) -> u64 {
     let q = ((p - lo) * scale).clamp(DVec3::ZERO, DVec3::splat(2_097_151.0));
@@ -409,14 +417,13 @@ impl Regular {
                 .expect("neighbours are mutual");
             self.tets[outside as usize].n[back] = new;
             // The three faces through i: opposite each other vertex.
-            for g in 0..4 {
+            for (g, &(a, b)) in EDGE_OPPOSITE[f].iter().enumerate() {
                 if g == f {
                     continue;
                 }
                 // The face opposite v[g] holds i and the edge of the two
-                // remaining vertices.
-                let others: Vec<u32> = (0..4).filter(|&x| x != f && x != g).map(|x| v[x]).collect();
-                let key = (others[0].min(others[1]), others[0].max(others[1]));
+                // remaining vertices, v[a] and v[b].
+                let key = (v[a].min(v[b]), v[a].max(v[b]));
                 match edges.remove(&key) {
                     Some((other, h)) => {
                         self.tets[new as usize].n[g] = other;
