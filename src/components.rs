@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use bevy_ecs::prelude::{Component, Entity, Resource};
 use glam::{DQuat, DVec3};
+use serde::{Deserialize, Serialize};
 
 use crate::geometry::{self, CoveringSphere, Spherosimplex};
 use crate::scene::OverlapPolicy;
@@ -74,10 +75,12 @@ impl SpeciesData {
 #[derive(Resource, Debug, Clone, Default)]
 pub struct SpeciesTable(pub Vec<SpeciesData>);
 
-/// Dynamic state of every particle, by [`ParticleId`].
-#[derive(Resource, Debug, Clone, Default)]
+/// Dynamic state of every particle, by [`ParticleId`]. Checkpoints carry all
+/// of it but the entities, which a resumed run spawns anew.
+#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Bodies {
     /// The particle's entity.
+    #[serde(skip)]
     pub entity: Vec<Entity>,
     /// Species index.
     pub species: Vec<u16>,
@@ -110,7 +113,7 @@ impl Bodies {
 }
 
 /// Step counter, simulated time and time step.
-#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+#[derive(Resource, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Clock {
     /// Steps done.
     pub step: u64,
@@ -140,7 +143,7 @@ pub struct Settings {
 }
 
 /// A particle–particle contact. P = particle `i`, Q = particle `j`, i < j.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Contact {
     /// P.
     pub i: u32,
@@ -159,7 +162,7 @@ pub struct Contact {
 }
 
 /// A particle–wall contact. P = particle, Q = wall.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WallContact {
     /// The particle.
     pub i: u32,
@@ -178,7 +181,7 @@ pub struct WallContact {
 }
 
 /// This step's contacts, and the last step's (whose histories carry over).
-#[derive(Resource, Debug, Clone, Default)]
+#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Contacts {
     /// Particle pairs, sorted by (i, j).
     pub pairs: Vec<Contact>,
@@ -234,7 +237,7 @@ pub enum Wall {
 pub struct Walls(pub Vec<Wall>);
 
 /// Per-step figures the run reports.
-#[derive(Resource, Debug, Clone, Default)]
+#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Stats {
     /// Candidate pairs this step.
     pub candidates: usize,
@@ -284,6 +287,16 @@ pub enum Failure {
         a: String,
         /// Second body.
         b: String,
+    },
+    /// Particles left the container: their mass centre is beyond a wall.
+    #[error("step {step}: particle(s) {ids:?} left the container (mass centre beyond wall {wall})")]
+    Escaped {
+        /// Step.
+        step: u64,
+        /// Particle ids (at most 16).
+        ids: Vec<u32>,
+        /// The first wall they crossed.
+        wall: u32,
     },
     /// Two skeletons intersect: the contact normal is undefined.
     #[error("step {step}: skeletons of particles {i} and {j} intersect")]

@@ -2,6 +2,7 @@
 #![warn(missing_docs)]
 
 pub mod broad;
+pub mod checkpoint;
 pub mod components;
 pub mod contact;
 pub mod geometry;

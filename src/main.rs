@@ -1,4 +1,5 @@
-//! The `spherodem` command line: run or check a RON scene.
+//! The `spherodem` command line: run or check a RON scene, resume a
+//! checkpoint.
 
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
@@ -11,6 +12,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
+use spherodem::checkpoint::resume;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
@@ -28,30 +30,56 @@ enum Command {
     Run {
         /// The scene (.ron).
         scene: PathBuf,
-        /// Run this many steps instead of the scene's end.
+        #[command(flatten)]
+        args: RunArgs,
+    },
+    /// Carry on a run from a checkpoint, bit for bit as if it had not stopped.
+    Resume {
+        /// The checkpoint file.
+        #[arg(value_name = "CHECKPOINT")]
+        from: PathBuf,
+        /// Refuse the checkpoint unless it was written from this scene.
         #[arg(long)]
-        steps: Option<u64>,
-        /// Write traced particles' states here (CSV).
-        #[arg(long)]
-        trace: Option<PathBuf>,
-        /// Write a run summary here (JSON).
-        #[arg(long)]
-        summary: Option<PathBuf>,
-        /// Write a rerun recording here (.rrd), overriding the scene's.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Stream the recording to a running rerun viewer instead.
-        #[arg(long, conflicts_with = "out")]
-        connect: bool,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
+        scene: Option<PathBuf>,
+        #[command(flatten)]
+        args: RunArgs,
     },
     /// Check a scene and exit: 0 if valid, 2 with the error if not.
     Check {
         /// The scene (.ron).
         scene: PathBuf,
     },
+}
+
+/// Options of `run` and `resume`.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Run this many steps (from the start, or from the checkpoint) instead
+    /// of up to the scene's end.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Write traced particles' states here (CSV).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Write a run summary here (JSON).
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Write a rerun recording here (.rrd), overriding the scene's.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Stream the recording to a running rerun viewer instead.
+    #[arg(long, conflicts_with = "out")]
+    connect: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Checkpoint file, overriding the scene's `output.checkpoint.path`.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Checkpoint every N steps, overriding the scene's
+    /// `output.checkpoint.every` (a last checkpoint is written at the end).
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
 }
 
 /// Exit codes: bad input, and a run stopped by a numerical failure.
@@ -102,61 +130,93 @@ fn main() -> ExitCode {
                 ExitCode::from(BAD_INPUT)
             }
         },
-        Command::Run {
-            scene,
-            steps,
-            trace,
-            summary,
-            out,
-            connect,
-            threads,
-        } => {
-            if threads == Some(0) {
-                eprintln!("error: --threads must be at least 1");
-                return ExitCode::from(BAD_INPUT);
-            }
-            // The whole run executes on the pool, so that with one thread
-            // every parallel loop runs inline instead of handing off.
-            let pool = match rayon::ThreadPoolBuilder::new()
-                .num_threads(threads.unwrap_or(0))
-                .build()
-            {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: cannot start worker threads: {e}");
-                    return ExitCode::from(FAILED_RUN);
-                }
+        Command::Run { scene, args } => execute(args, || load(&scene)),
+        Command::Resume { from, scene, args } => execute(args, || {
+            let expected = match &scene {
+                Some(p) => Some(SceneFile::load(p).map_err(|e| e.to_string())?),
+                None => None,
             };
-            let (file, mut sim) = match load(&scene) {
-                Ok(x) => x,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(BAD_INPUT);
-                }
-            };
-            let recording = out.or_else(|| file.scene.output.recording.as_ref().map(PathBuf::from));
-            let record = match Recording::start(&file, &sim, recording.as_deref(), connect) {
-                Ok(r) => r,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(BAD_INPUT);
-                }
-            };
-            let paths = Outputs {
-                trace: trace.as_deref(),
-                summary: summary.as_deref(),
-            };
-            match pool.install(|| run(&mut sim, steps, paths, record)) {
-                Ok(None) => ExitCode::SUCCESS,
-                Ok(Some(failure)) => {
-                    eprintln!("error: run stopped: {failure}");
-                    ExitCode::from(FAILED_RUN)
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(BAD_INPUT)
-                }
-            }
+            resume(&SimulationBuilder::default(), &from, expected.as_ref())
+                .map_err(|e| e.to_string())
+        }),
+    }
+}
+
+/// Start a run from what `open` builds (a scene or a checkpoint): every
+/// input is checked before anything is written.
+fn execute(
+    args: RunArgs,
+    open: impl FnOnce() -> Result<(SceneFile, Simulation), String>,
+) -> ExitCode {
+    if args.threads == Some(0) {
+        eprintln!("error: --threads must be at least 1");
+        return ExitCode::from(BAD_INPUT);
+    }
+    if args.checkpoint_every == Some(0) {
+        eprintln!("error: --checkpoint-every must be at least 1");
+        return ExitCode::from(BAD_INPUT);
+    }
+    // The whole run executes on the pool, so that with one thread every
+    // parallel loop runs inline instead of handing off.
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: cannot start worker threads: {e}");
+            return ExitCode::from(FAILED_RUN);
+        }
+    };
+    let (file, mut sim) = match open() {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(BAD_INPUT);
+        }
+    };
+    let scene_checkpoint = file.scene.output.checkpoint.as_ref();
+    let checkpoint = match (
+        args.checkpoint
+            .clone()
+            .or_else(|| scene_checkpoint.map(|c| PathBuf::from(&c.path))),
+        args.checkpoint_every
+            .or_else(|| scene_checkpoint.map(|c| c.every)),
+    ) {
+        (Some(path), every) => Some(Checkpoints { path, every }),
+        (None, Some(_)) => {
+            eprintln!(
+                "error: --checkpoint-every needs a checkpoint file: give --checkpoint PATH or output.checkpoint in the scene"
+            );
+            return ExitCode::from(BAD_INPUT);
+        }
+        (None, None) => None,
+    };
+    let recording = args
+        .out
+        .clone()
+        .or_else(|| file.scene.output.recording.as_ref().map(PathBuf::from));
+    let record = match Recording::start(&file, &sim, recording.as_deref(), args.connect) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(BAD_INPUT);
+        }
+    };
+    let outputs = Outputs {
+        trace: args.trace.as_deref(),
+        summary: args.summary.as_deref(),
+        checkpoint,
+    };
+    match pool.install(|| run(&mut sim, args.steps, outputs, record)) {
+        Ok(None) => ExitCode::SUCCESS,
+        Ok(Some(failure)) => {
+            eprintln!("error: run stopped: {failure}");
+            ExitCode::from(FAILED_RUN)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(BAD_INPUT)
         }
     }
 }
@@ -173,6 +233,20 @@ fn peak_rss_bytes() -> Option<u64> {
 struct Outputs<'a> {
     trace: Option<&'a Path>,
     summary: Option<&'a Path>,
+    checkpoint: Option<Checkpoints>,
+}
+
+/// Where checkpoints go, and how often (`None`: only at the end).
+struct Checkpoints {
+    path: PathBuf,
+    every: Option<u64>,
+}
+
+impl Checkpoints {
+    fn write(&self, sim: &Simulation) -> Result<(), String> {
+        sim.write_checkpoint(&self.path)
+            .map_err(|e| format!("{}: cannot write checkpoint: {e}", self.path.display()))
+    }
 }
 
 /// The recording of a run, if any (a no-op without the `recording` feature).
@@ -254,6 +328,7 @@ fn run(
     mut record: Recording,
 ) -> Result<Option<String>, String> {
     let (trace, summary) = (paths.trace, paths.summary);
+    let checkpoints = paths.checkpoint;
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
@@ -267,7 +342,7 @@ fn run(
             .map_err(|e| e.to_string())?;
         sim.write_trace();
     }
-    let total = steps.unwrap_or_else(|| sim.end_step());
+    let total = steps.unwrap_or_else(|| sim.end_step().saturating_sub(sim.clock().step));
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(total);
         b.set_style(
@@ -280,16 +355,28 @@ fn run(
     };
     let start = Instant::now();
     let first = sim.clock().step;
+    // Run totals so far (a resumed run starts from the checkpoint's).
+    let (candidates_before, contacts_before) =
+        (sim.stats().candidates_total, sim.stats().contacts_total);
     let mut particle_steps = 0u64;
     let mut peak_contacts = 0usize;
     let mut peak_energy = sim.kinetic_energy();
     let mut failure = None;
     let mut last = Instant::now();
+    // The step of the last checkpoint written.
+    let mut written = u64::MAX;
     while sim.clock().step - first < total {
         particle_steps += sim.bodies().len() as u64;
         if let Err(f) = sim.step() {
+            // The state is broken: the last checkpoint stays as it is.
             failure = Some(f.to_string());
             break;
+        }
+        if let Some(c) = &checkpoints
+            && c.every.is_some_and(|k| sim.clock().step.is_multiple_of(k))
+        {
+            c.write(sim)?;
+            written = sim.clock().step;
         }
         if interrupted.load(Ordering::SeqCst) {
             failure = Some(format!("interrupted at step {}", sim.clock().step));
@@ -309,6 +396,12 @@ fn run(
     }
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
+    if let Some(c) = &checkpoints
+        && (failure.is_none() || interrupted.load(Ordering::SeqCst))
+        && written != sim.clock().step
+    {
+        c.write(sim)?;
+    }
     record.frame(sim, 0.0, true)?;
     record.finish()?;
     sim.finish_trace().map_err(|e| format!("trace: {e}"))?;
@@ -326,7 +419,7 @@ fn run(
             "us_per_particle_step": if particle_steps > 0 { wall * 1e6 / particle_steps as f64 } else { 0.0 },
             "contacts": {
                 "final": c.pairs.len() + c.walls.len(),
-                "mean": stats.contacts_total as f64 / done.max(1) as f64,
+                "mean": (stats.contacts_total - contacts_before) as f64 / done.max(1) as f64,
                 "peak": peak_contacts,
             },
             "kinetic_energy": sim.kinetic_energy(),
@@ -335,7 +428,7 @@ fn run(
             "max_overlap": stats.max_overlap_run,
             "broad_phase": {
                 "name": sim.broad_phase_name(),
-                "candidate_pairs_per_step": stats.candidates_total as f64 / done.max(1) as f64,
+                "candidate_pairs_per_step": (stats.candidates_total - candidates_before) as f64 / done.max(1) as f64,
                 "rebuilds": stats.rebuilds,
                 "triangulation_edges": stats.edges,
             },

@@ -24,7 +24,7 @@ use crate::scene::{
 use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
 use crate::systems::forces::{PairTable, forces};
 use crate::systems::insert::{SourceState, Sources};
-use crate::systems::narrow_phase::{Intersections, pair_geometry, wall_distance};
+use crate::systems::narrow_phase::{Escapes, Intersections, pair_geometry, wall_distance};
 use crate::systems::record::Trace;
 use crate::systems::{Needs, Stage, schedule};
 use crate::triangulation::TriangulationBroadPhase;
@@ -190,6 +190,23 @@ impl Default for SimulationBuilder {
     }
 }
 
+/// The components of particle `id` of species `kind`.
+pub fn particle_bundle(table: &[SpeciesData], kind: u16, id: u32) -> impl Bundle + use<> {
+    let s = &table[kind as usize];
+    (
+        ParticleId(id),
+        Skeleton(*s.shape.skeleton()),
+        Radius(s.shape.radius()),
+        CoveringSpheres(s.covering.clone()),
+        RigidBody {
+            mass: s.mass,
+            inertia: s.inertia,
+        },
+        SpeciesId(kind),
+        MaterialId(s.material),
+    )
+}
+
 /// Spawn one particle: an entity with its components, and a row of
 /// [`Bodies`]. Its id is the row.
 #[allow(clippy::too_many_arguments)]
@@ -205,20 +222,7 @@ pub fn spawn_particle(
 ) -> u32 {
     let s = &table[kind as usize];
     let id = bodies.len() as u32;
-    let entity = commands
-        .spawn((
-            ParticleId(id),
-            Skeleton(*s.shape.skeleton()),
-            Radius(s.shape.radius()),
-            CoveringSpheres(s.covering.clone()),
-            RigidBody {
-                mass: s.mass,
-                inertia: s.inertia,
-            },
-            SpeciesId(kind),
-            MaterialId(s.material),
-        ))
-        .id();
+    let entity = commands.spawn(particle_bundle(table, kind, id)).id();
     bodies.entity.push(entity);
     bodies.species.push(kind);
     bodies.position.push(x);
@@ -293,6 +297,14 @@ impl SimulationBuilder {
         }
         if sc.output.every == 0 {
             return Err(file.error("output.every", "must be at least 1"));
+        }
+        if let Some(c) = &sc.output.checkpoint {
+            if c.every == 0 {
+                return Err(file.error("output.checkpoint.every", "must be at least 1"));
+            }
+            if c.path.is_empty() {
+                return Err(file.error("output.checkpoint.path", "must not be empty"));
+            }
         }
         // Materials.
         if sc.materials.is_empty() {
@@ -632,6 +644,7 @@ impl SimulationBuilder {
         world.insert_resource(Stats::default());
         world.insert_resource(Halt::default());
         world.insert_resource(Intersections::default());
+        world.insert_resource(Escapes::default());
         world.insert_resource(Trace {
             ids: sc.output.trace.iter().map(|i| *i as u32).collect(),
             every: sc.output.every,
@@ -646,6 +659,8 @@ impl SimulationBuilder {
             schedule,
             end_step,
             broad_name,
+            scene_path: file.path.clone(),
+            scene_text: file.text.as_str().into(),
         })
     }
 }
@@ -792,6 +807,8 @@ pub struct Simulation {
     schedule: Schedule,
     end_step: u64,
     broad_name: &'static str,
+    scene_path: std::path::PathBuf,
+    scene_text: Arc<str>,
 }
 
 impl Simulation {
@@ -847,6 +864,16 @@ impl Simulation {
     /// Run statistics.
     pub fn stats(&self) -> &Stats {
         self.world.resource::<Stats>()
+    }
+
+    /// The file the scene was read from.
+    pub fn scene_path(&self) -> &std::path::Path {
+        &self.scene_path
+    }
+
+    /// The scene's text (checkpoints carry it).
+    pub fn scene_text(&self) -> &str {
+        &self.scene_text
     }
 
     /// The broad phase's name.

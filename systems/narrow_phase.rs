@@ -21,6 +21,11 @@ use crate::scene::OverlapPolicy;
 #[derive(Resource, Debug, Clone, Default)]
 pub struct Intersections(pub Option<(u32, u32)>);
 
+/// Particles whose mass centre is beyond a wall this step, as (particle,
+/// wall), by particle.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Escapes(pub Vec<(u32, u32)>);
+
 /// Contact geometry of a pair of posed particles, `None` when apart.
 #[inline]
 pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
@@ -167,7 +172,10 @@ pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
     }
 }
 
-/// Particle–wall contacts.
+/// A chunk's wall contacts, and its escaped (particle, wall) pairs.
+type ChunkWallContacts = (Vec<WallContact>, Vec<(u32, u32)>);
+
+/// Particle–wall contacts, and particles beyond a wall.
 pub fn wall_contacts(
     walls: Res<Walls>,
     posed: Res<Posed>,
@@ -175,19 +183,26 @@ pub fn wall_contacts(
     species: Res<SpeciesTable>,
     settings: Res<Settings>,
     mut contacts: ResMut<Contacts>,
+    mut escapes: ResMut<Escapes>,
 ) {
     let table = &species.0;
-    let found: Vec<Vec<WallContact>> = (0..bodies.len())
+    let found: Vec<ChunkWallContacts> = (0..bodies.len())
         .into_par_iter()
         .chunks(MIN_LEN)
         .map(|chunk| {
             let mut out = Vec::new();
+            let mut gone = Vec::new();
             for i in chunk {
                 let s = &table[bodies.species[i] as usize];
                 let v = &posed.vertices[i][..s.vertex_count()];
                 let r = s.shape.radius();
                 for (w, wall) in walls.0.iter().enumerate() {
                     let (d, normal, x) = wall_distance(wall, v);
+                    if d < 0.0
+                        && wall_distance(wall, std::slice::from_ref(&bodies.position[i])).0 < 0.0
+                    {
+                        gone.push((i as u32, w as u32));
+                    }
                     if d < r {
                         out.push(WallContact {
                             i: i as u32,
@@ -201,14 +216,16 @@ pub fn wall_contacts(
                     }
                 }
             }
-            out
+            (out, gone)
         })
         .collect();
     let c = &mut *contacts;
     std::mem::swap(&mut c.previous_walls, &mut c.walls);
     c.walls.clear();
-    for f in found {
+    escapes.0.clear();
+    for (f, gone) in found {
         c.walls.extend(f);
+        escapes.0.extend(gone);
     }
     if settings.history {
         carry(
@@ -221,12 +238,14 @@ pub fn wall_contacts(
     }
 }
 
-/// Largest overlap of the step against ξ_m, and intersecting skeletons.
+/// Largest overlap of the step against ξ_m, intersecting skeletons, and
+/// particles that left the container (a stop whatever the overlap policy).
 pub fn monitor(
     contacts: Res<Contacts>,
     settings: Res<Settings>,
     clock: Res<Clock>,
     intersections: Res<Intersections>,
+    escapes: Res<Escapes>,
     mut stats: ResMut<Stats>,
     mut halt: ResMut<Halt>,
 ) {
@@ -245,6 +264,15 @@ pub fn monitor(
     stats.max_overlap_run = stats.max_overlap_run.max(worst.0);
     stats.contacts_total += (contacts.pairs.len() + contacts.walls.len()) as u64;
     let step = clock.step;
+    if let Some(&(_, wall)) = escapes.0.first()
+        && halt.0.is_none()
+    {
+        halt.0 = Some(Failure::Escaped {
+            step,
+            ids: escapes.0.iter().map(|e| e.0).take(16).collect(),
+            wall,
+        });
+    }
     if let Some((i, j)) = intersections.0
         && settings.on_overlap == OverlapPolicy::Stop
         && halt.0.is_none()

@@ -34,6 +34,23 @@ pub trait BroadPhase: Send + Sync {
     );
     /// Counters.
     fn counters(&self) -> BroadPhaseCounters;
+    /// The state a resumed run needs to give the same candidate pairs as
+    /// this one would (checkpoints carry it; the bytes are this broad
+    /// phase's own).
+    fn save_state(&self) -> Vec<u8>;
+    /// Take back what [`BroadPhase::save_state`] gave; an error says what
+    /// does not fit.
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String>;
+}
+
+/// Encode a broad phase's state.
+pub fn encode_state<T: serde::Serialize>(state: &T) -> Vec<u8> {
+    bincode::serialize(state).expect("plain data encodes")
+}
+
+/// Decode a broad phase's state.
+pub fn decode_state<T: serde::de::DeserializeOwned>(name: &str, bytes: &[u8]) -> Result<T, String> {
+    bincode::deserialize(bytes).map_err(|e| format!("{name} broad-phase state: {e}"))
 }
 
 /// Every pair of particles whose bounding spheres intersect: O(N²), the test
@@ -75,6 +92,18 @@ impl BroadPhase for AllPairs {
 
     fn counters(&self) -> BroadPhaseCounters {
         BroadPhaseCounters::default()
+    }
+
+    fn save_state(&self) -> Vec<u8> {
+        Vec::new()
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        if state.is_empty() {
+            Ok(())
+        } else {
+            Err("all_pairs broad phase has no state".into())
+        }
     }
 }
 
@@ -232,5 +261,16 @@ impl BroadPhase for Grid {
             rebuilds: self.rebuilds,
             edges: 0,
         }
+    }
+
+    /// The sphere centres of the last build (the pair list itself is in
+    /// the checkpoint's candidates) and the rebuild count.
+    fn save_state(&self) -> Vec<u8> {
+        encode_state(&(self.rebuilds, &self.reference))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        (self.rebuilds, self.reference) = decode_state("grid", state)?;
+        Ok(())
     }
 }

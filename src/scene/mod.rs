@@ -270,6 +270,20 @@ pub struct OutputSpec {
     /// How the recording colours particles.
     #[serde(default)]
     pub color: ColorBy,
+    /// Periodic checkpoints of the whole state, for `spherodem resume`.
+    #[serde(default)]
+    pub checkpoint: Option<CheckpointSpec>,
+}
+
+/// Where and how often a run checkpoints.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointSpec {
+    /// Checkpoint file, relative to the working directory; each checkpoint
+    /// replaces the last one atomically.
+    pub path: String,
+    /// Interval in steps (a last checkpoint is written when the run ends).
+    pub every: u64,
 }
 
 /// Colouring of particles in recordings.
@@ -293,6 +307,7 @@ impl Default for OutputSpec {
             recording: None,
             trace: Vec::new(),
             color: ColorBy::Species,
+            checkpoint: None,
         }
     }
 }

@@ -12,7 +12,7 @@ pub mod regular;
 
 use glam::DVec3;
 
-use crate::broad::{BroadPhase, BroadPhaseCounters};
+use crate::broad::{BroadPhase, BroadPhaseCounters, decode_state, encode_state};
 use crate::components::Posed;
 use predicates::WeightedPoint;
 use regular::Regular;
@@ -79,6 +79,16 @@ impl BroadPhase for TriangulationBroadPhase {
                 pairs.extend((0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))));
             }
         }
+    }
+
+    /// Counters only: the triangulation is rebuilt every step.
+    fn save_state(&self) -> Vec<u8> {
+        encode_state(&(self.rebuilds, self.edges, self.spheres))
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        (self.rebuilds, self.edges, self.spheres) = decode_state("triangulation", state)?;
+        Ok(())
     }
 
     fn counters(&self) -> BroadPhaseCounters {

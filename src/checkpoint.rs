@@ -1,0 +1,318 @@
+//! Checkpoints: the whole state of a run in one file, from which
+//! `spherodem resume` carries on bit for bit as if the run had never
+//! stopped.
+//!
+//! A checkpoint holds its scene's text (so a resumed run is built exactly as
+//! the first was), every particle's pose, velocities and species, the
+//! contacts with their tangential histories, the pouring sources' progress
+//! and random streams, the clock, the run's counters, and the broad phase's
+//! candidate pairs and own state. The file is
+//!
+//! ```text
+//! magic "SPHDCKPT" | format version u32 | state length u64 | FNV-1a 64 of the state | state
+//! ```
+//!
+//! (little endian; the state is bincode). Any single changed byte changes
+//! the checksum, so a damaged file is refused, never half-read. Files are
+//! written to `PATH.tmp`, synced, and renamed over `PATH`: a run killed while
+//! writing leaves the previous checkpoint whole.
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use bevy_ecs::prelude::*;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use crate::components::{Bodies, Candidates, Clock, Contacts, SpeciesTable, Stats};
+use crate::scene::SceneFile;
+use crate::sim::{Simulation, SimulationBuilder, particle_bundle};
+use crate::systems::broad_phase::ActiveBroadPhase;
+use crate::systems::insert::Sources;
+
+/// The checkpoint format this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+const MAGIC: &[u8; 8] = b"SPHDCKPT";
+const HEADER: usize = 8 + 4 + 8 + 8;
+
+/// Why a checkpoint was refused: the file and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct CheckpointError {
+    /// The checkpoint file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Everything a resumed run needs.
+#[derive(Serialize, Deserialize)]
+struct State {
+    engine: String,
+    scene_path: PathBuf,
+    scene_text: String,
+    broad_phase: String,
+    broad_state: Vec<u8>,
+    clock: Clock,
+    bodies: Bodies,
+    sources: Vec<(u64, Pcg64)>,
+    contacts: Contacts,
+    candidates: Vec<(u32, u32)>,
+    stats: Stats,
+}
+
+/// FNV-1a, 64 bits: every single-byte change changes it.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The checksum scenes are compared by.
+pub fn scene_hash(text: &str) -> u64 {
+    fnv1a(text.as_bytes())
+}
+
+impl Simulation {
+    /// The current state as checkpoint file bytes.
+    pub fn checkpoint(&self) -> Vec<u8> {
+        let w = &self.world;
+        let state = State {
+            engine: env!("CARGO_PKG_VERSION").into(),
+            scene_path: self.scene_path().to_path_buf(),
+            scene_text: self.scene_text().to_string(),
+            broad_phase: self.broad_phase_name().into(),
+            broad_state: w.resource::<ActiveBroadPhase>().0.save_state(),
+            clock: *w.resource::<Clock>(),
+            bodies: w.resource::<Bodies>().clone(),
+            sources: w
+                .resource::<Sources>()
+                .0
+                .iter()
+                .map(|s| (s.inserted, s.rng.clone()))
+                .collect(),
+            contacts: w.resource::<Contacts>().clone(),
+            candidates: w.resource::<Candidates>().0.clone(),
+            stats: w.resource::<Stats>().clone(),
+        };
+        let payload = bincode::serialize(&state).expect("plain data encodes");
+        let mut out = Vec::with_capacity(HEADER + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        out
+    }
+
+    /// Write a checkpoint to `path` atomically: `path.tmp` is written and
+    /// synced, then renamed over `path`.
+    pub fn write_checkpoint(&self, path: &Path) -> std::io::Result<()> {
+        write_atomic(path, &self.checkpoint())
+    }
+}
+
+/// Replace `path` by `bytes` so that a reader (or a crash) sees either the
+/// old file or the new one, whole.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    // Make the rename itself durable.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    File::open(dir)?.sync_all()
+}
+
+/// The state in checkpoint bytes, after every check of the envelope.
+fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
+    let fail = |message: String| CheckpointError {
+        path: path.to_path_buf(),
+        message,
+    };
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(fail("not a spherodem checkpoint (bad magic bytes)".into()));
+    }
+    if bytes.len() < HEADER {
+        return Err(fail(format!(
+            "truncated: {} bytes, shorter than the {HEADER}-byte header",
+            bytes.len()
+        )));
+    }
+    let word = |at: usize, n: usize| {
+        let mut b = [0u8; 8];
+        b[..n].copy_from_slice(&bytes[at..at + n]);
+        u64::from_le_bytes(b)
+    };
+    let version = word(8, 4);
+    if version != u64::from(FORMAT_VERSION) {
+        return Err(fail(format!(
+            "checkpoint format version {version}; this spherodem reads version {FORMAT_VERSION}"
+        )));
+    }
+    let (length, checksum) = (word(12, 8), word(20, 8));
+    let payload = &bytes[HEADER..];
+    if payload.len() as u64 != length {
+        return Err(fail(format!(
+            "truncated or padded: the header announces {length} bytes of state, the file holds {}",
+            payload.len()
+        )));
+    }
+    if fnv1a(payload) != checksum {
+        return Err(fail(
+            "checksum mismatch: the file is damaged (a byte changed since it was written)".into(),
+        ));
+    }
+    bincode::deserialize(payload).map_err(|e| fail(format!("cannot decode the state: {e}")))
+}
+
+/// Read a checkpoint and rebuild its simulation, ready to step on. If
+/// `scene` is given it must be the scene the checkpoint was written from.
+/// Nothing is written; every refusal names the file and the reason.
+pub fn resume(
+    builder: &SimulationBuilder,
+    path: &Path,
+    scene: Option<&SceneFile>,
+) -> Result<(SceneFile, Simulation), CheckpointError> {
+    let fail = |message: String| CheckpointError {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    let state = decode(path, &bytes)?;
+    if let Some(s) = scene
+        && scene_hash(&s.text) != scene_hash(&state.scene_text)
+    {
+        return Err(fail(format!(
+            "written from another scene ({}), not {}",
+            state.scene_path.display(),
+            s.path.display()
+        )));
+    }
+    let file = SceneFile::parse(&state.scene_path, &state.scene_text)
+        .map_err(|e| fail(format!("its scene no longer parses: {e}")))?;
+    let mut sim = builder
+        .build(&file)
+        .map_err(|e| fail(format!("its scene no longer builds: {e}")))?;
+    restore(&mut sim, state).map_err(fail)?;
+    Ok((file, sim))
+}
+
+/// Put a decoded state into a simulation freshly built from its scene.
+fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
+    if state.broad_phase != sim.broad_phase_name() {
+        return Err(format!(
+            "broad phase `{}` in the checkpoint, `{}` in its scene",
+            state.broad_phase,
+            sim.broad_phase_name()
+        ));
+    }
+    let built = sim.clock();
+    if state.clock.dt.to_bits() != built.dt.to_bits() {
+        return Err(format!(
+            "time step {:e} s in the checkpoint, {:e} s from its scene: written by another engine version ({})",
+            state.clock.dt, built.dt, state.engine
+        ));
+    }
+    let world = &mut sim.world;
+    let b = &state.bodies;
+    let n = b.species.len();
+    let lengths = [
+        b.position.len(),
+        b.orientation.len(),
+        b.velocity.len(),
+        b.angular_momentum.len(),
+        b.angular_velocity.len(),
+        b.force.len(),
+        b.torque.len(),
+    ];
+    if lengths.iter().any(|&l| l != n) {
+        return Err(format!(
+            "particle arrays of unequal lengths {lengths:?} for {n} particles"
+        ));
+    }
+    let species = world.resource::<SpeciesTable>().0.len();
+    if let Some(i) = b.species.iter().position(|&k| k as usize >= species) {
+        return Err(format!(
+            "particle {i} has species {} of {species}",
+            b.species[i]
+        ));
+    }
+    let explicit = world.resource::<Bodies>().len();
+    let sources = &world.resource::<Sources>().0;
+    if state.sources.len() != sources.len() {
+        return Err(format!(
+            "{} pouring sources in the checkpoint, {} in its scene",
+            state.sources.len(),
+            sources.len()
+        ));
+    }
+    let poured: u64 = state.sources.iter().map(|s| s.0).sum();
+    if explicit as u64 + poured != n as u64
+        || sources
+            .iter()
+            .zip(&state.sources)
+            .any(|(s, c)| c.0 > s.count)
+    {
+        return Err(format!(
+            "{n} particles do not match {explicit} explicit and {poured} poured ones"
+        ));
+    }
+    let in_range = |i: u32| (i as usize) < n;
+    if let Some(c) = state
+        .contacts
+        .pairs
+        .iter()
+        .chain(&state.contacts.previous)
+        .find(|c| !(in_range(c.i) && in_range(c.j)))
+    {
+        return Err(format!("contact ({}, {}) names no particle", c.i, c.j));
+    }
+    if let Some(&(i, j)) = state
+        .candidates
+        .iter()
+        .find(|&&(i, j)| !(in_range(i) && in_range(j)))
+    {
+        return Err(format!("candidate pair ({i}, {j}) names no particle"));
+    }
+    world
+        .resource_mut::<ActiveBroadPhase>()
+        .0
+        .restore_state(&state.broad_state)?;
+    // Entities for the poured particles; explicit ones exist already.
+    let mut entities = world.resource::<Bodies>().entity.clone();
+    for id in explicit..n {
+        let bundle = {
+            let table = &world.resource::<SpeciesTable>().0;
+            particle_bundle(table, b.species[id], id as u32)
+        };
+        entities.push(world.spawn(bundle).id());
+    }
+    let mut bodies = state.bodies;
+    bodies.entity = entities;
+    world.insert_resource(bodies);
+    world.insert_resource(state.clock);
+    for (s, (inserted, rng)) in world
+        .resource_mut::<Sources>()
+        .0
+        .iter_mut()
+        .zip(state.sources)
+    {
+        s.inserted = inserted;
+        s.rng = rng;
+    }
+    world.insert_resource(state.contacts);
+    world.insert_resource(Candidates(state.candidates));
+    world.insert_resource(state.stats);
+    Ok(())
+}

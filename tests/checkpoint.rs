@@ -1,0 +1,369 @@
+//! Checkpoints: a run stopped and resumed ends in the very bits of a run that
+//! never stopped (1 and 2 threads, grid and triangulation broad phases);
+//! damaged checkpoints are refused with exit code 2 and nothing written; a
+//! run killed while checkpointing leaves the previous checkpoint whole; a
+//! numerical failure leaves the last checkpoint resumable.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use spherodem::checkpoint::resume;
+use spherodem::scene::SceneFile;
+use spherodem::sim::{Simulation, SimulationBuilder};
+
+/// A frictional pour of four shapes into a cylinder.
+fn pour(steps: u64, broad_phase: &str, extra_output: &str) -> String {
+    format!(
+        r#"(
+    seed: 11,
+    time_step: Critical(0.5),
+    end: Steps({steps}),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, restitution: 0.5, friction: 0.5))],
+    species: [
+        (name: "ball", material: "glass", shape: Sphere(radius: 0.001)),
+        (name: "rod", material: "glass", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002)),
+        (name: "flake", material: "glass", shape: EqualVolume(kind: Triangle, l_over_r: 1.0, diameter: 0.002)),
+        (name: "chip", material: "glass", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)),
+    ],
+    particles: [(species: "rod", position: (0.0, 0.0, 0.0025), velocity: (0.0, 0.0, -0.3), angular_velocity: (0.0, 30.0, 0.0))],
+    sources: [(region: Cylinder(centre: (0.0, 0.0), radius: 0.005, bottom: 0.003, top: 0.015), rate: 20000.0, count: 80,
+               velocity: (0.0, 0.0, -1.0), mix: [("ball", 1.0), ("rod", 1.0), ("flake", 1.0), ("chip", 1.0)])],
+    walls: [Cylinder(centre: (0.0, 0.0), radius: 0.008, floor: Some(0.0))],
+    broad_phase: {broad_phase},
+    output: (every: 100{extra_output}),
+)"#
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("spherodem-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn build(text: &str) -> Simulation {
+    let file = SceneFile::parse(Path::new("pour.ron"), text).unwrap();
+    SimulationBuilder::default().build(&file).unwrap()
+}
+
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// Checkpoint bytes after `first` steps on `threads_a` threads, then a
+/// resume for `second` steps on `threads_b`. The checkpoint must hold
+/// frictional histories (particle and wall contacts) if `histories`.
+fn split_run(
+    text: &str,
+    (first, second): (u64, u64),
+    (threads_a, threads_b): (usize, usize),
+    histories: bool,
+) -> Vec<u8> {
+    let path = scratch(&format!("split-{first}-{threads_a}-{threads_b}.ckpt"));
+    let sim = on_threads(threads_a, || {
+        let mut sim = build(text);
+        sim.run(Some(first)).unwrap();
+        sim
+    });
+    let c = sim.contacts();
+    assert!(
+        !histories
+            || (c.pairs.iter().any(|p| p.history != glam::DVec3::ZERO)
+                && c.walls.iter().any(|p| p.history != glam::DVec3::ZERO)),
+        "no frictional history at the checkpoint: the test would prove little"
+    );
+    sim.write_checkpoint(&path).unwrap();
+    drop(sim);
+    on_threads(threads_b, || {
+        let (_, mut sim) = resume(&SimulationBuilder::default(), &path, None).unwrap();
+        sim.run(Some(second)).unwrap();
+        sim.checkpoint()
+    })
+}
+
+fn straight_run(text: &str, steps: u64, threads: usize) -> Vec<u8> {
+    on_threads(threads, || {
+        let mut sim = build(text);
+        sim.run(Some(steps)).unwrap();
+        sim.checkpoint()
+    })
+}
+
+#[test]
+fn resume_is_bitwise_on_one_and_two_threads() {
+    let text = pour(100_000, "Grid()", "");
+    let whole = straight_run(&text, 3000, 1);
+    assert_eq!(
+        whole,
+        straight_run(&text, 3000, 2),
+        "thread count changed bits"
+    );
+    for (a, b) in [(1, 1), (2, 2), (1, 2), (2, 1)] {
+        assert!(
+            split_run(&text, (1500, 1500), (a, b), true) == whole,
+            "1500 steps on {a} thread(s) + resume for 1500 on {b} differ from 3000 straight"
+        );
+    }
+}
+
+#[test]
+fn resume_is_bitwise_with_the_triangulation() {
+    // Short: the triangulation is rebuilt every step.
+    let text = pour(100_000, "Triangulation", "");
+    let whole = straight_run(&text, 600, 2);
+    assert!(split_run(&text, (400, 200), (2, 1), false) == whole);
+}
+
+fn bin(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn cli_resume_carries_on_exactly() {
+    let scene = scratch("cli.ron");
+    let ckpt = scratch("cli.ckpt");
+    let extra = format!(", checkpoint: (path: {:?}, every: 500)", ckpt);
+    std::fs::write(&scene, pour(2400, "Grid()", &extra)).unwrap();
+    let straight = scratch("straight.ckpt");
+    let o = bin(&[
+        "run".as_ref(),
+        scene.as_os_str(),
+        "--checkpoint".as_ref(),
+        straight.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The scene's checkpoints, stopped at step 1200 (1000 is the last
+    // periodic one, 1200 the final).
+    let o = bin(&[
+        "run".as_ref(),
+        scene.as_os_str(),
+        "--steps".as_ref(),
+        "1200".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary = scratch("resumed.json");
+    let o = bin(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--scene".as_ref(),
+        scene.as_os_str(),
+        "--summary".as_ref(),
+        summary.as_os_str(),
+        "--threads".as_ref(),
+        "1".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        std::fs::read(&ckpt).unwrap() == std::fs::read(&straight).unwrap(),
+        "resumed run's final checkpoint differs from the straight run's"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["steps"], 1200, "{s}");
+    assert_eq!(s["particles"], 81, "{s}");
+}
+
+/// A valid checkpoint of the pour at step 600, and its scene.
+fn good_checkpoint(name: &str) -> (PathBuf, PathBuf) {
+    let scene = scratch(&format!("{name}.ron"));
+    std::fs::write(&scene, pour(600, "Grid()", "")).unwrap();
+    let ckpt = scratch(&format!("{name}.ckpt"));
+    let o = bin(&[
+        "run".as_ref(),
+        scene.as_os_str(),
+        "--checkpoint".as_ref(),
+        ckpt.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (scene, ckpt)
+}
+
+/// `resume` of `bytes` is refused with exit code 2, a message holding
+/// `words`, and no output written or overwritten.
+#[track_caller]
+fn refused(name: &str, bytes: &[u8], scene: Option<&Path>, words: &str) {
+    let damaged = scratch(&format!("{name}.damaged"));
+    std::fs::write(&damaged, bytes).unwrap();
+    let keep = scratch(&format!("{name}.keep"));
+    std::fs::write(&keep, b"previous checkpoint").unwrap();
+    let (summary, trace) = (
+        scratch(&format!("{name}.json")),
+        scratch(&format!("{name}.csv")),
+    );
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "resume".as_ref(),
+        damaged.as_os_str(),
+        "--checkpoint".as_ref(),
+        keep.as_os_str(),
+        "--summary".as_ref(),
+        summary.as_os_str(),
+        "--trace".as_ref(),
+        trace.as_os_str(),
+    ];
+    if let Some(s) = scene {
+        args.extend(["--scene".as_ref(), s.as_os_str()]);
+    }
+    let o = bin(&args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+    assert!(
+        err.contains(damaged.to_str().unwrap()),
+        "{name}: file not named: {err}"
+    );
+    assert!(err.contains(words), "{name}: no `{words}` in: {err}");
+    assert_eq!(
+        std::fs::read(&keep).unwrap(),
+        b"previous checkpoint",
+        "{name}"
+    );
+    assert_eq!(
+        std::fs::read(&damaged).unwrap(),
+        bytes,
+        "{name}: input changed"
+    );
+    assert!(
+        !summary.exists() && !trace.exists(),
+        "{name}: output written"
+    );
+}
+
+#[test]
+fn damaged_checkpoints_are_refused() {
+    let (_, ckpt) = good_checkpoint("damage");
+    let good = std::fs::read(&ckpt).unwrap();
+    refused("truncated", &good[..good.len() / 2], None, "truncated");
+    refused("header-only", &good[..20], None, "truncated");
+    refused("empty", b"", None, "not a spherodem checkpoint");
+    refused(
+        "scene-file",
+        pour(10, "Grid()", "").as_bytes(),
+        None,
+        "not a spherodem checkpoint",
+    );
+    let mut version = good.clone();
+    version[8] = 99;
+    refused("version", &version, None, "format version 99");
+    for at in [40, good.len() / 3, good.len() - 1] {
+        let mut flipped = good.clone();
+        flipped[at] ^= 0x10;
+        refused(
+            &format!("flipped-{at}"),
+            &flipped,
+            None,
+            "checksum mismatch",
+        );
+    }
+    let other = scratch("other.ron");
+    std::fs::write(&other, pour(700, "Grid()", "")).unwrap();
+    refused(
+        "other-scene",
+        &good,
+        Some(&other),
+        "written from another scene",
+    );
+    // The good file itself resumes.
+    let o = bin(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--steps".as_ref(),
+        "5".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn sigkill_while_checkpointing_leaves_the_previous_one() {
+    let scene = scratch("kill.ron");
+    std::fs::write(&scene, pour(100_000_000, "Grid()", "")).unwrap();
+    let ckpt = scratch("kill.ckpt");
+    let tmp = scratch("kill.ckpt.tmp");
+    let _ = std::fs::remove_file(&ckpt);
+    // A checkpoint every step: a temporary file is being written most of
+    // the time.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&scene)
+        .args(["--checkpoint-every", "1", "--checkpoint"])
+        .arg(&ckpt)
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let caught = loop {
+        if ckpt.exists() && tmp.exists() {
+            child.kill().unwrap(); // SIGKILL
+            break true;
+        }
+        if Instant::now() > deadline {
+            child.kill().unwrap();
+            break false;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    };
+    let _ = child.wait().unwrap();
+    assert!(caught, "never saw a checkpoint being written");
+    let o = bin(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--steps".as_ref(),
+        "20".as_ref(),
+    ]);
+    assert!(
+        o.status.success(),
+        "previous checkpoint unusable: {}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn numerical_failure_keeps_the_last_checkpoint() {
+    // A ball thrown at the floor so fast that it passes through it in one
+    // step, long after the first checkpoints.
+    let text = pour(100_000, "Grid()", "").replace(
+        "particles: [",
+        "particles: [(species: \"ball\", position: (0.006, 0.0, 3.0), velocity: (0.0, 0.0, -1000.0)), ",
+    );
+    let scene = scratch("tunnel.ron");
+    std::fs::write(&scene, text).unwrap();
+    let ckpt = scratch("tunnel.ckpt");
+    let run = |args: &[&std::ffi::OsStr]| {
+        let o = bin(args);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        let err = stderr(&o);
+        let step: u64 = err
+            .split("step ")
+            .nth(1)
+            .and_then(|s| s.split(':').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("no step in: {err}"));
+        assert!(err.contains("particle(s) [0] left the container"), "{err}");
+        step
+    };
+    let failed_at = run(&[
+        "run".as_ref(),
+        scene.as_os_str(),
+        "--checkpoint-every".as_ref(),
+        "200".as_ref(),
+        "--checkpoint".as_ref(),
+        ckpt.as_os_str(),
+    ]);
+    assert!(failed_at > 200, "failed at step {failed_at}");
+    // The last checkpoint is from before the failure, and resuming it meets
+    // the same failure at the same step.
+    let (_, sim) = resume(&SimulationBuilder::default(), &ckpt, None).unwrap();
+    assert_eq!(sim.clock().step, (failed_at - 1) / 200 * 200);
+    assert_eq!(run(&["resume".as_ref(), ckpt.as_os_str()]), failed_at);
+}
