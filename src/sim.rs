@@ -586,8 +586,19 @@ impl SimulationBuilder {
             }
             queue.apply(&mut world);
         }
-        let total_particles =
-            sc.particles.len() as u64 + sc.sources.iter().map(|s| s.count).sum::<u64>();
+        let total_particles = sc
+            .sources
+            .iter()
+            .fold(sc.particles.len() as u64, |n, s| n.saturating_add(s.count));
+        if total_particles > u64::from(u32::MAX) {
+            return Err(file.error(
+                "sources",
+                format!(
+                    "{total_particles} particles in all: at most {} (ids are 32-bit)",
+                    u32::MAX
+                ),
+            ));
+        }
         for (k, id) in sc.output.trace.iter().enumerate() {
             if *id >= total_particles {
                 return Err(file.error(

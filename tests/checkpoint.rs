@@ -367,3 +367,34 @@ fn numerical_failure_keeps_the_last_checkpoint() {
     assert_eq!(sim.clock().step, (failed_at - 1) / 200 * 200);
     assert_eq!(run(&["resume".as_ref(), ckpt.as_os_str()]), failed_at);
 }
+
+#[test]
+fn checkpoint_options_are_checked() {
+    let scene = scratch("options.ron");
+    std::fs::write(&scene, pour(10, "Grid()", "")).unwrap();
+    let o = bin(&[
+        "run".as_ref(),
+        scene.as_os_str(),
+        "--checkpoint-every".as_ref(),
+        "5".as_ref(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("needs a checkpoint file"),
+        "{}",
+        stderr(&o)
+    );
+    let zero = scratch("zero.ron");
+    std::fs::write(
+        &zero,
+        pour(10, "Grid()", ", checkpoint: (path: \"z.ckpt\", every: 0)"),
+    )
+    .unwrap();
+    let o = bin(&["run".as_ref(), zero.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("output.checkpoint.every: must be at least 1"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -161,15 +161,25 @@ impl Grid {
         let hi = centres.iter().fold(DVec3::NEG_INFINITY, |m, c| m.max(*c));
         let r_max = radii.iter().copied().fold(0.0, f64::max);
         let extent = (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
-        // Cells at least 2 R_max + skin wide, and no more than ~2 per sphere.
+        // Cells at least 2 R_max + skin wide, and no more than ~2 per sphere
+        // (counted in f64: far-flung spheres must not overflow the count).
+        // A span beyond f64 (spheres ±1e308 apart) gets one cell.
         let mut h = 2.0 * r_max + self.skin;
-        let cells = |h: f64| ((extent / h).floor() + DVec3::ONE).as_uvec3();
-        while {
-            let d = cells(h);
-            (d.x as u64) * (d.y as u64) * (d.z as u64) > 2 * n as u64 + 64
-        } {
+        let cells = |h: f64| (extent / h).floor() + DVec3::ONE;
+        let most = (2 * n + 64) as f64;
+        while extent.is_finite() && h.is_finite() && cells(h).element_product() > most {
             h *= 1.26;
         }
+        if !(extent.is_finite() && h.is_finite()) {
+            h = f64::INFINITY;
+        }
+        let cells = |h: f64| {
+            if h.is_finite() {
+                cells(h).as_uvec3()
+            } else {
+                glam::UVec3::ONE
+            }
+        };
         let dims = cells(h);
         let cell_coord = |c: DVec3| ((c - lo) / h).floor().as_uvec3().min(dims - 1);
         let index = |u: glam::UVec3| (u.z * dims.y + u.y) * dims.x + u.x;
