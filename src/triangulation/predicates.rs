@@ -43,6 +43,13 @@ fn two_sum(a: f64, b: f64) -> (f64, f64) {
     (s, (a - av) + (b - bv))
 }
 
+/// a + b = s + e exactly, when |a| ≥ |b| (or a = 0).
+#[inline]
+fn fast_two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    (s, b - (s - a))
+}
+
 #[inline]
 fn two_product(a: f64, b: f64) -> (f64, f64) {
     let p = a * b;
@@ -58,27 +65,52 @@ impl Expansion {
         Expansion(vec![a])
     }
 
-    /// a − b exactly.
+    /// a − b exactly (one term when the difference is exact).
     fn diff(a: f64, b: f64) -> Expansion {
         let (s, e) = two_sum(a, -b);
-        Expansion(vec![e, s])
+        if e == 0.0 {
+            Expansion(vec![s])
+        } else {
+            Expansion(vec![e, s])
+        }
     }
 
+    /// Exact sum, by Shewchuk's fast expansion sum with zero elimination:
+    /// the terms of both merged by magnitude, then one chain of two-sums.
+    /// Nonoverlapping inputs give a nonoverlapping output (IEEE round to
+    /// even), in increasing magnitude.
     fn add(&self, other: &Expansion) -> Expansion {
-        // Grow by each term of the other (simple, exact).
-        let mut out = self.0.clone();
-        for &b in &other.0 {
-            let mut q = b;
-            let mut next = Vec::with_capacity(out.len() + 1);
-            for &e in &out {
-                let (s, err) = two_sum(q, e);
-                if err != 0.0 {
-                    next.push(err);
-                }
-                q = s;
+        let (e, f) = (&self.0, &other.0);
+        if e.is_empty() {
+            return other.clone();
+        }
+        if f.is_empty() {
+            return self.clone();
+        }
+        let mut merged = Vec::with_capacity(e.len() + f.len());
+        let (mut i, mut j) = (0, 0);
+        while i < e.len() && j < f.len() {
+            if f[j].abs() > e[i].abs() {
+                merged.push(e[i]);
+                i += 1;
+            } else {
+                merged.push(f[j]);
+                j += 1;
             }
-            next.push(q);
-            out = next;
+        }
+        merged.extend_from_slice(&e[i..]);
+        merged.extend_from_slice(&f[j..]);
+        let mut out = Vec::with_capacity(merged.len());
+        let mut q = merged[0];
+        for &g in &merged[1..] {
+            let (s, err) = two_sum(q, g);
+            if err != 0.0 {
+                out.push(err);
+            }
+            q = s;
+        }
+        if q != 0.0 || out.is_empty() {
+            out.push(q);
         }
         Expansion(out)
     }
@@ -91,21 +123,58 @@ impl Expansion {
         self.add(&other.neg())
     }
 
+    /// Exact product by one f64, by Shewchuk's scale expansion with zero
+    /// elimination (nonoverlapping output in increasing magnitude).
     fn scale(&self, b: f64) -> Expansion {
-        let mut out = Expansion(Vec::new());
-        for &e in &self.0 {
-            let (p, err) = two_product(e, b);
-            out = out.add(&Expansion(vec![err, p]));
+        let e = &self.0;
+        let mut out = Vec::with_capacity(2 * e.len());
+        let Some((&first, rest)) = e.split_first() else {
+            return Expansion(out);
+        };
+        let (mut q, low) = {
+            let (p, err) = two_product(first, b);
+            (p, err)
+        };
+        if low != 0.0 {
+            out.push(low);
         }
-        out
+        for &x in rest {
+            let (p1, p0) = two_product(x, b);
+            let (sum, err) = two_sum(q, p0);
+            if err != 0.0 {
+                out.push(err);
+            }
+            let (hi, lo) = fast_two_sum(p1, sum);
+            if lo != 0.0 {
+                out.push(lo);
+            }
+            q = hi;
+        }
+        if q != 0.0 || out.is_empty() {
+            out.push(q);
+        }
+        Expansion(out)
     }
 
     fn mul(&self, other: &Expansion) -> Expansion {
-        let mut out = Expansion(Vec::new());
-        for &b in &other.0 {
-            out = out.add(&self.scale(b));
+        let (long, short) = if self.0.len() >= other.0.len() {
+            (self, other)
+        } else {
+            (other, self)
+        };
+        // Sum the scaled copies pairwise: each term takes part in
+        // log₂(short) merges instead of up to `short`.
+        let mut parts: Vec<Expansion> = short.0.iter().map(|&b| long.scale(b)).collect();
+        while parts.len() > 1 {
+            let mut next = Vec::with_capacity(parts.len().div_ceil(2));
+            let mut it = parts.chunks_exact(2);
+            for pair in &mut it {
+                next.push(pair[0].add(&pair[1]));
+            }
+            next.extend(it.remainder().iter().cloned());
+            parts = next;
         }
-        out
+        parts.pop().unwrap_or_default()
     }
 
     /// The sign of the exact value: that of its largest nonzero term (terms
@@ -446,5 +515,83 @@ mod tests {
             assert_eq!(a, power_test(ranked, (c[k], k as u64 + 10)));
         }
         assert!(filter_failures() > 0);
+    }
+
+    use num_bigint::BigInt;
+
+    fn det_big3(m: [[BigInt; 3]; 3]) -> BigInt {
+        let t = |a: &BigInt, b: &BigInt, c: &BigInt, d: &BigInt| a * b - c * d;
+        &m[0][0] * t(&m[1][1], &m[2][2], &m[1][2], &m[2][1])
+            - &m[0][1] * t(&m[1][0], &m[2][2], &m[1][2], &m[2][0])
+            + &m[0][2] * t(&m[1][0], &m[2][1], &m[1][1], &m[2][0])
+    }
+
+    fn signum(x: &BigInt) -> i32 {
+        match x.sign() {
+            num_bigint::Sign::Minus => -1,
+            num_bigint::Sign::NoSign => 0,
+            num_bigint::Sign::Plus => 1,
+        }
+    }
+
+    /// The power-test determinant of integer points, exactly (big
+    /// integers): the oracle of the expansion arithmetic.
+    fn power_det_big(p: &[[i64; 4]; 4], t: [i64; 4]) -> BigInt {
+        let rows: Vec<[BigInt; 4]> = p
+            .iter()
+            .map(|q| {
+                let d: Vec<BigInt> = (0..3).map(|k| BigInt::from(q[k] - t[k])).collect();
+                let lift = d.iter().map(|x| x * x).sum::<BigInt>() - q[3] + t[3];
+                [d[0].clone(), d[1].clone(), d[2].clone(), lift]
+            })
+            .collect();
+        (0..4)
+            .map(|k| {
+                let [a, b, c] = OTHERS[k];
+                let r = |j: usize| [rows[j][0].clone(), rows[j][1].clone(), rows[j][2].clone()];
+                let m = det_big3([r(a), r(b), r(c)]);
+                if k % 2 == 0 {
+                    -(&rows[k][3] * m)
+                } else {
+                    &rows[k][3] * m
+                }
+            })
+            .sum()
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(4000))]
+        /// The exact evaluations against big-integer arithmetic, on integer
+        /// points of a wide range, of a tiny lattice (where zeros abound)
+        /// and of that lattice blown up, offset from the origin.
+        #[test]
+        fn exact_evaluations_match_integer_arithmetic(
+            wide in proptest::collection::vec(-(1i64 << 50)..(1i64 << 50), 20),
+            small in proptest::collection::vec(-2i64..3, 20),
+            jitter in proptest::collection::vec(-1i64..2, 20),
+            kind in 0..4usize,
+            offset in -(1i64 << 20)..(1i64 << 20),
+        ) {
+            // Wide points; a tiny lattice (exact zeros); the lattice blown
+            // up by 2^48, jittered by ±1 (nearly degenerate: the determinant
+            // is 2^-48 of its terms, beyond any floating evaluation) or not
+            // (exact zeros of large terms). Weights are kept below 2^52 so
+            // that every input is an exact f64.
+            let near: Vec<i64> = small.iter().zip(&jitter).map(|(s, j)| (s << 48) + j).collect();
+            let scaled: Vec<i64> = small.iter().map(|s| (s << 48) + 3).collect();
+            let v = [&wide, &small, &near, &scaled][kind];
+            let pt = |k: usize| [v[4 * k] + offset, v[4 * k + 1], v[4 * k + 2] - offset, v[4 * k + 3].abs()];
+            let p = [pt(0), pt(1), pt(2), pt(3)];
+            let t = pt(4);
+            let f = |q: [i64; 4]| (wp(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64), 0u64);
+            let pf = [f(p[0]), f(p[1]), f(p[2]), f(p[3])];
+            proptest::prop_assert_eq!(power_exact(&pf, &f(t)), signum(&power_det_big(&p, t)));
+            let d = |k: usize| [0, 1, 2].map(|c| BigInt::from(p[k][c] - t[c]));
+            let point = |q: [i64; 4]| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+            proptest::prop_assert_eq!(
+                orient3d_exact(point(p[0]), point(p[1]), point(p[2]), point(t)),
+                signum(&det_big3([d(0), d(1), d(2)]))
+            );
+        }
     }
 }
