@@ -398,3 +398,77 @@ fn checkpoint_options_are_checked() {
         stderr(&o)
     );
 }
+
+/// A broken plugin law: finite until the overlap passes 1e-6 m, then NaN
+/// (as a square root of a negative number would give).
+struct Broken;
+
+impl spherodem::contact::ForceLaw for Broken {
+    const NAME: &'static str = "broken";
+    type Material = f64;
+    type Pair = f64;
+
+    fn validate(_: &f64) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn pair(a: &f64, _: &f64, _: &spherodem::contact::PairContext) -> f64 {
+        *a
+    }
+
+    fn critical_time_step(kn: &f64, c: &spherodem::contact::PairContext) -> f64 {
+        2.0 / (kn / c.effective_mass_rotating).sqrt()
+    }
+
+    fn uses_tangential_history(_: &f64) -> bool {
+        false
+    }
+
+    fn force(kn: &f64, c: &spherodem::contact::ContactContext, _: &mut glam::DVec3) -> glam::DVec3 {
+        c.normal * kn * c.overlap * (1e-6 - c.overlap).signum().sqrt()
+    }
+}
+
+#[test]
+fn nan_stops_the_run_with_ids_and_the_last_checkpoint_replays_it() {
+    let scene = r#"(
+    time_step: Critical(0.1),
+    end: Steps(100000),
+    max_overlap: 5e-5,
+    gravity: (0.0, 0.0, 0.0),
+    force_law: "broken",
+    materials: [(name: "m", density: 2500.0, law: 5000.0)],
+    species: [(name: "ball", material: "m", shape: Sphere(radius: 0.001))],
+    particles: [
+        (species: "ball", position: (0.0, 0.0, 0.0)),
+        (species: "ball", position: (0.0, 0.0, 0.0021), velocity: (0.0, 0.0, -0.1)),
+        (species: "ball", position: (0.01, 0.0, 0.0)),
+    ],
+)"#;
+    let builder = SimulationBuilder::default()
+        .add_plugin(spherodem::sim::ForceLawPlugin::<Broken>::default());
+    let file = SceneFile::parse(Path::new("broken.ron"), scene).unwrap();
+    let mut sim = builder.build(&file).unwrap();
+    let ckpt = scratch("broken.ckpt");
+    let failure = loop {
+        if let Err(f) = sim.step() {
+            break f;
+        }
+        if sim.clock().step.is_multiple_of(50) {
+            sim.write_checkpoint(&ckpt).unwrap();
+        }
+    };
+    let step = sim.clock().step;
+    match &failure {
+        spherodem::components::Failure::NonFinite { step: s, ids, what } => {
+            assert_eq!((*s, ids.as_slice(), *what), (step, &[0, 1][..], "velocity"));
+        }
+        other => panic!("wrong failure: {other}"),
+    }
+    assert!(failure.to_string().contains("[0, 1]"), "{failure}");
+    // The checkpoint before the failure is whole and meets it again.
+    let (_, mut again) = resume(&builder, &ckpt, Some(&file)).unwrap();
+    assert_eq!(again.clock().step, (step - 1) / 50 * 50);
+    let replayed = again.run(None).unwrap_err();
+    assert_eq!(replayed, failure);
+}
