@@ -254,6 +254,8 @@ pub struct Stats {
     pub warned: bool,
     /// Broad-phase rebuilds.
     pub rebuilds: u64,
+    /// Steps whose candidate pairs stood without a rebuild.
+    pub reuses: u64,
     /// Edges of the broad phase's triangulation, if it has one.
     pub edges: u64,
 }

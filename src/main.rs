@@ -430,6 +430,7 @@ fn run(
                 "name": sim.broad_phase_name(),
                 "candidate_pairs_per_step": (stats.candidates_total - candidates_before) as f64 / done.max(1) as f64,
                 "rebuilds": stats.rebuilds,
+                "reuses": stats.reuses,
                 "triangulation_edges": stats.edges,
             },
             "peak_rss_bytes": peak_rss_bytes(),

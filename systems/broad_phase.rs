@@ -102,5 +102,6 @@ pub fn broad_phase(
     stats.candidates_total += candidates.0.len() as u64;
     let counters = active.0.counters();
     stats.rebuilds = counters.rebuilds;
+    stats.reuses = counters.reuses;
     stats.edges = counters.edges;
 }

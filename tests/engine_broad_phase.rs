@@ -91,3 +91,36 @@ fn triangulation_finds_exactly_the_grid_contacts() {
     let total = same_contacts(&mut grid, &mut tri, 1500);
     assert!(total > 10_000, "only {total} contacts");
 }
+
+/// A monolayer of balls at rest on a floor: every covering sphere is
+/// coplanar, which no 3D triangulation of the spheres alone can hold. The
+/// enclosing points make it one; its contacts are the grid's and its
+/// candidates far fewer than all pairs.
+#[test]
+fn coplanar_monolayer_triangulates() {
+    let layer = |broad_phase: &str| {
+        let mut particles = String::new();
+        for i in 0..12 {
+            for j in 0..12 {
+                // Rows overlap by 10 µm along x; rows 1 µm apart along y.
+                let (x, y) = (0.00199 * i as f64 - 0.00003 * j as f64, 0.002001 * j as f64);
+                particles += &format!("(species: \"ball\", position: ({x}, {y}, 0.001)),");
+            }
+        }
+        let text = format!(
+            "(time_step: Critical(0.5), end: Steps(100), max_overlap: 5e-5, force_law: \"linear\",
+              materials: [(name: \"m\", density: 2500.0, law: (kn: 20000.0, restitution: 0.5, friction: 0.5))],
+              species: [(name: \"ball\", material: \"m\", shape: Sphere(radius: 0.001))],
+              particles: [{particles}],
+              walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+              broad_phase: {broad_phase})"
+        );
+        let file = SceneFile::parse(Path::new("layer.ron"), &text).unwrap();
+        SimulationBuilder::default().build(&file).unwrap()
+    };
+    let (mut grid, mut tri) = (layer("Grid()"), layer("Triangulation"));
+    let total = same_contacts(&mut grid, &mut tri, 100);
+    assert!(total > 1000, "only {total} contacts");
+    let pairs = tri.stats().candidates;
+    assert!(pairs < 144 * 8, "{pairs} candidate pairs for 144 balls");
+}

@@ -13,6 +13,9 @@ use crate::components::Posed;
 pub struct BroadPhaseCounters {
     /// Full rebuilds of the structure since the start.
     pub rebuilds: u64,
+    /// Steps whose pairs stood without a rebuild (a triangulation proven
+    /// still regular).
+    pub reuses: u64,
     /// Edges of the current triangulation (0 for broad phases without one).
     pub edges: u64,
 }
@@ -115,6 +118,7 @@ pub struct Grid {
     skin: f64,
     reference: Vec<DVec3>,
     rebuilds: u64,
+    reuses: u64,
     // Reused buffers.
     cell_of: Vec<u32>,
     start: Vec<u32>,
@@ -128,6 +132,7 @@ impl Grid {
             skin,
             reference: Vec::new(),
             rebuilds: 0,
+            reuses: 0,
             cell_of: Vec::new(),
             start: Vec::new(),
             order: Vec::new(),
@@ -263,12 +268,15 @@ impl BroadPhase for Grid {
     fn update(&mut self, posed: &Posed, _: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
         if self.needs_rebuild(&posed.sphere_centres) {
             self.rebuild(posed, pairs);
+        } else {
+            self.reuses += 1;
         }
     }
 
     fn counters(&self) -> BroadPhaseCounters {
         BroadPhaseCounters {
             rebuilds: self.rebuilds,
+            reuses: self.reuses,
             edges: 0,
         }
     }
@@ -276,11 +284,11 @@ impl BroadPhase for Grid {
     /// The sphere centres of the last build (the pair list itself is in
     /// the checkpoint's candidates) and the rebuild count.
     fn save_state(&self) -> Vec<u8> {
-        encode_state(&(self.rebuilds, &self.reference))
+        encode_state(&(self.rebuilds, self.reuses, &self.reference))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        (self.rebuilds, self.reference) = decode_state("grid", state)?;
+        (self.rebuilds, self.reuses, self.reference) = decode_state("grid", state)?;
         Ok(())
     }
 }
