@@ -65,6 +65,13 @@ pub struct SpeciesData {
 }
 
 impl SpeciesData {
+    /// Whether the species is a sphere: its skeleton is one point, the mass
+    /// centre, its inertia isotropic and its one covering sphere itself.
+    #[inline]
+    pub fn is_sphere(&self) -> bool {
+        self.shape.skeleton().kind() == geometry::SkeletonKind::Point
+    }
+
     /// Number of skeleton vertices.
     pub fn vertex_count(&self) -> usize {
         self.shape.skeleton().vertices().len()

@@ -41,6 +41,13 @@ pub fn pose(
         .for_each(|(i, (v, w))| {
             let s = &table[b.species[i] as usize];
             let (x, q) = (b.position[i], b.orientation[i]);
+            if s.is_sphere() {
+                // The skeleton is the mass centre and the inertia isotropic:
+                // no rotation to apply.
+                v[0] = x;
+                *w = b.angular_momentum[i] / s.inertia.x;
+                return;
+            }
             for (k, p) in s.shape.skeleton().vertices().iter().enumerate() {
                 v[k] = x + q * *p;
             }
@@ -81,8 +88,11 @@ pub fn pose(
         .for_each(|(k, c)| {
             let i = sphere_owner[k] as usize;
             let s = &table[b.species[i] as usize];
-            let local = s.covering[k - first[i] as usize].centre;
-            *c = b.position[i] + b.orientation[i] * local;
+            *c = if s.is_sphere() {
+                b.position[i]
+            } else {
+                b.position[i] + b.orientation[i] * s.covering[k - first[i] as usize].centre
+            };
         });
 }
 

@@ -39,26 +39,33 @@ pub fn translate(
     let b = &mut *bodies;
     let table = &species.0;
     let (force, kind) = (&b.force, &b.species);
-    b.velocity
+    // The update reports whether all it wrote is finite: the scan for the
+    // culprits runs only when something is not.
+    let finite = b
+        .velocity
         .par_iter_mut()
         .zip(b.position.par_iter_mut())
         .with_min_len(MIN_LEN)
         .enumerate()
-        .for_each(|(i, (v, x))| {
+        .map(|(i, (v, x))| {
             let m = table[kind[i] as usize].mass;
             *v += (force[i] / m + g) * dt;
             *x += *v * dt;
-        });
+            v.is_finite() & x.is_finite()
+        })
+        .reduce(|| true, |a, b| a & b);
     clock.step += 1;
     clock.time = clock.step as f64 * dt;
-    for (what, values) in [("velocity", &b.velocity), ("position", &b.position)] {
-        let ids = non_finite(values);
-        if !ids.is_empty() && halt.0.is_none() {
-            halt.0 = Some(Failure::NonFinite {
-                step: clock.step,
-                ids,
-                what,
-            });
+    if !finite {
+        for (what, values) in [("velocity", &b.velocity), ("position", &b.position)] {
+            let ids = non_finite(values);
+            if !ids.is_empty() && halt.0.is_none() {
+                halt.0 = Some(Failure::NonFinite {
+                    step: clock.step,
+                    ids,
+                    what,
+                });
+            }
         }
     }
 }

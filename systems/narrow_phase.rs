@@ -57,44 +57,55 @@ pub fn narrow_phase(
     mut intersections: ResMut<Intersections>,
 ) {
     let table = &species.0;
-    let found: Vec<ChunkContacts> = candidates
-        .0
-        .par_chunks(MIN_LEN)
-        .map(|chunk| {
-            let mut out = Vec::with_capacity(chunk.len());
-            let mut bad = None;
-            for &(i, j) in chunk {
-                let (si, sj) = (
-                    &table[bodies.species[i as usize] as usize],
-                    &table[bodies.species[j as usize] as usize],
-                );
-                let va = &posed.vertices[i as usize][..si.vertex_count()];
-                let vb = &posed.vertices[j as usize][..sj.vertex_count()];
-                if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {
-                    if g.skeletons_intersect && bad.is_none() {
-                        bad = Some((i, j));
-                    }
-                    out.push(Contact {
-                        i,
-                        j,
-                        overlap: g.overlap,
-                        normal: g.normal,
-                        point: g.point,
-                        history: DVec3::ZERO,
-                        force: DVec3::ZERO,
-                    });
+    // The contacts of some candidates, appended to `out`; the first pair of
+    // intersecting skeletons among them.
+    let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
+        let mut bad = None;
+        for &(i, j) in chunk {
+            let (si, sj) = (
+                &table[bodies.species[i as usize] as usize],
+                &table[bodies.species[j as usize] as usize],
+            );
+            let va = &posed.vertices[i as usize][..si.vertex_count()];
+            let vb = &posed.vertices[j as usize][..sj.vertex_count()];
+            if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {
+                if g.skeletons_intersect && bad.is_none() {
+                    bad = Some((i, j));
                 }
+                out.push(Contact {
+                    i,
+                    j,
+                    overlap: g.overlap,
+                    normal: g.normal,
+                    point: g.point,
+                    history: DVec3::ZERO,
+                    force: DVec3::ZERO,
+                });
             }
-            (out, bad)
-        })
-        .collect();
+        }
+        bad
+    };
     let c = &mut *contacts;
     std::mem::swap(&mut c.previous, &mut c.pairs);
     c.pairs.clear();
-    intersections.0 = None;
-    for (chunk, bad) in found {
-        c.pairs.extend(chunk);
-        intersections.0 = intersections.0.or(bad);
+    if rayon::current_num_threads() == 1 {
+        // One thread: straight into place, no chunk buffers to copy.
+        intersections.0 = find(&candidates.0, &mut c.pairs);
+    } else {
+        let found: Vec<ChunkContacts> = candidates
+            .0
+            .par_chunks(MIN_LEN)
+            .map(|chunk| {
+                let mut out = Vec::with_capacity(chunk.len());
+                let bad = find(chunk, &mut out);
+                (out, bad)
+            })
+            .collect();
+        intersections.0 = None;
+        for (chunk, bad) in found {
+            c.pairs.extend(chunk);
+            intersections.0 = intersections.0.or(bad);
+        }
     }
     if settings.history {
         carry(

@@ -174,10 +174,12 @@ pub fn capped_tangential(
 ) -> DVec3 {
     *history += tangential_velocity * dt;
     let f = -(*history * k_t) - tangential_velocity * c_t;
-    let len = f.length();
-    if len <= limit {
+    // Sticking, the common case, needs no square root.
+    let len2 = f.length_squared();
+    if len2 <= limit * limit {
         return f;
     }
+    let len = len2.sqrt();
     let capped = if len > 0.0 { f * (limit / len) } else { f };
     if k_t > 0.0 {
         *history = -(capped + tangential_velocity * c_t) / k_t;
