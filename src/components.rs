@@ -297,6 +297,21 @@ pub enum Failure {
         /// Second body.
         b: String,
     },
+    /// Particles moved their own radius or more in one step: contacts could
+    /// be crossed between two steps without ever being seen.
+    #[error(
+        "step {step}: particle(s) {ids:?} move their radius or more in one step (the first at {speed:e} m/s with a step of {dt:e} s): contacts could be crossed unseen; reduce the time step"
+    )]
+    TooFast {
+        /// Step.
+        step: u64,
+        /// Particle ids (at most 16).
+        ids: Vec<u32>,
+        /// Speed of the first, m/s.
+        speed: f64,
+        /// The time step, s.
+        dt: f64,
+    },
     /// Particles left the container: their mass centre is beyond a wall.
     #[error("step {step}: particle(s) {ids:?} left the container (mass centre beyond wall {wall})")]
     Escaped {

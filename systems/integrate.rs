@@ -3,7 +3,8 @@
 //! the free rigid-body rotation split into exact rotations about the body's
 //! principal axes (Strang splitting, Dullweber, Leimkuhler & McLachlan 1997):
 //! |L| is kept exactly and the energy error stays bounded for fast-spinning
-//! asymmetric bodies. Non-finite results stop the run with particle ids.
+//! asymmetric bodies. Non-finite results, and particles moving their own
+//! radius in one step, stop the run with particle ids.
 
 use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
@@ -39,24 +40,27 @@ pub fn translate(
     let b = &mut *bodies;
     let table = &species.0;
     let (force, kind) = (&b.force, &b.species);
-    // The update reports whether all it wrote is finite: the scan for the
-    // culprits runs only when something is not.
-    let finite = b
+    // The update reports whether all it wrote is finite and no particle
+    // moved its own radius in one step (contacts could then be crossed
+    // unseen): the scan for the culprits runs only when something is wrong.
+    let sound = b
         .velocity
         .par_iter_mut()
         .zip(b.position.par_iter_mut())
         .with_min_len(MIN_LEN)
         .enumerate()
         .map(|(i, (v, x))| {
-            let m = table[kind[i] as usize].mass;
-            *v += (force[i] / m + g) * dt;
-            *x += *v * dt;
-            v.is_finite() & x.is_finite()
+            let s = &table[kind[i] as usize];
+            *v += (force[i] / s.mass + g) * dt;
+            let step = *v * dt;
+            *x += step;
+            let r = s.shape.radius();
+            v.is_finite() & x.is_finite() & (step.length_squared() < r * r)
         })
         .reduce(|| true, |a, b| a & b);
     clock.step += 1;
     clock.time = clock.step as f64 * dt;
-    if !finite {
+    if !sound {
         for (what, values) in [("velocity", &b.velocity), ("position", &b.position)] {
             let ids = non_finite(values);
             if !ids.is_empty() && halt.0.is_none() {
@@ -66,6 +70,24 @@ pub fn translate(
                     what,
                 });
             }
+        }
+        let fast: Vec<u32> = (0..b.len())
+            .filter(|&i| {
+                let r = table[kind[i] as usize].shape.radius();
+                (b.velocity[i] * dt).length_squared() >= r * r
+            })
+            .take(16)
+            .map(|i| i as u32)
+            .collect();
+        if let Some(&first) = fast.first()
+            && halt.0.is_none()
+        {
+            halt.0 = Some(Failure::TooFast {
+                step: clock.step,
+                speed: b.velocity[first as usize].length(),
+                ids: fast,
+                dt,
+            });
         }
     }
 }

@@ -330,12 +330,15 @@ fn sigkill_while_checkpointing_leaves_the_previous_one() {
 
 #[test]
 fn numerical_failure_keeps_the_last_checkpoint() {
-    // A ball thrown at the floor so fast that it passes through it in one
-    // step, long after the first checkpoints.
-    let text = pour(100_000, "Grid()", "").replace(
-        "particles: [",
-        "particles: [(species: \"ball\", position: (0.006, 0.0, 3.0), velocity: (0.0, 0.0, -1000.0)), ",
-    );
+    // A ball thrown at the floor so fast that it goes through it, long
+    // after the first checkpoints (overlaps only warn here, so that it is
+    // the escape that stops the run).
+    let text = pour(100_000, "Grid()", "")
+        .replace(
+            "particles: [",
+            "particles: [(species: \"ball\", position: (0.006, 0.0, 0.2), velocity: (0.0, 0.0, -100.0)), ",
+        )
+        .replace("max_overlap: 5e-5,", "max_overlap: 5e-5, on_overlap: Warn,");
     let scene = scratch("tunnel.ron");
     std::fs::write(&scene, text).unwrap();
     let ckpt = scratch("tunnel.ckpt");
