@@ -66,6 +66,16 @@ pub fn narrow_phase(
                 &table[bodies.species[i as usize] as usize],
                 &table[bodies.species[j as usize] as usize],
             );
+            // Bounding spheres apart: no contact, whatever the shapes (the
+            // pair came from covering spheres within the broad phase's skin;
+            // two spheres get the same test below).
+            if si.vertex_count() + sj.vertex_count() > 2 {
+                let reach = si.bounding_radius + sj.bounding_radius;
+                let gap = bodies.position[j as usize] - bodies.position[i as usize];
+                if gap.length_squared() >= reach * reach {
+                    continue;
+                }
+            }
             let va = &posed.vertices[i as usize][..si.vertex_count()];
             let vb = &posed.vertices[j as usize][..sj.vertex_count()];
             if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {

@@ -305,16 +305,41 @@ fn interval(s: &[DVec3], n: DVec3) -> (f64, f64) {
 /// the unique minimal difference vector `v` along the unit `u` (see the
 /// module docs, step 3; v = 0 for a flat contact of touching skeletons).
 fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64) -> DVec3 {
-    let e1 = any_perpendicular(u);
-    let e2 = u.cross(e1);
     let xb = xa + v;
-    let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
-    let mut fa = [DVec2::ZERO; 3];
-    let mut na = 0;
     let top = a
         .iter()
         .map(|p| (*p - xa).dot(u))
         .fold(f64::NEG_INFINITY, f64::max);
+    let bottom = b
+        .iter()
+        .map(|p| (*p - xb).dot(u))
+        .fold(f64::INFINITY, f64::min);
+    // The common case first, without projecting: the minimiser is unique
+    // when one side supports with a single vertex, or both with edges that
+    // are not parallel (their cross product along u is what the planar test
+    // below compares with tol, given twice its margin here).
+    let on_a = |p: &&DVec3| top - (**p - xa).dot(u) <= tol;
+    let on_b = |p: &&DVec3| (**p - xb).dot(u) - bottom <= tol;
+    let (na, nb) = (a.iter().filter(on_a).count(), b.iter().filter(on_b).count());
+    if na == 1 || nb == 1 {
+        return xa;
+    }
+    if na == 2 && nb == 2 {
+        let mut ea = a.iter().filter(on_a);
+        let mut eb = b.iter().filter(on_b);
+        let (a0, a1) = (*ea.next().expect("two"), *ea.next().expect("two"));
+        let (b0, b1) = (*eb.next().expect("two"), *eb.next().expect("two"));
+        let (da, db) = (a1 - a0, b1 - b0);
+        let scale = da.length().max(db.length());
+        if da.cross(db).dot(u).abs() > 2.0 * tol * scale {
+            return xa;
+        }
+    }
+    let e1 = any_perpendicular(u);
+    let e2 = u.cross(e1);
+    let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
+    let mut fa = [DVec2::ZERO; 3];
+    let mut na = 0;
     for p in a {
         if top - (*p - xa).dot(u) <= tol && na < 3 {
             fa[na] = flat(*p - xa);
@@ -323,10 +348,6 @@ fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64)
     }
     let mut fb = [DVec2::ZERO; 3];
     let mut nb = 0;
-    let bottom = b
-        .iter()
-        .map(|p| (*p - xb).dot(u))
-        .fold(f64::INFINITY, f64::min);
     for p in b {
         if (*p - xb).dot(u) - bottom <= tol && nb < 3 {
             fb[nb] = flat(*p - xb);
