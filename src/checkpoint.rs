@@ -3,8 +3,8 @@
 //! stopped.
 //!
 //! A checkpoint holds its scene's text (so a resumed run is built exactly as
-//! the first was), every particle's pose, velocities and species, the
-//! contacts with their tangential histories, the pouring sources' progress
+//! the first was), every particle's pose, velocities and species, this
+//! step's contacts with their tangential histories, the pouring sources' progress
 //! and random streams, the clock, the run's counters, and the broad phase's
 //! candidate pairs and own state. The file is
 //!
@@ -25,7 +25,7 @@ use bevy_ecs::prelude::*;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::components::{Bodies, Candidates, Clock, Contacts, SpeciesTable, Stats};
+use crate::components::{Bodies, Candidates, Clock, Contacts, SpeciesTable, Stats, Walls};
 use crate::scene::SceneFile;
 use crate::sim::{Simulation, SimulationBuilder, particle_bundle};
 use crate::systems::broad_phase::ActiveBroadPhase;
@@ -93,7 +93,16 @@ impl Simulation {
                 .iter()
                 .map(|s| (s.inserted, s.rng.clone()))
                 .collect(),
-            contacts: w.resource::<Contacts>().clone(),
+            // The last step's contacts are left out: the next narrow phase
+            // replaces them unread.
+            contacts: {
+                let c = w.resource::<Contacts>();
+                Contacts {
+                    pairs: c.pairs.clone(),
+                    walls: c.walls.clone(),
+                    ..Contacts::default()
+                }
+            },
             candidates: w.resource::<Candidates>().0.clone(),
             stats: w.resource::<Stats>().clone(),
         };
@@ -273,10 +282,21 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         .contacts
         .pairs
         .iter()
-        .chain(&state.contacts.previous)
         .find(|c| !(in_range(c.i) && in_range(c.j)))
     {
         return Err(format!("contact ({}, {}) names no particle", c.i, c.j));
+    }
+    let walls = world.resource::<Walls>().0.len();
+    if let Some(c) = state
+        .contacts
+        .walls
+        .iter()
+        .find(|c| !in_range(c.i) || c.wall as usize >= walls)
+    {
+        return Err(format!(
+            "wall contact ({}, wall {}) names no particle or wall",
+            c.i, c.wall
+        ));
     }
     if let Some(&(i, j)) = state
         .candidates
@@ -311,7 +331,11 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         s.inserted = inserted;
         s.rng = rng;
     }
-    world.insert_resource(state.contacts);
+    world.insert_resource(Contacts {
+        pairs: state.contacts.pairs,
+        walls: state.contacts.walls,
+        ..Contacts::default()
+    });
     world.insert_resource(Candidates(state.candidates));
     world.insert_resource(state.stats);
     Ok(())
