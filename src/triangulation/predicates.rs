@@ -131,10 +131,7 @@ impl Expansion {
         let Some((&first, rest)) = e.split_first() else {
             return Expansion(out);
         };
-        let (mut q, low) = {
-            let (p, err) = two_product(first, b);
-            (p, err)
-        };
+        let (mut q, low) = two_product(first, b);
         if low != 0.0 {
             out.push(low);
         }
