@@ -14,7 +14,7 @@ use crate::components::{
     Stats, Wall, WallContact, Walls,
 };
 use crate::contact::ContactGeometry;
-use crate::geometry::closest::closest_vertices;
+use crate::geometry::closest::{PARALLEL, closest_vertices};
 use crate::scene::OverlapPolicy;
 
 /// Pairs whose skeletons intersected this step (first one kept).
@@ -151,7 +151,8 @@ fn carry<T, K: Ord + Copy>(
 /// Closest point of a posed skeleton to a wall: (signed distance to the wall
 /// surface, unit normal from the particle towards the wall, the point). The
 /// vertices tied for closest (a face flat on a plane, a segment parallel to
-/// a cylinder's axis) give their barycenter.
+/// a cylinder's axis, to within `geometry::closest::PARALLEL` radians) give
+/// their barycenter.
 #[inline]
 pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
     if let [p] = v {
@@ -166,7 +167,8 @@ pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
         };
     }
     let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
-    let tol = 64.0 * f64::EPSILON * scale.max(1.0);
+    let extent = v.iter().map(|p| (*p - v[0]).length()).fold(0.0, f64::max);
+    let tol = (64.0 * f64::EPSILON * scale.max(1.0)).max(PARALLEL * extent);
     match *wall {
         Wall::Plane { point, normal } => {
             let d = |p: &DVec3| (*p - point).dot(normal);

@@ -313,18 +313,58 @@ fn faces_resting_on_the_floor_do_not_jitter() {
     assert!(n.z.abs() > 0.9999, "the flake tilted: normal {n}");
 }
 
-/// Known defect, kept as a reproducer (`cargo test --release --test
-/// extremes -- --ignored`): a spherotriangle lying flat on another rests
-/// for 3·10⁴ steps (kinetic energy 1e-32 J), then starts rocking and keeps
-/// about 1e-13 J for good (the flakes creep at ~1e-4 m/s). The likely cause,
-/// not yet confirmed: the single contact point of the face pair jumps
-/// between the faces' barycenter and one vertex as the upper face tilts by
-/// round-off, and each jump of the normal force's lever arm feeds energy
-/// in; a contact point that moves continuously with the tilt (the centroid
-/// of the overlap) would end it.
+/// A spherotriangle lying flat on another, for 10⁵ steps. With a parallel
+/// band of rounding size the upper face tilted past it by round-off after
+/// 3·10⁴ steps, its contact point jumped to a vertex, and the pair rocked
+/// and walked at ~1e-4 m/s for good (kinetic energy 1e-13 J, from 1e-32 J).
 #[test]
-#[ignore]
 fn stacked_flat_faces_do_not_jitter() {
     let (e, _, _) = faces_at_rest(true);
+    eprintln!(
+        "{:?}",
+        e.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>()
+    );
     decays(&e).unwrap();
+}
+
+/// A spherotetrahedron face down on a spherotriangle lying flat on the
+/// floor, for 10⁵ steps: a face-to-face contact at rest. (Two
+/// spherotetrahedra cannot rest face to face under gravity alone: the top of
+/// one resting on a face is a vertex, and a chip laid on a side face, at
+/// 70.5°, tips over.)
+#[test]
+fn tetrahedron_face_down_on_a_flake_does_not_jitter() {
+    let species = r#"(name: "chip", material: "m", shape: Regular(kind: Tetrahedron, l: 0.001, radius: 0.0005)),
+                     (name: "flake", material: "m", shape: Regular(kind: Triangle, l: 0.001, radius: 0.0004))"#;
+    let probe = build(&scene(20000.0, "Critical(0.3)", species, "", FLOOR)).unwrap();
+    let (chip, flake) = (&probe.species()[0], &probe.species()[1]);
+    let v = flake.shape.skeleton().vertices();
+    let normal = (v[1] - v[0]).cross(v[2] - v[0]).normalize();
+    let flat = glam::DQuat::from_rotation_arc(normal, glam::DVec3::Z);
+    let c = chip.shape.skeleton().vertices();
+    let outward = (c[1] - c[0]).cross(c[2] - c[0]).normalize();
+    let outward = if outward.dot(c[0] - c[3]) > 0.0 {
+        outward
+    } else {
+        -outward
+    };
+    let down = glam::DQuat::from_rotation_arc(outward, -glam::DVec3::Z);
+    let lowest = c
+        .iter()
+        .map(|p| (down * *p).z)
+        .fold(f64::INFINITY, f64::min);
+    let q = |q: glam::DQuat| format!("({:e}, {:e}, {:e}, {:e})", q.w, q.x, q.y, q.z);
+    // The flake rests 1 µm into the floor, the chip 1 µm into the flake.
+    let particles = format!(
+        r#"(species: "flake", position: (0.0, 0.0, 0.000399), orientation: {f}),
+           (species: "chip", position: (0.0, 0.0, {z:e}), orientation: {d})"#,
+        f = q(flat),
+        d = q(down),
+        z = 0.000399 + 0.0009 - 1e-6 - lowest,
+    );
+    let mut sim = build(&scene(20000.0, "Critical(0.3)", species, &particles, FLOOR)).unwrap();
+    let e = energies(&mut sim, 100_000, 1000);
+    decays(&e).unwrap();
+    assert!(sim.particles_outside_walls().is_empty());
+    assert_eq!(sim.contacts().pairs.len(), 1, "the chip left the flake");
 }

@@ -7,7 +7,7 @@ mod common;
 use common::{distance_to_simplex, sample_simplex, simplex_distance};
 use glam::{DQuat, DVec3};
 use proptest::prelude::*;
-use spherodem::geometry::closest::closest_vertices;
+use spherodem::geometry::closest::{PARALLEL, closest_vertices};
 use spherodem::geometry::{Closest, Skeleton, closest_points};
 
 fn vec3(range: f64) -> impl Strategy<Value = DVec3> {
@@ -63,7 +63,9 @@ fn max_coord(a: &[DVec3], b: &[DVec3]) -> f64 {
 }
 
 /// Check one pair against the exact oracle; returns the oracle distance.
-fn check_pair(a: &[DVec3], b: &[DVec3], scale: f64) -> f64 {
+/// `flat` is how far x_P and x_Q may be from their skeletons beyond
+/// rounding: the barycenter rule flattens faces within the parallel band.
+fn check_pair(a: &[DVec3], b: &[DVec3], scale: f64, flat: f64) -> f64 {
     let oracle = simplex_distance(a, b);
     // Both are exact on the stored coordinates up to their rounding: a
     // relative 1e-12 of the scale plus a few hundred ulps of the coordinates.
@@ -79,8 +81,8 @@ fn check_pair(a: &[DVec3], b: &[DVec3], scale: f64) -> f64 {
                 "distance {distance} vs oracle {oracle}"
             );
             assert!(((on_q - on_p).length() - distance).abs() <= tol);
-            assert!(distance_to_simplex(on_p, a) <= tol, "x_P not on s_P");
-            assert!(distance_to_simplex(on_q, b) <= tol, "x_Q not on s_Q");
+            assert!(distance_to_simplex(on_p, a) <= tol + flat, "x_P not on s_P");
+            assert!(distance_to_simplex(on_q, b) <= tol + flat, "x_Q not on s_Q");
         }
         Closest::Intersecting {
             point,
@@ -134,7 +136,7 @@ proptest! {
     #[test]
     fn generic_pairs_match_the_exact_oracle((a, b) in pair(), at in placement()) {
         let (a, b) = (place(&a, at), place(&b, at));
-        let _ = check_pair(&a, &b, at.0);
+        let _ = check_pair(&a, &b, at.0, 0.0);
     }
 
     #[test]
@@ -165,7 +167,9 @@ proptest! {
         prop_assert!(sampled - d <= (diam(&a) + diam(&b)) / k as f64 + 1e-12);
     }
 
-    /// Features rotated 1e-9 rad off parallel keep an exact distance.
+    /// Features rotated 1e-9 rad off parallel keep an exact distance; they
+    /// count as parallel, so x_P and x_Q are within the band of their
+    /// skeletons (1e-6 rad of their extent).
     #[test]
     fn nearly_parallel_features((a, b) in pair(), at in placement(), sign in prop::bool::ANY) {
         let tilt = DQuat::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(),
@@ -173,7 +177,9 @@ proptest! {
         let lifted: Vec<DVec3> = a.iter().map(|p| tilt * *p + DVec3::new(0.0, 0.0, 2.5)).collect();
         let _ = b;
         let (a, b) = (place(&a, at), place(&lifted, at));
-        let _ = check_pair(&a, &b, at.0);
+        let extent = a.iter().chain(&b).flat_map(|x| a.iter().chain(&b).map(move |y| (*x - *y).length()))
+            .fold(0.0, f64::max);
+        let _ = check_pair(&a, &b, at.0, PARALLEL * extent);
     }
 }
 

@@ -21,9 +21,14 @@
 //!    more vertices we intersect them in that plane (interval, clipped segment
 //!    or clipped polygon) and return its barycenter (midpoint, or area
 //!    centroid), and x_Q = x_P + v. A vertex counts as supporting when it lies
-//!    within `tolerance` (a few ulps of the coordinates) of the supporting
-//!    plane: faces parallel up to rounding take the barycenter; features that
-//!    are merely nearly parallel (1e-9 rad) keep their unique minimiser.
+//!    within [`PARALLEL`] radians of the supporting plane, seen from x_P (and
+//!    never less than `tolerance`, a few ulps of the coordinates): faces
+//!    parallel to 1e-6 rad take the barycenter, features further off keep
+//!    their unique minimiser. With a band of rounding size only, a flake
+//!    lying on another tilts past it by round-off alone, its contact point
+//!    jumps to a vertex, and the stack rocks and walks for good
+//!    (`tests/extremes.rs`); a band of 1e-6 rad holds it at rest, and a tilt
+//!    that large is a real one.
 //!
 //! The distance always comes from step 1, so the barycenter rule never changes
 //! it. Point–anything pairs skip step 3 (the projection on a convex set is
@@ -110,6 +115,10 @@ fn point_simplex(p: DVec3, s: &[DVec3]) -> (DVec3, bool) {
     }
 }
 
+/// Angle (radians) below which features count as parallel for the
+/// barycenter rule (module docs, step 3).
+pub const PARALLEL: f64 = 1e-6;
+
 /// Absolute length below which two positions are the same up to rounding:
 /// 64 ulps of the largest coordinate of either skeleton.
 fn tolerance(a: &[DVec3], b: &[DVec3]) -> f64 {
@@ -190,7 +199,8 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
         if depth <= tol && a.len() > 1 && b.len() > 1 {
             // Flat contact (coplanar or touching faces): the barycenter of
             // the common part of the two supporting faces.
-            point = barycenter(a, b, point, direction, DVec3::ZERO, tol);
+            let band = parallel_band(a, b, point, tol);
+            point = barycenter(a, b, point, direction, DVec3::ZERO, band);
         }
         return Closest::Intersecting {
             point,
@@ -200,7 +210,8 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
     }
     if a.len() > 1 && b.len() > 1 {
         let v = xb - xa;
-        xa = barycenter(a, b, xa, v / d, v, tol);
+        let band = parallel_band(a, b, xa, tol);
+        xa = barycenter(a, b, xa, v / d, v, band);
         xb = xa + v;
     }
     Closest::Separated {
@@ -299,6 +310,17 @@ fn interval(s: &[DVec3], n: DVec3) -> (f64, f64) {
             let x = v.dot(n);
             (lo.min(x), hi.max(x))
         })
+}
+
+/// How far off the supporting plane a vertex may be and still support:
+/// [`PARALLEL`] radians seen from `x`, at least `tol`.
+fn parallel_band(a: &[DVec3], b: &[DVec3], x: DVec3, tol: f64) -> f64 {
+    let reach2 = a
+        .iter()
+        .chain(b)
+        .map(|p| (*p - x).length_squared())
+        .fold(0.0, f64::max);
+    tol.max(PARALLEL * reach2.sqrt())
 }
 
 /// The barycenter of the minimiser set on `a`, given one minimiser `xa` and
