@@ -1,6 +1,7 @@
 //! Integrate stage: symplectic Euler for translation (kick, then drift), and
 //! for rotation a torque kick of the world-frame angular momentum followed by
-//! the free rigid-body rotation split into exact rotations about the body's
+//! the free rigid-body rotation: exact for spherical and symmetric bodies,
+//! and for asymmetric ones split into exact rotations about the body's
 //! principal axes (Strang splitting, Dullweber, Leimkuhler & McLachlan 1997):
 //! |L| is kept exactly and the energy error stays bounded for fast-spinning
 //! asymmetric bodies. Non-finite results, and particles moving their own
@@ -101,7 +102,27 @@ fn axis_rotation(q: &mut DQuat, body_l: &mut DVec3, k: usize, angle: f64) {
     *body_l = r.inverse() * *body_l;
 }
 
-/// One step of free rotation of a body with principal moments `inertia`.
+/// The symmetry axis of a body with exactly two equal principal moments
+/// (to 1e-12, the rounding of the mass properties), if it has one.
+#[inline]
+fn symmetry_axis(inertia: DVec3) -> Option<usize> {
+    let equal = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.max(b);
+    if equal(inertia.y, inertia.z) {
+        Some(0)
+    } else if equal(inertia.x, inertia.z) {
+        Some(1)
+    } else if equal(inertia.x, inertia.y) {
+        Some(2)
+    } else {
+        None
+    }
+}
+
+/// One step of free rotation of a body with principal moments `inertia`:
+/// exact for spherical and symmetric bodies (spheres, regular tetrahedra;
+/// rods and regular triangles, whose free motion is a precession about L at
+/// |L|/I₁ composed with a spin about the body axis at L₃(1/I₃ − 1/I₁)), the
+/// Strang splitting otherwise.
 #[inline]
 pub fn free_rotation(q: DQuat, angular_momentum: DVec3, inertia: DVec3, dt: f64) -> DQuat {
     let spherical = inertia.x == inertia.y && inertia.y == inertia.z;
@@ -112,6 +133,19 @@ pub fn free_rotation(q: DQuat, angular_momentum: DVec3, inertia: DVec3, dt: f64)
             return q;
         }
         return (DQuat::from_axis_angle(w / w.length(), angle) * q).normalize();
+    }
+    if let Some(k) = symmetry_axis(inertia) {
+        let i1 = 0.5 * (inertia[(k + 1) % 3] + inertia[(k + 2) % 3]);
+        let l3 = (q.inverse() * angular_momentum)[k];
+        let len = angular_momentum.length();
+        let precession = if len > 0.0 {
+            DQuat::from_axis_angle(angular_momentum / len, len * dt / i1)
+        } else {
+            DQuat::IDENTITY
+        };
+        let axis = [DVec3::X, DVec3::Y, DVec3::Z][k];
+        let spin = DQuat::from_axis_angle(axis, l3 * (1.0 / inertia[k] - 1.0 / i1) * dt);
+        return (precession * q * spin).normalize();
     }
     let mut q = q;
     let mut l = q.inverse() * angular_momentum;

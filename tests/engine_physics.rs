@@ -304,6 +304,46 @@ fn free_asymmetric_spin_is_bounded_over_a_million_steps() {
     assert!((q.length() - 1.0).abs() < 1e-12);
 }
 
+/// A free symmetric top (a rod's moments) against an independent
+/// integration of dq/dt = ½ ω q, ω = R I⁻¹ Rᵀ L, by RK4 with a step 100×
+/// smaller: the orientations agree to 1e-9 after many turns, and the energy
+/// is kept to round-off.
+#[test]
+fn free_symmetric_top_is_exact() {
+    let inertia = DVec3::new(2.0, 2.0, 0.5) * 1e-10;
+    let l_world = DVec3::new(0.3, -0.4, 1.0) * 1e-8;
+    let q0 = DQuat::from_axis_angle(DVec3::new(0.1, 0.9, 0.3).normalize(), 1.2);
+    let omega_of = |q: DQuat| q * ((q.inverse() * l_world) / inertia);
+    let rate = |q: DQuat| {
+        let w = omega_of(q);
+        DQuat::from_xyzw(w.x, w.y, w.z, 0.0) * q * 0.5
+    };
+    let turn = 2.0 * std::f64::consts::PI / omega_of(q0).length();
+    let (steps, dt) = (2000, 0.01 * turn);
+    let mut q = q0;
+    for _ in 0..steps {
+        q = free_rotation(q, l_world, inertia, dt);
+    }
+    let h = dt / 100.0;
+    let mut r = q0;
+    for _ in 0..steps * 100 {
+        let k1 = rate(r);
+        let k2 = rate(r + k1 * (0.5 * h));
+        let k3 = rate(r + k2 * (0.5 * h));
+        let k4 = rate(r + k3 * h);
+        r = (r + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)).normalize();
+    }
+    // q and −q are the same rotation.
+    let gap = (q - r).length().min((q + r).length());
+    assert!(gap < 1e-9, "orientation off by {gap:e} after 20 turns");
+    let energy = |q: DQuat| {
+        let l = q.inverse() * l_world;
+        0.5 * (l * l / inertia).element_sum()
+    };
+    let drift = ((energy(q) - energy(q0)) / energy(q0)).abs();
+    assert!(drift < 1e-12, "energy drift {drift:e}");
+}
+
 /// Hertz–Mindlin: an elastic head-on impact keeps its energy and lasts the
 /// closed-form Hertz time 2.868 (m*² / (R*² E*² v))^{1/5}; with damping the
 /// rebound follows the restitution coefficient to a few per cent (the
