@@ -220,7 +220,8 @@ pub struct Posed {
     pub first: Vec<u32>,
 }
 
-/// A wall, as the narrow phase sees it.
+/// A wall, as the narrow phase sees it (at the current time, for a moving
+/// wall).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Wall {
     /// Half-space {x : (x − point)·normal ≥ 0}.
@@ -230,18 +231,149 @@ pub enum Wall {
         /// Unit inward normal.
         normal: DVec3,
     },
-    /// Inside of the vertical cylinder through `centre` (x, y).
+    /// Inside of the infinite cylinder of radius `radius` about the line
+    /// through `centre` along `axis`.
     Cylinder {
-        /// Axis position (z ignored).
+        /// A point of the axis.
         centre: DVec3,
+        /// Unit axis direction.
+        axis: DVec3,
         /// Radius.
         radius: f64,
     },
+    /// A thin conical shell, solid on both sides (a funnel or hopper): the
+    /// surface swept around `axis` through `outlet` by the segment from
+    /// radius `outlet_radius` at height 0 to `top_radius` at `height` along
+    /// `axis`. Open at both ends.
+    Funnel {
+        /// Centre of the outlet circle.
+        outlet: DVec3,
+        /// Unit axis, from the outlet towards the wide end.
+        axis: DVec3,
+        /// Radius at the outlet.
+        outlet_radius: f64,
+        /// Radius at the wide end.
+        top_radius: f64,
+        /// Distance from the outlet to the wide end along `axis`.
+        height: f64,
+    },
+}
+
+impl Wall {
+    /// This wall moved rigidly: rotated by `turn` about `centre`, then
+    /// translated by `shift`.
+    pub fn moved(&self, centre: DVec3, turn: DQuat, shift: DVec3) -> Wall {
+        let at = |p: DVec3| centre + turn * (p - centre) + shift;
+        match *self {
+            Wall::Plane { point, normal } => Wall::Plane {
+                point: at(point),
+                normal: turn * normal,
+            },
+            Wall::Cylinder {
+                centre: c,
+                axis,
+                radius,
+            } => Wall::Cylinder {
+                centre: at(c),
+                axis: turn * axis,
+                radius,
+            },
+            Wall::Funnel {
+                outlet,
+                axis,
+                outlet_radius,
+                top_radius,
+                height,
+            } => Wall::Funnel {
+                outlet: at(outlet),
+                axis: turn * axis,
+                outlet_radius,
+                top_radius,
+                height,
+            },
+        }
+    }
+}
+
+/// A wall's prescribed rigid motion (the wall is not pushed back by the
+/// particles).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Motion {
+    /// Rotation at `rate` rad/s (right-handed) about the line through
+    /// `centre` along `axis`: a rotating drum, a stirrer.
+    Spin {
+        /// A point of the rotation axis.
+        centre: DVec3,
+        /// Axis direction (normalised when the scene is built).
+        axis: DVec3,
+        /// Angular speed, rad/s.
+        rate: f64,
+    },
+    /// Translation by `amplitude`·sin(2π·`frequency`·t) along `direction`:
+    /// a shaken box.
+    Shake {
+        /// Direction (normalised when the scene is built).
+        direction: DVec3,
+        /// Amplitude, m.
+        amplitude: f64,
+        /// Frequency, Hz.
+        frequency: f64,
+    },
+}
+
+impl Motion {
+    /// At time `t`: (rotation centre, rotation, translation) carrying the
+    /// wall from its scene pose, and (linear velocity, angular velocity)
+    /// of the wall's material, about the same centre.
+    pub fn at(&self, t: f64) -> ((DVec3, DQuat, DVec3), (DVec3, DVec3)) {
+        match *self {
+            Motion::Spin { centre, axis, rate } => (
+                (centre, DQuat::from_axis_angle(axis, rate * t), DVec3::ZERO),
+                (DVec3::ZERO, axis * rate),
+            ),
+            Motion::Shake {
+                direction,
+                amplitude,
+                frequency,
+            } => {
+                let w = std::f64::consts::TAU * frequency;
+                (
+                    (
+                        DVec3::ZERO,
+                        DQuat::IDENTITY,
+                        direction * amplitude * (w * t).sin(),
+                    ),
+                    (direction * amplitude * w * (w * t).cos(), DVec3::ZERO),
+                )
+            }
+        }
+    }
 }
 
 /// The scene's walls.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct Walls(pub Vec<Wall>);
+
+/// The walls that move: each one's scene pose and motion, and the current
+/// velocity field of every wall (zero for fixed ones), which the contact
+/// forces read. Present only in scenes with a moving wall.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct WallMotion {
+    /// (wall index, scene pose, motion).
+    pub moving: Vec<(usize, Wall, Motion)>,
+    /// Per wall: (linear velocity, angular velocity, rotation centre).
+    pub velocity: Vec<(DVec3, DVec3, DVec3)>,
+}
+
+impl WallMotion {
+    /// Velocity of wall `w`'s material at `x`.
+    #[inline]
+    pub fn velocity_at(&self, w: usize, x: DVec3) -> DVec3 {
+        let (v, omega, centre) = self.velocity[w];
+        v + omega.cross(x - centre)
+    }
+}
 
 /// Per-step figures the run reports.
 #[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]

@@ -270,7 +270,7 @@ impl Recording {
             ColorBy::Species => Coloring::Species,
             ColorBy::Speed => Coloring::Speed,
         };
-        let recorder = match (path, connect) {
+        let mut recorder = match (path, connect) {
             (_, true) => {
                 Some(Recorder::connect(output.every, coloring).map_err(|e| e.to_string())?)
             }
@@ -279,7 +279,7 @@ impl Recording {
             }
             (None, false) => None,
         };
-        if let Some(r) = &recorder {
+        if let Some(r) = &mut recorder {
             r.log_scene(&file.scene, sim).map_err(|e| e.to_string())?;
         }
         Ok(Recording { recorder })

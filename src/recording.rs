@@ -14,10 +14,10 @@ use std::path::Path;
 use glam::{DQuat, DVec3, Vec3};
 use rerun::{
     Boxes3D, Capsules3D, Color, InstancePoses3D, LineStrips3D, Mesh3D, Points3D, Quaternion,
-    RecordingStream, RecordingStreamBuilder, Scalars,
+    RecordingStream, RecordingStreamBuilder, Scalars, Transform3D,
 };
 
-use crate::components::SpeciesData;
+use crate::components::{Motion, SpeciesData};
 use crate::geometry::Skeleton;
 use crate::scene::{Region, Scene, WallSpec};
 use crate::sim::Simulation;
@@ -41,6 +41,8 @@ pub struct Recorder {
     coloring: Coloring,
     frames: u64,
     last_step: Option<u64>,
+    /// Walls that move: (entity index, motion), posed every frame.
+    moving: Vec<(usize, Motion)>,
 }
 
 /// Why a recording could not start or write.
@@ -50,6 +52,26 @@ pub struct RecordingError(String);
 
 fn v3(x: DVec3) -> Vec3 {
     x.as_vec3()
+}
+
+/// A scene's motion with unit directions, as the engine uses it.
+fn normalised(m: Motion) -> Motion {
+    match m {
+        Motion::Spin { centre, axis, rate } => Motion::Spin {
+            centre,
+            axis: axis.normalize(),
+            rate,
+        },
+        Motion::Shake {
+            direction,
+            amplitude,
+            frequency,
+        } => Motion::Shake {
+            direction: direction.normalize(),
+            amplitude,
+            frequency,
+        },
+    }
 }
 
 fn quat(q: DQuat) -> Quaternion {
@@ -177,6 +199,7 @@ impl Recorder {
             coloring,
             frames: 0,
             last_step: None,
+            moving: Vec::new(),
         }
     }
 
@@ -211,44 +234,96 @@ impl Recorder {
 
     /// The static geometry: walls, pouring regions, and each mesh species'
     /// rounded mesh (posed per frame).
-    pub fn log_scene(&self, scene: &Scene, sim: &Simulation) -> Result<(), RecordingError> {
+    pub fn log_scene(&mut self, scene: &Scene, sim: &Simulation) -> Result<(), RecordingError> {
         let extent = sim
             .bodies()
             .position
             .iter()
             .map(|p| p.abs().max_element())
             .fold(0.02, f64::max);
+        // A circle of radius r about `axis` through `c`.
+        let circle = |c: DVec3, axis: DVec3, r: f64| -> Vec<Vec3> {
+            let a = crate::geometry::mass::any_perpendicular(axis);
+            let b = axis.cross(a);
+            (0..=64)
+                .map(|i| {
+                    let t = std::f64::consts::TAU * i as f64 / 64.0;
+                    v3(c + (a * t.cos() + b * t.sin()) * r)
+                })
+                .collect()
+        };
+        self.moving.clear();
         for (k, w) in scene.walls.iter().enumerate() {
             let path = format!("walls/{k}");
-            match *w {
-                WallSpec::Box { min, max } => {
+            let motion = match *w {
+                WallSpec::Box { min, max, motion } => {
                     self.log_static(
                         &path,
                         &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]),
                     )?;
+                    motion
                 }
                 WallSpec::Cylinder {
                     centre,
                     radius,
                     floor,
+                    motion,
                 } => {
                     let z0 = floor.unwrap_or(0.0);
-                    let circle = |z: f64| -> Vec<Vec3> {
-                        (0..=64)
-                            .map(|i| {
-                                let a = std::f64::consts::TAU * i as f64 / 64.0;
-                                v3(DVec3::new(
-                                    centre.0 + radius * a.cos(),
-                                    centre.1 + radius * a.sin(),
-                                    z,
-                                ))
-                            })
-                            .collect()
-                    };
-                    let strips = vec![circle(z0), circle(z0 + 2.0 * radius)];
+                    let c = DVec3::new(centre.0, centre.1, z0);
+                    let strips = vec![
+                        circle(c, DVec3::Z, radius),
+                        circle(c + DVec3::Z * 2.0 * radius, DVec3::Z, radius),
+                    ];
                     self.log_static(&path, &LineStrips3D::new(strips))?;
+                    motion
                 }
-                WallSpec::Plane { point, normal } => {
+                WallSpec::Tube {
+                    point,
+                    axis,
+                    radius,
+                    motion,
+                } => {
+                    let axis = axis.normalize();
+                    let strips: Vec<Vec<Vec3>> = [-1.0, 0.0, 1.0]
+                        .iter()
+                        .map(|s| circle(point + axis * (s * radius), axis, radius))
+                        .collect();
+                    self.log_static(&path, &LineStrips3D::new(strips))?;
+                    motion
+                }
+                WallSpec::Funnel {
+                    outlet,
+                    axis,
+                    outlet_radius,
+                    top_radius,
+                    height,
+                    motion,
+                } => {
+                    let axis = axis.normalize();
+                    let top = outlet + axis * height;
+                    let mut strips = vec![
+                        circle(outlet, axis, outlet_radius),
+                        circle(top, axis, top_radius),
+                    ];
+                    let a = crate::geometry::mass::any_perpendicular(axis);
+                    let b = axis.cross(a);
+                    for i in 0..8 {
+                        let t = std::f64::consts::TAU * i as f64 / 8.0;
+                        let e = a * t.cos() + b * t.sin();
+                        strips.push(vec![
+                            v3(outlet + e * outlet_radius),
+                            v3(top + e * top_radius),
+                        ]);
+                    }
+                    self.log_static(&path, &LineStrips3D::new(strips))?;
+                    motion
+                }
+                WallSpec::Plane {
+                    point,
+                    normal,
+                    motion,
+                } => {
                     let n = normal.normalize();
                     let a = crate::geometry::mass::any_perpendicular(n);
                     let b = n.cross(a);
@@ -264,7 +339,11 @@ impl Recorder {
                     .map(|&(x, y)| v3(point + (a * x + b * y) * s))
                     .collect();
                     self.log_static(&path, &LineStrips3D::new([corners]))?;
+                    motion
                 }
+            };
+            if let Some(m) = motion {
+                self.moving.push((k, normalised(m)));
             }
         }
         for (k, s) in scene.sources.iter().enumerate() {
@@ -321,6 +400,15 @@ impl Recorder {
         self.last_step = Some(clock.step);
         self.stream.set_time_sequence("step", clock.step as i64);
         self.stream.set_duration_secs("sim_time", clock.time);
+        for &(k, m) in &self.moving {
+            // The wall's points x go to c + R (x − c) + shift.
+            let ((c, turn, shift), _) = m.at(clock.time);
+            let t = c + shift - turn * c;
+            self.log(
+                &format!("walls/{k}"),
+                &Transform3D::from_translation_rotation(v3(t), quat(turn)),
+            )?;
+        }
         let b = sim.bodies();
         let species = sim.species();
         let top_speed = b.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);

@@ -246,6 +246,49 @@ fn positive(file: &SceneFile, field: &str, v: f64) -> Result<(), SceneError> {
     }
 }
 
+/// `v` normalised, or an error if it is not a finite non-zero vector.
+fn unit(file: &SceneFile, field: &str, v: DVec3) -> Result<DVec3, SceneError> {
+    if v.is_finite() && v.length() > 0.0 && v.normalize().is_finite() {
+        Ok(v.normalize())
+    } else {
+        Err(file.error(field, "must be a finite non-zero vector"))
+    }
+}
+
+/// A wall motion with finite numbers and unit directions.
+fn checked_motion(file: &SceneFile, field: &str, m: Motion) -> Result<Motion, SceneError> {
+    match m {
+        Motion::Spin { centre, axis, rate } => {
+            finite(file, &format!("{field}.centre"), centre)?;
+            let axis = unit(file, &format!("{field}.axis"), axis)?;
+            if !rate.is_finite() {
+                return Err(file.error(format!("{field}.rate"), "must be finite"));
+            }
+            Ok(Motion::Spin { centre, axis, rate })
+        }
+        Motion::Shake {
+            direction,
+            amplitude,
+            frequency,
+        } => {
+            let direction = unit(file, &format!("{field}.direction"), direction)?;
+            for (name, v) in [("amplitude", amplitude), ("frequency", frequency)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(file.error(
+                        format!("{field}.{name}"),
+                        format!("must be finite and >= 0, got {v}"),
+                    ));
+                }
+            }
+            Ok(Motion::Shake {
+                direction,
+                amplitude,
+                frequency,
+            })
+        }
+    }
+}
+
 fn finite(file: &SceneFile, field: &str, v: DVec3) -> Result<(), SceneError> {
     if v.is_finite() {
         Ok(())
@@ -406,30 +449,31 @@ impl SimulationBuilder {
         };
         // Walls.
         let mut walls = Vec::new();
+        let mut moving = Vec::new();
         for (k, w) in sc.walls.iter().enumerate() {
             let field = format!("walls[{k}]");
-            match *w {
-                WallSpec::Plane { point, normal } => {
+            let first = walls.len();
+            let motion = match *w {
+                WallSpec::Plane {
+                    point,
+                    normal,
+                    motion,
+                } => {
                     finite(file, &format!("{field}.point"), point)?;
-                    if !(normal.is_finite() && normal.length() > 0.0) {
-                        return Err(file.error(
-                            format!("{field}.normal"),
-                            "must be a finite non-zero vector",
-                        ));
-                    }
-                    walls.push(Wall::Plane {
-                        point,
-                        normal: normal.normalize(),
-                    });
+                    let normal = unit(file, &format!("{field}.normal"), normal)?;
+                    walls.push(Wall::Plane { point, normal });
+                    motion
                 }
                 WallSpec::Cylinder {
                     centre,
                     radius,
                     floor,
+                    motion,
                 } => {
                     positive(file, &format!("{field}.radius"), radius)?;
                     walls.push(Wall::Cylinder {
                         centre: DVec3::new(centre.0, centre.1, 0.0),
+                        axis: DVec3::Z,
                         radius,
                     });
                     if let Some(z) = floor {
@@ -438,8 +482,52 @@ impl SimulationBuilder {
                             normal: DVec3::Z,
                         });
                     }
+                    motion
                 }
-                WallSpec::Box { min, max } => {
+                WallSpec::Tube {
+                    point,
+                    axis,
+                    radius,
+                    motion,
+                } => {
+                    finite(file, &format!("{field}.point"), point)?;
+                    let axis = unit(file, &format!("{field}.axis"), axis)?;
+                    positive(file, &format!("{field}.radius"), radius)?;
+                    walls.push(Wall::Cylinder {
+                        centre: point,
+                        axis,
+                        radius,
+                    });
+                    motion
+                }
+                WallSpec::Funnel {
+                    outlet,
+                    axis,
+                    outlet_radius,
+                    top_radius,
+                    height,
+                    motion,
+                } => {
+                    finite(file, &format!("{field}.outlet"), outlet)?;
+                    let axis = unit(file, &format!("{field}.axis"), axis)?;
+                    if !(outlet_radius.is_finite() && outlet_radius >= 0.0) {
+                        return Err(file.error(
+                            format!("{field}.outlet_radius"),
+                            format!("must be finite and >= 0, got {outlet_radius}"),
+                        ));
+                    }
+                    positive(file, &format!("{field}.top_radius"), top_radius)?;
+                    positive(file, &format!("{field}.height"), height)?;
+                    walls.push(Wall::Funnel {
+                        outlet,
+                        axis,
+                        outlet_radius,
+                        top_radius,
+                        height,
+                    });
+                    motion
+                }
+                WallSpec::Box { min, max, motion } => {
                     if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
                         return Err(file.error(
                             format!("{field}.max"),
@@ -456,7 +544,12 @@ impl SimulationBuilder {
                             normal: -n,
                         });
                     }
+                    motion
                 }
+            };
+            if let Some(m) = motion {
+                let m = checked_motion(file, &format!("{field}.motion"), m)?;
+                moving.extend((first..walls.len()).map(|i| (i, walls[i], m)));
             }
         }
         let wall_material = match &sc.wall_material {
@@ -487,6 +580,7 @@ impl SimulationBuilder {
         let mut needs = Needs {
             sources: !sc.sources.is_empty(),
             walls: !walls.is_empty(),
+            moving_walls: !moving.is_empty(),
             spin: false,
             trace: !sc.output.trace.is_empty(),
         };
@@ -645,6 +739,12 @@ impl SimulationBuilder {
             critical_dt: report.critical_dt,
         });
         world.insert_resource(settings);
+        if !moving.is_empty() {
+            world.insert_resource(WallMotion {
+                velocity: vec![(DVec3::ZERO, DVec3::ZERO, DVec3::ZERO); walls.len()],
+                moving,
+            });
+        }
         world.insert_resource(Walls(walls));
         world.insert_resource(Sources(sources));
         world.insert_resource(ActiveBroadPhase(broad));

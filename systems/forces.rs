@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use super::MIN_LEN;
 
-use crate::components::{Bodies, Clock, Contacts, Settings};
+use crate::components::{Bodies, Clock, Contacts, Settings, WallMotion};
 use crate::contact::{ContactContext, ForceLaw, rotate_history};
 
 /// A law's coefficients for every pair of species, and for every species
@@ -24,24 +24,25 @@ pub struct PairTable<L: ForceLaw> {
     pub walls: Vec<L::Pair>,
 }
 
+/// Velocity of body `i`'s material at `x`.
+#[inline]
+fn velocity_at(bodies: &Bodies, i: usize, x: DVec3) -> DVec3 {
+    bodies.velocity[i] + bodies.angular_velocity[i].cross(x - bodies.position[i])
+}
+
+/// The law's view of a contact of body `i` (P) with Q, whose material moves
+/// at `vq` at the contact point.
 #[inline]
 fn context(
     bodies: &Bodies,
     i: usize,
-    j: Option<usize>,
+    vq: DVec3,
     point: DVec3,
     normal: DVec3,
     overlap: f64,
     dt: f64,
 ) -> ContactContext {
-    let vp = bodies.velocity[i] + bodies.angular_velocity[i].cross(point - bodies.position[i]);
-    let vq = match j {
-        Some(j) => {
-            bodies.velocity[j] + bodies.angular_velocity[j].cross(point - bodies.position[j])
-        }
-        None => DVec3::ZERO,
-    };
-    let rel = vq - vp;
+    let rel = vq - velocity_at(bodies, i, point);
     let vn = rel.dot(normal);
     ContactContext {
         overlap,
@@ -57,9 +58,11 @@ pub fn forces<L: ForceLaw>(
     table: Res<PairTable<L>>,
     clock: Res<Clock>,
     settings: Res<Settings>,
+    motion: Option<Res<WallMotion>>,
     mut contacts: ResMut<Contacts>,
     mut bodies: ResMut<Bodies>,
 ) {
+    let motion = motion.as_deref();
     let dt = clock.dt;
     let history = settings.history;
     let b = &*bodies;
@@ -68,7 +71,8 @@ pub fn forces<L: ForceLaw>(
     c.pairs.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
         let (i, j) = (c.i as usize, c.j as usize);
         let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
-        let ctx = context(b, i, Some(j), c.point, c.normal, c.overlap, dt);
+        let vq = velocity_at(b, j, c.point);
+        let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
         if history {
             c.history = rotate_history(c.history, c.normal);
         }
@@ -77,7 +81,8 @@ pub fn forces<L: ForceLaw>(
     c.walls.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
         let i = c.i as usize;
         let pair = &table.walls[b.species[i] as usize];
-        let ctx = context(b, i, None, c.point, c.normal, c.overlap, dt);
+        let vq = motion.map_or(DVec3::ZERO, |m| m.velocity_at(c.wall as usize, c.point));
+        let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
         if history {
             c.history = rotate_history(c.history, c.normal);
         }

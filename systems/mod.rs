@@ -32,7 +32,8 @@ pub enum Stage {
     BroadPhase,
     /// Reads `Candidates` and `Posed`; writes
     /// [`Contacts`](crate::components::Contacts) with tangential histories
-    /// carried over, and checks overlaps against ξ_m. Systems:
+    /// carried over, and checks overlaps against ξ_m; moves the walls that
+    /// move. Systems: [`narrow_phase::move_walls`],
     /// [`narrow_phase::narrow_phase`], [`narrow_phase::wall_contacts`],
     /// [`narrow_phase::monitor`].
     NarrowPhase,
@@ -55,6 +56,8 @@ pub struct Needs {
     pub sources: bool,
     /// The scene has walls.
     pub walls: bool,
+    /// Some wall moves.
+    pub moving_walls: bool,
     /// Contacts exert torques (friction or non-spheres).
     pub spin: bool,
     /// The run traces particles.
@@ -84,7 +87,18 @@ pub fn schedule(needs: Needs) -> Schedule {
             .chain()
             .in_set(Stage::BroadPhase),
     );
-    if needs.walls {
+    if needs.moving_walls {
+        s.add_systems(
+            (
+                narrow_phase::move_walls,
+                narrow_phase::narrow_phase,
+                narrow_phase::wall_contacts,
+                narrow_phase::monitor,
+            )
+                .chain()
+                .in_set(Stage::NarrowPhase),
+        );
+    } else if needs.walls {
         s.add_systems(
             (
                 narrow_phase::narrow_phase,

@@ -4,17 +4,18 @@
 //! largest overlap is checked against ξ_m.
 
 use bevy_ecs::prelude::*;
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
 use super::MIN_LEN;
 
 use crate::components::{
     Bodies, Candidates, Clock, Contact, Contacts, Failure, Halt, Posed, Settings, SpeciesTable,
-    Stats, Wall, WallContact, Walls,
+    Stats, Wall, WallContact, WallMotion, Walls,
 };
 use crate::contact::ContactGeometry;
 use crate::geometry::closest::{PARALLEL, closest_vertices};
+use crate::geometry::mass::any_perpendicular;
 use crate::scene::OverlapPolicy;
 
 /// Pairs whose skeletons intersected this step (first one kept).
@@ -148,50 +149,107 @@ fn carry<T, K: Ord + Copy>(
     }
 }
 
+/// Distance of point `p` to a wall's surface, signed (negative beyond a
+/// plane or outside a cylinder; a funnel's shell is solid on both sides, so
+/// never negative), and the unit normal from `p` towards the surface.
+#[inline]
+pub fn point_to_wall(wall: &Wall, p: DVec3) -> (f64, DVec3) {
+    // The component of x across a unit axis, and its length.
+    let across = |x: DVec3, axis: DVec3| x - axis * x.dot(axis);
+    match *wall {
+        Wall::Plane { point, normal } => ((p - point).dot(normal), -normal),
+        Wall::Cylinder {
+            centre,
+            axis,
+            radius,
+        } => {
+            let radial = across(p - centre, axis);
+            let len = radial.length();
+            let normal = if len > 0.0 {
+                radial / len
+            } else {
+                any_perpendicular(axis)
+            };
+            (radius - len, normal)
+        }
+        Wall::Funnel {
+            outlet,
+            axis,
+            outlet_radius,
+            top_radius,
+            height,
+        } => {
+            // In the meridian half-plane of p: (ρ, s) against the segment
+            // from (outlet_radius, 0) to (top_radius, height).
+            let rel = p - outlet;
+            let s = rel.dot(axis);
+            let radial = across(rel, axis);
+            let rho = radial.length();
+            let e = if rho > 0.0 {
+                radial / rho
+            } else {
+                any_perpendicular(axis)
+            };
+            let (a, b) = (
+                DVec2::new(outlet_radius, 0.0),
+                DVec2::new(top_radius, height),
+            );
+            let ab = b - a;
+            let here = DVec2::new(rho, s);
+            let t = ((here - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
+            let gap = a + ab * t - here;
+            let d = gap.length();
+            let normal = if d > 0.0 {
+                (e * gap.x + axis * gap.y) / d
+            } else {
+                // On the shell: its normal, towards the axis side.
+                let n = DVec2::new(ab.y, -ab.x).normalize();
+                e * n.x + axis * n.y
+            };
+            (d, normal)
+        }
+    }
+}
+
 /// Closest point of a posed skeleton to a wall: (signed distance to the wall
 /// surface, unit normal from the particle towards the wall, the point). The
-/// vertices tied for closest (a face flat on a plane, a segment parallel to
-/// a cylinder's axis, to within `geometry::closest::PARALLEL` radians) give
-/// their barycenter.
+/// distance is the closest vertex's (exact for planes and the inside of
+/// cylinders, whose distance is concave along the skeleton; a funnel's shell
+/// is curved on both sides, and a skeleton straddling its rim is measured
+/// at its vertices). The vertices tied for closest (a face flat on a plane,
+/// a segment along a cylinder, to within `geometry::closest::PARALLEL`
+/// radians) give their barycenter as the point, and the normal there.
 #[inline]
 pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
     if let [p] = v {
-        return match *wall {
-            Wall::Plane { point, normal } => ((*p - point).dot(normal), -normal, *p),
-            Wall::Cylinder { centre, radius } => {
-                let radial = (*p - centre) * DVec3::new(1.0, 1.0, 0.0);
-                let len = radial.length();
-                let normal = if len > 0.0 { radial / len } else { DVec3::X };
-                (radius - len, normal, *p)
-            }
-        };
+        let (d, normal) = point_to_wall(wall, *p);
+        return (d, normal, *p);
     }
     let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
     let extent = v.iter().map(|p| (*p - v[0]).length()).fold(0.0, f64::max);
     let tol = (64.0 * f64::EPSILON * scale.max(1.0)).max(PARALLEL * extent);
-    match *wall {
-        Wall::Plane { point, normal } => {
-            let d = |p: &DVec3| (*p - point).dot(normal);
-            let least = v.iter().map(d).fold(f64::INFINITY, f64::min);
-            let (sum, n) = v
-                .iter()
-                .filter(|p| d(p) <= least + tol)
-                .fold((DVec3::ZERO, 0.0), |(s, n), p| (s + *p, n + 1.0));
-            (least, -normal, sum / n)
-        }
-        Wall::Cylinder { centre, radius } => {
-            let rho = |p: &DVec3| ((*p - centre) * DVec3::new(1.0, 1.0, 0.0)).length();
-            let most = v.iter().map(rho).fold(0.0, f64::max);
-            let (sum, n) = v
-                .iter()
-                .filter(|p| rho(p) >= most - tol)
-                .fold((DVec3::ZERO, 0.0), |(s, n), p| (s + *p, n + 1.0));
-            let x = sum / n;
-            let radial = (x - centre) * DVec3::new(1.0, 1.0, 0.0);
-            let len = radial.length();
-            let normal = if len > 0.0 { radial / len } else { DVec3::X };
-            (radius - len, normal, x)
-        }
+    let mut d = [0.0; 4];
+    for (k, p) in v.iter().enumerate() {
+        d[k] = point_to_wall(wall, *p).0;
+    }
+    let least = d[..v.len()].iter().copied().fold(f64::INFINITY, f64::min);
+    let (sum, n) = v
+        .iter()
+        .zip(d)
+        .filter(|(_, dk)| *dk <= least + tol)
+        .fold((DVec3::ZERO, 0.0), |(s, n), (p, _)| (s + *p, n + 1.0));
+    let x = sum / n;
+    (least, point_to_wall(wall, x).1, x)
+}
+
+/// Walls at this step's time: each moving wall carried from its scene pose,
+/// and every wall's velocity field.
+pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: ResMut<Walls>) {
+    let m = &mut *motion;
+    for &(w, base, how) in &m.moving {
+        let ((centre, turn, shift), (v, omega)) = how.at(clock.time);
+        walls.0[w] = base.moved(centre, turn, shift);
+        m.velocity[w] = (v, omega, centre + shift);
     }
 }
 

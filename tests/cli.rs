@@ -275,3 +275,52 @@ fn paper_scenes_use_the_paper_coverings() {
         assert_eq!(got.join(" "), counts, "{scene}");
     }
 }
+
+#[test]
+fn bad_walls_and_motions() {
+    let wall = "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0))],";
+    let t = mutate(
+        wall,
+        "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0)),\n        Tube(point: (0.0, 0.0, 0.0), axis: (0.0, 0.0, 0.0), radius: 0.006)],",
+    );
+    refused(
+        "tube_axis",
+        &t,
+        line_of(&t, "Tube("),
+        "walls[1].axis",
+        "non-zero",
+    );
+    let t = mutate(
+        wall,
+        "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0),\n        motion: Some(Shake(direction: (0.0, 0.0, 1.0), amplitude: -0.001, frequency: 10.0)))],",
+    );
+    refused(
+        "shake_amplitude",
+        &t,
+        line_of(&t, "Shake("),
+        "walls[0].motion.amplitude",
+        ">= 0",
+    );
+    let t = mutate(
+        wall,
+        "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0),\n        motion: Some(Spin(centre: (0.0, 0.0, 0.0), axis: (0.0, 0.0, 1.0), speed: 1.0)))],",
+    );
+    refused(
+        "spin_field",
+        &t,
+        line_of(&t, "Spin("),
+        "walls[0].motion",
+        "speed",
+    );
+    let t = mutate(
+        wall,
+        "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0)),\n        Funnel(outlet: (0.0, 0.0, 0.0), axis: (0.0, 0.0, 1.0), outlet_radius: 0.001, top_radius: 0.004, height: 0.0)],",
+    );
+    refused(
+        "funnel_height",
+        &t,
+        line_of(&t, "Funnel("),
+        "walls[1].height",
+        "> 0",
+    );
+}

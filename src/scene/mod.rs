@@ -13,6 +13,7 @@ use glam::DVec3;
 use serde::Deserialize;
 use thiserror::Error;
 
+use crate::components::Motion;
 use crate::geometry::SkeletonKind;
 pub use locate::Locations;
 
@@ -198,7 +199,9 @@ fn yes() -> bool {
     true
 }
 
-/// A wall. Particles stay on the inner side.
+/// A wall. Particles stay on the inner side. Any wall may move rigidly
+/// (`motion: Some(Spin(...))` or `Some(Shake(...))`, see [`Motion`]); a box
+/// or a cylinder with a floor moves as one piece.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum WallSpec {
@@ -208,6 +211,9 @@ pub enum WallSpec {
         point: DVec3,
         /// Inward normal (normalised).
         normal: DVec3,
+        /// Prescribed motion.
+        #[serde(default)]
+        motion: Option<Motion>,
     },
     /// The inside of a vertical cylinder, with a floor at z = `floor` if given.
     Cylinder {
@@ -218,6 +224,40 @@ pub enum WallSpec {
         /// Floor height.
         #[serde(default)]
         floor: Option<f64>,
+        /// Prescribed motion.
+        #[serde(default)]
+        motion: Option<Motion>,
+    },
+    /// The inside of an infinite cylinder about any axis (a drum, with
+    /// planes for its ends).
+    Tube {
+        /// A point of the axis.
+        point: DVec3,
+        /// Axis direction (normalised).
+        axis: DVec3,
+        /// Radius.
+        radius: f64,
+        /// Prescribed motion.
+        #[serde(default)]
+        motion: Option<Motion>,
+    },
+    /// A conical shell open at both ends, solid on both sides (a hopper):
+    /// radius `outlet_radius` at `outlet`, widening to `top_radius` at
+    /// `height` along `axis`.
+    Funnel {
+        /// Centre of the outlet circle.
+        outlet: DVec3,
+        /// Axis, from the outlet towards the wide end (normalised).
+        axis: DVec3,
+        /// Outlet radius (0 closes it into a cone).
+        outlet_radius: f64,
+        /// Radius at the wide end.
+        top_radius: f64,
+        /// Height along the axis.
+        height: f64,
+        /// Prescribed motion.
+        #[serde(default)]
+        motion: Option<Motion>,
     },
     /// The inside of an axis-aligned box (six planes).
     Box {
@@ -225,6 +265,9 @@ pub enum WallSpec {
         min: DVec3,
         /// Upper corner.
         max: DVec3,
+        /// Prescribed motion.
+        #[serde(default)]
+        motion: Option<Motion>,
     },
 }
 
