@@ -106,16 +106,16 @@ fn main() -> ExitCode {
         Command::Check { scene } => match load(&scene) {
             Ok((_, sim)) => {
                 let c = sim.clock();
-                println!(
-                    "{}: ok ({} steps of {:e} s; critical step {:e} s)",
+                let mut report = format!(
+                    "{}: ok ({} steps of {:e} s; critical step {:e} s)\n",
                     scene.display(),
                     sim.end_step(),
                     c.dt,
                     c.critical_dt
                 );
                 for s in sim.species() {
-                    println!(
-                        "  species {}: {} skeleton, r = {:e} m, mass {:e} kg, {} covering sphere(s)",
+                    report += &format!(
+                        "  species {}: {} skeleton, r = {:e} m, mass {:e} kg, {} covering sphere(s)\n",
                         s.name,
                         s.shape.skeleton().kind(),
                         s.shape.radius(),
@@ -123,6 +123,8 @@ fn main() -> ExitCode {
                         s.covering.len()
                     );
                 }
+                // A closed pipe (`| head`) is the reader's choice, not an error.
+                let _ = std::io::stdout().write_all(report.as_bytes());
                 ExitCode::SUCCESS
             }
             Err(e) => {
