@@ -12,14 +12,17 @@
 //!   force law, the broad phase, ξ_m (which sets the covering spheres per
 //!   rod: 4 at 5e-5 m, more below), friction (tangential history) off, and
 //!   two threads. Metrics at the end: packing fraction of the bed's core,
-//!   contact count, mean and largest overlap; cost in µs per particle-step.
-//!   The reference is the base setting at a 10× smaller step; a run at half
-//!   the reference's step checks that the reference has converged.
+//!   contact count, mean and largest overlap, each the mean over four seeds
+//!   with its spread (a pour is chaotic: a changed step acts like a new
+//!   seed, so only a shift beyond the spread is the knob's doing); cost in
+//!   seconds per run and µs per particle-step. The reference is the base
+//!   setting at a 10× smaller step; a run at half the reference's step
+//!   checks that the reference has converged.
 //!
 //!   cargo bench --bench trade
 //!
 //! prints the two tables (markdown) and writes `target/trade/trade.csv` and
-//! `trade.png` (error in the core packing fraction against cost).
+//! `trade.png` (the shift of the bed's mean overlap against cost).
 
 #[path = "support/plot.rs"]
 mod plot;
@@ -101,10 +104,10 @@ fn drift(law: &str, fraction: f64) -> f64 {
 }
 
 /// The poured bed's scene.
-fn bed(law: &str, fraction: f64, broad: &str, xi: f64, friction: f64) -> String {
+fn bed(law: &str, fraction: f64, broad: &str, xi: f64, friction: f64, seed: u64) -> String {
     format!(
         r#"(
-    seed: 4,
+    seed: {seed},
     time_step: Critical({fraction}),
     end: Time(0.3),
     max_overlap: {xi:e},
@@ -126,12 +129,62 @@ fn bed(law: &str, fraction: f64, broad: &str, xi: f64, friction: f64) -> String 
 /// What a bed run ends with, and its cost.
 #[derive(Debug, Clone, Copy)]
 struct BedResult {
+    seconds: f64,
     us_per_particle_step: f64,
     packing: f64,
     contacts: f64,
     mean_overlap: f64,
     max_overlap: f64,
     rod_spheres: usize,
+}
+
+/// Seeds of the ensemble each bed setting runs: a pour is chaotic, so a
+/// changed step acts like a new seed; only a shift beyond the seeds' spread
+/// is the knob's doing.
+const SEEDS: [u64; 4] = [1, 2, 3, 4];
+
+/// The ensemble's mean and standard deviation of each figure.
+#[derive(Debug, Clone, Copy)]
+struct Ensemble {
+    mean: BedResult,
+    spread: BedResult,
+}
+
+fn ensemble(text: impl Fn(u64) -> String, threads: usize) -> Ensemble {
+    let runs: Vec<BedResult> = SEEDS.iter().map(|&s| run_bed(&text(s), threads)).collect();
+    let n = runs.len() as f64;
+    let stat = |f: fn(&BedResult) -> f64| {
+        let m = runs.iter().map(f).sum::<f64>() / n;
+        let v = runs.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>() / (n - 1.0);
+        (m, v.sqrt())
+    };
+    let (seconds, s_seconds) = stat(|r| r.seconds);
+    let (us, s_us) = stat(|r| r.us_per_particle_step);
+    let (packing, s_packing) = stat(|r| r.packing);
+    let (contacts, s_contacts) = stat(|r| r.contacts);
+    let (mean_overlap, s_mean) = stat(|r| r.mean_overlap);
+    let (max_overlap, s_max) = stat(|r| r.max_overlap);
+    let rod_spheres = runs[0].rod_spheres;
+    Ensemble {
+        mean: BedResult {
+            seconds,
+            us_per_particle_step: us,
+            packing,
+            contacts,
+            mean_overlap,
+            max_overlap,
+            rod_spheres,
+        },
+        spread: BedResult {
+            seconds: s_seconds,
+            us_per_particle_step: s_us,
+            packing: s_packing,
+            contacts: s_contacts,
+            mean_overlap: s_mean,
+            max_overlap: s_max,
+            rod_spheres,
+        },
+    }
 }
 
 fn run_bed(text: &str, threads: usize) -> BedResult {
@@ -147,7 +200,8 @@ fn run_bed(text: &str, threads: usize) -> BedResult {
             sim.step().unwrap_or_else(|e| panic!("{e}"));
             particle_steps += sim.bodies().len() as f64;
         }
-        let us = start.elapsed().as_secs_f64() * 1e6 / particle_steps;
+        let seconds = start.elapsed().as_secs_f64();
+        let us = seconds * 1e6 / particle_steps;
         let b = sim.bodies();
         // The core: radius 4 mm about the axis, between 2 mm above the floor
         // and 2 mm below the bed's top (the highest centre).
@@ -169,6 +223,7 @@ fn run_bed(text: &str, threads: usize) -> BedResult {
             .chain(c.walls.iter().map(|x| x.overlap))
             .collect();
         BedResult {
+            seconds,
             us_per_particle_step: us,
             packing: solid / core,
             contacts: overlaps.len() as f64,
@@ -189,7 +244,7 @@ fn main() {
     std::fs::create_dir_all(&out).unwrap();
     plot::register_font();
     let mut csv = String::from(
-        "case,setting,cost_us_per_particle_step,error_packing,error_contacts,error_mean_overlap,error_max_overlap,error_rebound,drift_per_s\n",
+        "case,setting,seconds_per_run,us_per_particle_step,shift_packing,shift_contacts,shift_mean_overlap,shift_max_overlap,error_rebound,drift_per_s\n",
     );
 
     println!("Single impact (rebound ratio; reference: 0.01 of the critical step):\n");
@@ -211,7 +266,7 @@ fn main() {
             );
             writeln!(
                 csv,
-                "impact,{law} {f},,,,,,{:e},{d:e}",
+                "impact,{law} {f},,,,,,,{:e},{d:e}",
                 relative(e, reference)
             )
             .unwrap();
@@ -230,120 +285,116 @@ fn main() {
     }
 
     println!(
-        "\nPoured bed (200 spheres and rods, 0.3 s; reference: linear, grid, step 0.05 of critical):\n"
+        "\nPoured bed (200 spheres and rods, 0.3 s, mean ± spread over {} seeds; reference: linear, grid, step 0.05 of critical):\n",
+        SEEDS.len()
     );
-    let reference = run_bed(&bed("linear", 0.05, "Grid()", 5e-5, 0.5), 1);
-    let check = run_bed(&bed("linear", 0.025, "Grid()", 5e-5, 0.5), 1);
-    let settings: Vec<(String, String, usize)> = vec![
+    let base = |f: f64| move |seed| bed("linear", f, "Grid()", 5e-5, 0.5, seed);
+    let reference = ensemble(base(0.05), 1);
+    let check = ensemble(base(0.025), 1);
+    type Setting = (&'static str, Box<dyn Fn(u64) -> String>, usize);
+    let settings: Vec<Setting> = vec![
+        ("step 0.1", Box::new(base(0.1)), 1),
+        ("step 0.25", Box::new(base(0.25)), 1),
+        ("step 0.5 (base)", Box::new(base(0.5)), 1),
+        ("step 0.9", Box::new(base(0.9)), 1),
         (
-            "step 0.1".into(),
-            bed("linear", 0.1, "Grid()", 5e-5, 0.5),
+            "Hertz–Mindlin, step 0.5",
+            Box::new(|s| bed("hertz_mindlin", 0.5, "Grid()", 5e-5, 0.5, s)),
             1,
         ),
         (
-            "step 0.25".into(),
-            bed("linear", 0.25, "Grid()", 5e-5, 0.5),
+            "triangulation, step 0.5",
+            Box::new(|s| bed("linear", 0.5, "Triangulation", 5e-5, 0.5, s)),
             1,
         ),
         (
-            "step 0.5 (base)".into(),
-            bed("linear", 0.5, "Grid()", 5e-5, 0.5),
+            "ξ_m 2e-5, step 0.5",
+            Box::new(|s| bed("linear", 0.5, "Grid()", 2e-5, 0.5, s)),
             1,
         ),
         (
-            "step 0.9".into(),
-            bed("linear", 0.9, "Grid()", 5e-5, 0.5),
+            "ξ_m 1e-5, step 0.5",
+            Box::new(|s| bed("linear", 0.5, "Grid()", 1e-5, 0.5, s)),
             1,
         ),
         (
-            "Hertz–Mindlin, step 0.5".into(),
-            bed("hertz_mindlin", 0.5, "Grid()", 5e-5, 0.5),
+            "no friction (no history), step 0.5",
+            Box::new(|s| bed("linear", 0.5, "Grid()", 5e-5, 0.0, s)),
             1,
         ),
-        (
-            "triangulation, step 0.5".into(),
-            bed("linear", 0.5, "Triangulation", 5e-5, 0.5),
-            1,
-        ),
-        (
-            "ξ_m 2e-5, step 0.5".into(),
-            bed("linear", 0.5, "Grid()", 2e-5, 0.5),
-            1,
-        ),
-        (
-            "ξ_m 1e-5, step 0.5".into(),
-            bed("linear", 0.5, "Grid()", 1e-5, 0.5),
-            1,
-        ),
-        (
-            "no friction (no history), step 0.5".into(),
-            bed("linear", 0.5, "Grid()", 5e-5, 0.0),
-            1,
-        ),
-        (
-            "2 threads, step 0.5".into(),
-            bed("linear", 0.5, "Grid()", 5e-5, 0.5),
-            2,
-        ),
+        ("2 threads, step 0.5", Box::new(base(0.5)), 2),
     ];
     println!(
-        "| setting | spheres per rod | µs per particle-step | packing (core) | error | contacts | error | mean overlap | error | max overlap | error |"
+        "| setting | spheres per rod | s per run | µs per particle-step | packing (core) | shift | contacts | shift | mean overlap (m) | shift | max overlap (m) | shift |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    let row = |name: &str, r: &BedResult, errors: bool| {
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let row = |name: &str, r: &Ensemble, shifts: bool| {
+        let (m, s) = (&r.mean, &r.spread);
         let e = |a: f64, b: f64| {
-            if errors {
+            if shifts {
                 format!("{:.1e}", relative(a, b))
             } else {
                 "—".into()
             }
         };
+        let rm = &reference.mean;
         println!(
-            "| {name} | {} | {:.3} | {:.4} | {} | {} | {} | {:.2e} | {} | {:.2e} | {} |",
-            r.rod_spheres,
-            r.us_per_particle_step,
-            r.packing,
-            e(r.packing, reference.packing),
-            r.contacts,
-            e(r.contacts, reference.contacts),
-            r.mean_overlap,
-            e(r.mean_overlap, reference.mean_overlap),
-            r.max_overlap,
-            e(r.max_overlap, reference.max_overlap)
+            "| {name} | {} | {:.1} | {:.3} | {:.4} ± {:.4} | {} | {:.0} ± {:.0} | {} | {:.2e} ± {:.1e} | {} | {:.2e} ± {:.1e} | {} |",
+            m.rod_spheres,
+            m.seconds,
+            m.us_per_particle_step,
+            m.packing,
+            s.packing,
+            e(m.packing, rm.packing),
+            m.contacts,
+            s.contacts,
+            e(m.contacts, rm.contacts),
+            m.mean_overlap,
+            s.mean_overlap,
+            e(m.mean_overlap, rm.mean_overlap),
+            m.max_overlap,
+            s.max_overlap,
+            e(m.max_overlap, rm.max_overlap)
         );
     };
     row("reference, step 0.05", &reference, false);
     row("reference check, step 0.025", &check, true);
     let mut points = Vec::new();
     for (name, text, threads) in &settings {
-        let r = run_bed(text, *threads);
+        let r = ensemble(text, *threads);
         row(name, &r, true);
+        let (m, rm) = (&r.mean, &reference.mean);
         writeln!(
             csv,
-            "bed,{name},{:e},{:e},{:e},{:e},{:e},,",
-            r.us_per_particle_step,
-            relative(r.packing, reference.packing),
-            relative(r.contacts, reference.contacts),
-            relative(r.mean_overlap, reference.mean_overlap),
-            relative(r.max_overlap, reference.max_overlap)
+            "bed,{name},{:e},{:e},{:e},{:e},{:e},{:e},,",
+            m.seconds,
+            m.us_per_particle_step,
+            relative(m.packing, rm.packing),
+            relative(m.contacts, rm.contacts),
+            relative(m.mean_overlap, rm.mean_overlap),
+            relative(m.max_overlap, rm.max_overlap)
         )
         .unwrap();
         points.push(Series {
-            name: name.clone(),
-            points: vec![(
-                r.us_per_particle_step,
-                100.0 * relative(r.packing, reference.packing),
-            )],
+            name: name.to_string(),
+            points: vec![(m.seconds, 100.0 * relative(m.mean_overlap, rm.mean_overlap))],
             joined: false,
         });
     }
+    println!(
+        "\nSeed-to-seed spread of the reference (relative): packing {:.1e}, contacts {:.1e}, mean overlap {:.1e}, max overlap {:.1e}.",
+        reference.spread.packing / reference.mean.packing,
+        reference.spread.contacts / reference.mean.contacts,
+        reference.spread.mean_overlap / reference.mean.mean_overlap,
+        reference.spread.max_overlap / reference.mean.max_overlap
+    );
     std::fs::write(out.join("trade.csv"), csv).unwrap();
     chart(
         &out.join("trade.png"),
-        "Poured bed: error in core packing fraction against cost",
+        "Poured bed: shift of the mean overlap against cost",
         (
-            "µs per particle-step",
-            "packing fraction error vs reference, %",
+            "CPU seconds per run (0.3 s simulated)",
+            "mean overlap shift vs reference, %",
         ),
         &points,
         false,
