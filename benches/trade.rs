@@ -7,22 +7,22 @@
 //!   against the reference run's; energy drift: |ΔE|/E per simulated second
 //!   over 50 elastic impacts (e = 1) in a box; the error's order in the
 //!   step, from a least-squares line through log error against log step.
-//! - A poured bed: 200 spheres and spherosegments (l/r = 3) poured into a
-//!   12 mm cylinder and left to settle (0.3 s). Knobs: the time step, the
-//!   force law, the broad phase, ξ_m (which sets the covering spheres per
-//!   rod: 4 at 5e-5 m, more below), friction (tangential history) off, and
-//!   two threads. Metrics at the end: packing fraction of the bed's core,
-//!   contact count, mean and largest overlap, each the mean over four seeds
-//!   with its spread (a pour is chaotic: a changed step acts like a new
-//!   seed, so only a shift beyond the spread is the knob's doing); cost in
-//!   seconds per run and µs per particle-step. The reference is the base
-//!   setting at a 10× smaller step; a run at half the reference's step
-//!   checks that the reference has converged.
+//! - A settled bed: 200 spheres and spherosegments (l/r = 3) poured into a
+//!   12 mm cylinder for 0.3 s, then continued for 0.05 s from that same
+//!   state under each setting (a pour is chaotic: run from scratch, a
+//!   changed step acts like a new seed and the differences measure the
+//!   seed, not the knob). Knobs: the time step, the force law, the broad
+//!   phase, ξ_m (which sets the covering spheres per rod: 4 at 5e-5 m, more
+//!   below), friction (tangential history) off, and two threads. Metrics at
+//!   the end: packing fraction of the bed's core, contact count, mean and
+//!   largest overlap; cost in seconds per run and µs per particle-step. The
+//!   reference is the base setting at a 10× smaller step; a run at half the
+//!   reference's step checks that the reference has converged.
 //!
 //!   cargo bench --bench trade
 //!
 //! prints the two tables (markdown) and writes `target/trade/trade.csv` and
-//! `trade.png` (the shift of the bed's mean overlap against cost).
+//! `trade.png` (the error of the bed's mean overlap against cost).
 
 #[path = "support/plot.rs"]
 mod plot;
@@ -103,22 +103,59 @@ fn drift(law: &str, fraction: f64) -> f64 {
     (sim.kinetic_energy() - e0).abs() / e0 / sim.clock().time
 }
 
-/// The poured bed's scene.
-fn bed(law: &str, fraction: f64, broad: &str, xi: f64, friction: f64, seed: u64) -> String {
+/// The pour that makes the bed: 200 spheres and rods into a 12 mm cylinder,
+/// 0.3 s, the base setting.
+const POUR: &str = r#"(
+    seed: 4,
+    time_step: Critical(0.5),
+    end: Time(0.3),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [MATERIAL],
+    species: [SPECIES],
+    sources: [(region: Cylinder(centre: (0.0, 0.0), radius: 0.0045, bottom: 0.015, top: 0.03),
+               rate: 4000.0, count: 200, mix: [("sphere", 1.0), ("rod", 1.0)], velocity: (0.0, 0.0, -0.3))],
+    walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0))],
+)"#;
+
+const SPECIES: &str = r#"(name: "sphere", material: "glass", shape: Sphere(radius: 0.001)),
+        (name: "rod", material: "glass", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002))"#;
+
+/// Every particle of `sim` as an explicit RON particle (pose, velocities).
+fn particles_of(sim: &Simulation) -> String {
+    let b = sim.bodies();
+    let v = |x: glam::DVec3| format!("({:e}, {:e}, {:e})", x.x, x.y, x.z);
+    let mut out = String::new();
+    for i in 0..b.len() {
+        let q = b.orientation[i];
+        writeln!(
+            out,
+            "(species: \"{}\", position: {}, orientation: ({:e}, {:e}, {:e}, {:e}), velocity: {}, angular_velocity: {}),",
+            sim.species()[b.species[i] as usize].name,
+            v(b.position[i]),
+            q.w,
+            q.x,
+            q.y,
+            q.z,
+            v(b.velocity[i]),
+            v(b.angular_velocity[i])
+        )
+        .unwrap();
+    }
+    out
+}
+
+/// The settled bed continued for 0.05 s under one setting.
+fn bed(particles: &str, law: &str, fraction: f64, broad: &str, xi: f64, friction: f64) -> String {
     format!(
         r#"(
-    seed: {seed},
     time_step: Critical({fraction}),
-    end: Time(0.3),
+    end: Time(0.05),
     max_overlap: {xi:e},
     force_law: "{law}",
     materials: [{}],
-    species: [
-        (name: "sphere", material: "glass", shape: Sphere(radius: 0.001)),
-        (name: "rod", material: "glass", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002)),
-    ],
-    sources: [(region: Cylinder(centre: (0.0, 0.0), radius: 0.0045, bottom: 0.015, top: 0.03),
-               rate: 4000.0, count: 200, mix: [("sphere", 1.0), ("rod", 1.0)], velocity: (0.0, 0.0, -0.3))],
+    species: [{SPECIES}],
+    particles: [{particles}],
     walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0))],
     broad_phase: {broad},
 )"#,
@@ -135,59 +172,20 @@ struct BedResult {
     contacts: f64,
     mean_overlap: f64,
     max_overlap: f64,
+    kinetic_energy: f64,
     rod_spheres: usize,
 }
 
-/// Seeds of the ensemble each bed setting runs: a pour is chaotic, so a
-/// changed step acts like a new seed; only a shift beyond the seeds' spread
-/// is the knob's doing.
-const SEEDS: [u64; 4] = [1, 2, 3, 4];
-
-/// The ensemble's mean and standard deviation of each figure.
+/// The core the packing fraction is measured in: radius 4 mm about the
+/// axis, from 2 mm above the floor to 2 mm below the settled bed's top.
 #[derive(Debug, Clone, Copy)]
-struct Ensemble {
-    mean: BedResult,
-    spread: BedResult,
+struct Core {
+    low: f64,
+    high: f64,
+    radius: f64,
 }
 
-fn ensemble(text: impl Fn(u64) -> String, threads: usize) -> Ensemble {
-    let runs: Vec<BedResult> = SEEDS.iter().map(|&s| run_bed(&text(s), threads)).collect();
-    let n = runs.len() as f64;
-    let stat = |f: fn(&BedResult) -> f64| {
-        let m = runs.iter().map(f).sum::<f64>() / n;
-        let v = runs.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>() / (n - 1.0);
-        (m, v.sqrt())
-    };
-    let (seconds, s_seconds) = stat(|r| r.seconds);
-    let (us, s_us) = stat(|r| r.us_per_particle_step);
-    let (packing, s_packing) = stat(|r| r.packing);
-    let (contacts, s_contacts) = stat(|r| r.contacts);
-    let (mean_overlap, s_mean) = stat(|r| r.mean_overlap);
-    let (max_overlap, s_max) = stat(|r| r.max_overlap);
-    let rod_spheres = runs[0].rod_spheres;
-    Ensemble {
-        mean: BedResult {
-            seconds,
-            us_per_particle_step: us,
-            packing,
-            contacts,
-            mean_overlap,
-            max_overlap,
-            rod_spheres,
-        },
-        spread: BedResult {
-            seconds: s_seconds,
-            us_per_particle_step: s_us,
-            packing: s_packing,
-            contacts: s_contacts,
-            mean_overlap: s_mean,
-            max_overlap: s_max,
-            rod_spheres,
-        },
-    }
-}
-
-fn run_bed(text: &str, threads: usize) -> BedResult {
+fn run_bed(text: &str, threads: usize, core: Core) -> BedResult {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -195,26 +193,18 @@ fn run_bed(text: &str, threads: usize) -> BedResult {
     pool.install(|| {
         let mut sim = build(text);
         let start = Instant::now();
-        let mut particle_steps = 0.0;
-        while sim.clock().step < sim.end_step() {
-            sim.step().unwrap_or_else(|e| panic!("{e}"));
-            particle_steps += sim.bodies().len() as f64;
-        }
+        sim.run(None).unwrap_or_else(|e| panic!("{e}"));
         let seconds = start.elapsed().as_secs_f64();
-        let us = seconds * 1e6 / particle_steps;
         let b = sim.bodies();
-        // The core: radius 4 mm about the axis, between 2 mm above the floor
-        // and 2 mm below the bed's top (the highest centre).
-        let top = b.position.iter().map(|p| p.z).fold(0.0, f64::max);
-        let (lo, hi, rc) = (0.002, top - 0.002, 0.004);
+        let particle_steps = b.len() as f64 * sim.clock().step as f64;
         let solid: f64 = (0..b.len())
             .filter(|&i| {
                 let p = b.position[i];
-                p.z > lo && p.z < hi && p.x.hypot(p.y) < rc
+                p.z > core.low && p.z < core.high && p.x.hypot(p.y) < core.radius
             })
             .map(|i| sim.species()[b.species[i] as usize].mass / 2500.0)
             .sum();
-        let core = std::f64::consts::PI * rc * rc * (hi - lo);
+        let volume = std::f64::consts::PI * core.radius.powi(2) * (core.high - core.low);
         let c = sim.contacts();
         let overlaps: Vec<f64> = c
             .pairs
@@ -224,11 +214,12 @@ fn run_bed(text: &str, threads: usize) -> BedResult {
             .collect();
         BedResult {
             seconds,
-            us_per_particle_step: us,
-            packing: solid / core,
+            us_per_particle_step: seconds * 1e6 / particle_steps,
+            packing: solid / volume,
             contacts: overlaps.len() as f64,
             mean_overlap: overlaps.iter().sum::<f64>() / overlaps.len().max(1) as f64,
             max_overlap: overlaps.iter().copied().fold(0.0, f64::max),
+            kinetic_energy: sim.kinetic_energy(),
             rod_spheres: sim.species()[1].covering.len(),
         }
     })
@@ -244,7 +235,7 @@ fn main() {
     std::fs::create_dir_all(&out).unwrap();
     plot::register_font();
     let mut csv = String::from(
-        "case,setting,seconds_per_run,us_per_particle_step,shift_packing,shift_contacts,shift_mean_overlap,shift_max_overlap,error_rebound,drift_per_s\n",
+        "case,setting,seconds_per_run,us_per_particle_step,error_packing,error_contacts,error_mean_overlap,error_max_overlap,error_rebound,drift_per_s\n",
     );
 
     println!("Single impact (rebound ratio; reference: 0.01 of the critical step):\n");
@@ -285,116 +276,123 @@ fn main() {
     }
 
     println!(
-        "\nPoured bed (200 spheres and rods, 0.3 s, mean ± spread over {} seeds; reference: linear, grid, step 0.05 of critical):\n",
-        SEEDS.len()
+        "\nSettled bed (200 spheres and rods poured for 0.3 s, then 0.05 s more under each setting; reference: linear, grid, step 0.05 of critical):\n"
     );
-    let base = |f: f64| move |seed| bed("linear", f, "Grid()", 5e-5, 0.5, seed);
-    let reference = ensemble(base(0.05), 1);
-    let check = ensemble(base(0.025), 1);
-    type Setting = (&'static str, Box<dyn Fn(u64) -> String>, usize);
-    let settings: Vec<Setting> = vec![
-        ("step 0.1", Box::new(base(0.1)), 1),
-        ("step 0.25", Box::new(base(0.25)), 1),
-        ("step 0.5 (base)", Box::new(base(0.5)), 1),
-        ("step 0.9", Box::new(base(0.9)), 1),
+    let particles = {
+        let text = POUR
+            .replace("MATERIAL", &material("linear", 0.5, 0.5))
+            .replace("SPECIES", SPECIES);
+        let mut pour = build(&text);
+        pour.run(None).unwrap_or_else(|e| panic!("{e}"));
+        particles_of(&pour)
+    };
+    let top = particles
+        .lines()
+        .filter_map(|l| l.split("position: (").nth(1))
+        .filter_map(|l| l.split(')').next())
+        .filter_map(|xyz| xyz.split(", ").nth(2)?.parse::<f64>().ok())
+        .fold(0.0, f64::max);
+    let core = Core {
+        low: 0.002,
+        high: top - 0.002,
+        radius: 0.004,
+    };
+    let base = |f: f64| bed(&particles, "linear", f, "Grid()", 5e-5, 0.5);
+    let reference = run_bed(&base(0.05), 1, core);
+    let check = run_bed(&base(0.025), 1, core);
+    let settings: Vec<(&str, String, usize)> = vec![
+        ("step 0.1", base(0.1), 1),
+        ("step 0.25", base(0.25), 1),
+        ("step 0.5 (base)", base(0.5), 1),
+        ("step 0.9", base(0.9), 1),
         (
             "Hertz–Mindlin, step 0.5",
-            Box::new(|s| bed("hertz_mindlin", 0.5, "Grid()", 5e-5, 0.5, s)),
+            bed(&particles, "hertz_mindlin", 0.5, "Grid()", 5e-5, 0.5),
             1,
         ),
         (
             "triangulation, step 0.5",
-            Box::new(|s| bed("linear", 0.5, "Triangulation", 5e-5, 0.5, s)),
+            bed(&particles, "linear", 0.5, "Triangulation", 5e-5, 0.5),
             1,
         ),
         (
             "ξ_m 2e-5, step 0.5",
-            Box::new(|s| bed("linear", 0.5, "Grid()", 2e-5, 0.5, s)),
+            bed(&particles, "linear", 0.5, "Grid()", 2e-5, 0.5),
             1,
         ),
         (
             "ξ_m 1e-5, step 0.5",
-            Box::new(|s| bed("linear", 0.5, "Grid()", 1e-5, 0.5, s)),
+            bed(&particles, "linear", 0.5, "Grid()", 1e-5, 0.5),
             1,
         ),
         (
             "no friction (no history), step 0.5",
-            Box::new(|s| bed("linear", 0.5, "Grid()", 5e-5, 0.0, s)),
+            bed(&particles, "linear", 0.5, "Grid()", 5e-5, 0.0),
             1,
         ),
-        ("2 threads, step 0.5", Box::new(base(0.5)), 2),
+        ("2 threads, step 0.5", base(0.5), 2),
     ];
     println!(
-        "| setting | spheres per rod | s per run | µs per particle-step | packing (core) | shift | contacts | shift | mean overlap (m) | shift | max overlap (m) | shift |"
+        "| setting | spheres per rod | s per run | µs per particle-step | packing (core) | error | contacts | error | mean overlap (m) | error | max overlap (m) | error | kinetic energy (J) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let row = |name: &str, r: &Ensemble, shifts: bool| {
-        let (m, s) = (&r.mean, &r.spread);
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let row = |name: &str, r: &BedResult, errors: bool| {
         let e = |a: f64, b: f64| {
-            if shifts {
+            if errors {
                 format!("{:.1e}", relative(a, b))
             } else {
                 "—".into()
             }
         };
-        let rm = &reference.mean;
         println!(
-            "| {name} | {} | {:.1} | {:.3} | {:.4} ± {:.4} | {} | {:.0} ± {:.0} | {} | {:.2e} ± {:.1e} | {} | {:.2e} ± {:.1e} | {} |",
-            m.rod_spheres,
-            m.seconds,
-            m.us_per_particle_step,
-            m.packing,
-            s.packing,
-            e(m.packing, rm.packing),
-            m.contacts,
-            s.contacts,
-            e(m.contacts, rm.contacts),
-            m.mean_overlap,
-            s.mean_overlap,
-            e(m.mean_overlap, rm.mean_overlap),
-            m.max_overlap,
-            s.max_overlap,
-            e(m.max_overlap, rm.max_overlap)
+            "| {name} | {} | {:.2} | {:.3} | {:.4} | {} | {} | {} | {:.3e} | {} | {:.3e} | {} | {:.1e} |",
+            r.rod_spheres,
+            r.seconds,
+            r.us_per_particle_step,
+            r.packing,
+            e(r.packing, reference.packing),
+            r.contacts,
+            e(r.contacts, reference.contacts),
+            r.mean_overlap,
+            e(r.mean_overlap, reference.mean_overlap),
+            r.max_overlap,
+            e(r.max_overlap, reference.max_overlap),
+            r.kinetic_energy
         );
     };
     row("reference, step 0.05", &reference, false);
     row("reference check, step 0.025", &check, true);
     let mut points = Vec::new();
     for (name, text, threads) in &settings {
-        let r = ensemble(text, *threads);
+        let r = run_bed(text, *threads, core);
         row(name, &r, true);
-        let (m, rm) = (&r.mean, &reference.mean);
         writeln!(
             csv,
             "bed,{name},{:e},{:e},{:e},{:e},{:e},{:e},,",
-            m.seconds,
-            m.us_per_particle_step,
-            relative(m.packing, rm.packing),
-            relative(m.contacts, rm.contacts),
-            relative(m.mean_overlap, rm.mean_overlap),
-            relative(m.max_overlap, rm.max_overlap)
+            r.seconds,
+            r.us_per_particle_step,
+            relative(r.packing, reference.packing),
+            relative(r.contacts, reference.contacts),
+            relative(r.mean_overlap, reference.mean_overlap),
+            relative(r.max_overlap, reference.max_overlap)
         )
         .unwrap();
         points.push(Series {
             name: name.to_string(),
-            points: vec![(m.seconds, 100.0 * relative(m.mean_overlap, rm.mean_overlap))],
+            points: vec![(
+                r.seconds,
+                100.0 * relative(r.mean_overlap, reference.mean_overlap),
+            )],
             joined: false,
         });
     }
-    println!(
-        "\nSeed-to-seed spread of the reference (relative): packing {:.1e}, contacts {:.1e}, mean overlap {:.1e}, max overlap {:.1e}.",
-        reference.spread.packing / reference.mean.packing,
-        reference.spread.contacts / reference.mean.contacts,
-        reference.spread.mean_overlap / reference.mean.mean_overlap,
-        reference.spread.max_overlap / reference.mean.max_overlap
-    );
     std::fs::write(out.join("trade.csv"), csv).unwrap();
     chart(
         &out.join("trade.png"),
-        "Poured bed: shift of the mean overlap against cost",
+        "Settled bed: error of the mean overlap against cost",
         (
-            "CPU seconds per run (0.3 s simulated)",
-            "mean overlap shift vs reference, %",
+            "CPU seconds per run (0.05 s simulated)",
+            "mean overlap error vs reference, %",
         ),
         &points,
         false,

@@ -57,6 +57,12 @@ fn main() {
         ("translate", alone(integrate::translate)),
         ("rotate", alone(integrate::rotate)),
     ];
+    if sim
+        .world
+        .contains_resource::<spherodem::components::WallMotion>()
+    {
+        systems.insert(3, ("move walls", alone(narrow_phase::move_walls)));
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
