@@ -196,6 +196,7 @@ fn main() {
         ("particles", "time index (exp. 4 at 1000 particles = 1)"),
         &series,
         true,
+        false,
     )
     .unwrap();
     chart(
@@ -203,6 +204,7 @@ fn main() {
         "Triangulation edges against covering spheres",
         ("covering spheres", "edges"),
         &inset,
+        false,
         false,
     )
     .unwrap();

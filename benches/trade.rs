@@ -16,8 +16,9 @@
 //!   below), friction (tangential history) off, and two threads. Metrics at
 //!   the end: packing fraction of the bed's core, contact count, mean and
 //!   largest overlap; cost in seconds per run and µs per particle-step. The
-//!   reference is the base setting at a 10× smaller step; a run at half the
-//!   reference's step checks that the reference has converged.
+//!   reference is the base setting at 0.01 of the critical step, 10× below
+//!   the finest setting; a run at half its step checks that it has
+//!   converged.
 //!
 //!   cargo bench --bench trade
 //!
@@ -238,14 +239,14 @@ fn main() {
         "case,setting,seconds_per_run,us_per_particle_step,error_packing,error_contacts,error_mean_overlap,error_max_overlap,error_rebound,drift_per_s\n",
     );
 
-    println!("Single impact (rebound ratio; reference: 0.01 of the critical step):\n");
+    println!("Single impact (rebound ratio; reference: 0.005 of the critical step):\n");
     println!(
         "| law | step / critical | rebound ratio | error vs reference | energy drift per s (e = 1) |"
     );
     println!("|---|---|---|---|---|");
     for law in ["linear", "hertz_mindlin"] {
-        let reference = impact(law, 0.01);
-        let check = impact(law, 0.005);
+        let reference = impact(law, 0.005);
+        let check = impact(law, 0.0025);
         let mut order = Vec::new();
         for f in [0.05, 0.1, 0.2, 0.5, 0.9] {
             let e = impact(law, f);
@@ -263,7 +264,7 @@ fn main() {
             .unwrap();
         }
         println!(
-            "| {law} | 0.01 (reference) | {reference:.5} | halving its step: {:.1e} | |",
+            "| {law} | 0.005 (reference) | {reference:.5} | halving its step: {:.1e} | |",
             relative(check, reference)
         );
         let fit = linear_fit(&order);
@@ -276,7 +277,7 @@ fn main() {
     }
 
     println!(
-        "\nSettled bed (200 spheres and rods poured for 0.3 s, then 0.05 s more under each setting; reference: linear, grid, step 0.05 of critical):\n"
+        "\nSettled bed (200 spheres and rods poured for 0.3 s, then 0.05 s more under each setting; reference: linear, grid, step 0.01 of critical):\n"
     );
     let particles = {
         let text = POUR
@@ -298,9 +299,10 @@ fn main() {
         radius: 0.004,
     };
     let base = |f: f64| bed(&particles, "linear", f, "Grid()", 5e-5, 0.5);
-    let reference = run_bed(&base(0.05), 1, core);
-    let check = run_bed(&base(0.025), 1, core);
+    let reference = run_bed(&base(0.01), 1, core);
+    let check = run_bed(&base(0.005), 1, core);
     let settings: Vec<(&str, String, usize)> = vec![
+        ("step 0.05", base(0.05), 1),
         ("step 0.1", base(0.1), 1),
         ("step 0.25", base(0.25), 1),
         ("step 0.5 (base)", base(0.5), 1),
@@ -360,8 +362,8 @@ fn main() {
             r.kinetic_energy
         );
     };
-    row("reference, step 0.05", &reference, false);
-    row("reference check, step 0.025", &check, true);
+    row("reference, step 0.01", &reference, false);
+    row("reference check, step 0.005", &check, true);
     let mut points = Vec::new();
     for (name, text, threads) in &settings {
         let r = run_bed(text, *threads, core);
@@ -392,10 +394,11 @@ fn main() {
         "Settled bed: error of the mean overlap against cost",
         (
             "CPU seconds per run (0.05 s simulated)",
-            "mean overlap error vs reference, %",
+            "mean overlap error vs reference, % (floor 1e-4)",
         ),
         &points,
         false,
+        true,
     )
     .unwrap();
     println!("\nwrote {}", out.display());
