@@ -323,6 +323,26 @@ pub enum Motion {
 }
 
 impl Motion {
+    /// This motion with unit directions, as the engine uses it.
+    pub fn normalised(self) -> Motion {
+        match self {
+            Motion::Spin { centre, axis, rate } => Motion::Spin {
+                centre,
+                axis: axis.normalize(),
+                rate,
+            },
+            Motion::Shake {
+                direction,
+                amplitude,
+                frequency,
+            } => Motion::Shake {
+                direction: direction.normalize(),
+                amplitude,
+                frequency,
+            },
+        }
+    }
+
     /// At time `t`: (rotation centre, rotation, translation) carrying the
     /// wall from its scene pose, and (linear velocity, angular velocity)
     /// of the wall's material, about the same centre.

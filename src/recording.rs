@@ -54,26 +54,6 @@ fn v3(x: DVec3) -> Vec3 {
     x.as_vec3()
 }
 
-/// A scene's motion with unit directions, as the engine uses it.
-fn normalised(m: Motion) -> Motion {
-    match m {
-        Motion::Spin { centre, axis, rate } => Motion::Spin {
-            centre,
-            axis: axis.normalize(),
-            rate,
-        },
-        Motion::Shake {
-            direction,
-            amplitude,
-            frequency,
-        } => Motion::Shake {
-            direction: direction.normalize(),
-            amplitude,
-            frequency,
-        },
-    }
-}
-
 fn quat(q: DQuat) -> Quaternion {
     Quaternion::from_xyzw([q.x as f32, q.y as f32, q.z as f32, q.w as f32])
 }
@@ -343,7 +323,7 @@ impl Recorder {
                 }
             };
             if let Some(m) = motion {
-                self.moving.push((k, normalised(m)));
+                self.moving.push((k, m.normalised()));
             }
         }
         for (k, s) in scene.sources.iter().enumerate() {

@@ -260,18 +260,17 @@ fn checked_motion(file: &SceneFile, field: &str, m: Motion) -> Result<Motion, Sc
     match m {
         Motion::Spin { centre, axis, rate } => {
             finite(file, &format!("{field}.centre"), centre)?;
-            let axis = unit(file, &format!("{field}.axis"), axis)?;
+            unit(file, &format!("{field}.axis"), axis)?;
             if !rate.is_finite() {
                 return Err(file.error(format!("{field}.rate"), "must be finite"));
             }
-            Ok(Motion::Spin { centre, axis, rate })
         }
         Motion::Shake {
             direction,
             amplitude,
             frequency,
         } => {
-            let direction = unit(file, &format!("{field}.direction"), direction)?;
+            unit(file, &format!("{field}.direction"), direction)?;
             for (name, v) in [("amplitude", amplitude), ("frequency", frequency)] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(file.error(
@@ -280,13 +279,9 @@ fn checked_motion(file: &SceneFile, field: &str, m: Motion) -> Result<Motion, Sc
                     ));
                 }
             }
-            Ok(Motion::Shake {
-                direction,
-                amplitude,
-                frequency,
-            })
         }
     }
+    Ok(m.normalised())
 }
 
 fn finite(file: &SceneFile, field: &str, v: DVec3) -> Result<(), SceneError> {

@@ -242,21 +242,28 @@ fn energies(sim: &mut Simulation, steps: u64, every: u64) -> Vec<f64> {
         .collect()
 }
 
-/// A spherotriangle flat on the floor and a spherotetrahedron face down
-/// beside it, `stacked` adding a second spherotriangle flat on the first:
-/// faces on faces, where the contact point is the barycenter of a face
-/// pair. Returns kinetic energies every 1000 steps over 10⁵ steps, and the
-/// simulation.
-fn faces_at_rest(stacked: bool) -> (Vec<f64>, Simulation, glam::DVec3) {
+/// The chip and flake species of the resting-face tests, and the poses that
+/// lay them face down.
+struct FacesDown {
+    species: &'static str,
+    /// The flake's plane normal in its body frame.
+    normal: glam::DVec3,
+    /// Turns the flake's plane horizontal.
+    flat: glam::DQuat,
+    /// Turns the chip's face opposite vertex 3 downwards.
+    down: glam::DQuat,
+    /// The chip's lowest skeleton height under `down`, about its centre.
+    lowest: f64,
+}
+
+fn faces_down() -> FacesDown {
     let species = r#"(name: "chip", material: "m", shape: Regular(kind: Tetrahedron, l: 0.001, radius: 0.0005)),
                      (name: "flake", material: "m", shape: Regular(kind: Triangle, l: 0.001, radius: 0.0004))"#;
     let probe = build(&scene(20000.0, "Critical(0.3)", species, "", FLOOR)).unwrap();
     let (chip, flake) = (&probe.species()[0], &probe.species()[1]);
-    // The flake's plane in its body frame, turned horizontal.
     let v = flake.shape.skeleton().vertices();
     let normal = (v[1] - v[0]).cross(v[2] - v[0]).normalize();
     let flat = glam::DQuat::from_rotation_arc(normal, glam::DVec3::Z);
-    // A face of the chip turned down: the one opposite vertex 3.
     let c = chip.shape.skeleton().vertices();
     let outward = (c[1] - c[0]).cross(c[2] - c[0]).normalize();
     let outward = if outward.dot(c[0] - c[3]) > 0.0 {
@@ -269,6 +276,28 @@ fn faces_at_rest(stacked: bool) -> (Vec<f64>, Simulation, glam::DVec3) {
         .iter()
         .map(|p| (down * *p).z)
         .fold(f64::INFINITY, f64::min);
+    FacesDown {
+        species,
+        normal,
+        flat,
+        down,
+        lowest,
+    }
+}
+
+/// A spherotriangle flat on the floor and a spherotetrahedron face down
+/// beside it, `stacked` adding a second spherotriangle flat on the first:
+/// faces on faces, where the contact point is the barycenter of a face
+/// pair. Returns kinetic energies every 1000 steps over 10⁵ steps, and the
+/// simulation.
+fn faces_at_rest(stacked: bool) -> (Vec<f64>, Simulation, glam::DVec3) {
+    let FacesDown {
+        species,
+        normal,
+        flat,
+        down,
+        lowest,
+    } = faces_down();
     let q = |q: glam::DQuat| format!("({:e}, {:e}, {:e}, {:e})", q.w, q.x, q.y, q.z);
     // Each rests 1 µm into what is below it.
     let mut particles = format!(
@@ -334,25 +363,13 @@ fn stacked_flat_faces_do_not_jitter() {
 /// 70.5°, tips over.)
 #[test]
 fn tetrahedron_face_down_on_a_flake_does_not_jitter() {
-    let species = r#"(name: "chip", material: "m", shape: Regular(kind: Tetrahedron, l: 0.001, radius: 0.0005)),
-                     (name: "flake", material: "m", shape: Regular(kind: Triangle, l: 0.001, radius: 0.0004))"#;
-    let probe = build(&scene(20000.0, "Critical(0.3)", species, "", FLOOR)).unwrap();
-    let (chip, flake) = (&probe.species()[0], &probe.species()[1]);
-    let v = flake.shape.skeleton().vertices();
-    let normal = (v[1] - v[0]).cross(v[2] - v[0]).normalize();
-    let flat = glam::DQuat::from_rotation_arc(normal, glam::DVec3::Z);
-    let c = chip.shape.skeleton().vertices();
-    let outward = (c[1] - c[0]).cross(c[2] - c[0]).normalize();
-    let outward = if outward.dot(c[0] - c[3]) > 0.0 {
-        outward
-    } else {
-        -outward
-    };
-    let down = glam::DQuat::from_rotation_arc(outward, -glam::DVec3::Z);
-    let lowest = c
-        .iter()
-        .map(|p| (down * *p).z)
-        .fold(f64::INFINITY, f64::min);
+    let FacesDown {
+        species,
+        flat,
+        down,
+        lowest,
+        ..
+    } = faces_down();
     let q = |q: glam::DQuat| format!("({:e}, {:e}, {:e}, {:e})", q.w, q.x, q.y, q.z);
     // The flake rests 1 µm into the floor, the chip 1 µm into the flake.
     let particles = format!(
