@@ -56,18 +56,36 @@ fn material(law: &str, restitution: f64, friction: f64) -> String {
     }
 }
 
-/// Two spheres head on at ±0.5 m/s: the rebound speed ratio.
-fn impact(law: &str, fraction: f64) -> f64 {
-    let text = format!(
+/// Two 1 mm spheres of the law's material, no gravity, with these RON
+/// particles and walls.
+fn two_spheres(
+    law: &str,
+    fraction: f64,
+    restitution: f64,
+    particles: &str,
+    walls: &str,
+) -> Simulation {
+    build(&format!(
         r#"(time_step: Critical({fraction}), end: Steps(100000000), max_overlap: 1e-4,
             gravity: (0.0, 0.0, 0.0), force_law: "{law}",
             materials: [{}],
             species: [(name: "s", material: "glass", shape: Sphere(radius: 0.001))],
-            particles: [(species: "s", position: (-0.00101, 0.0, 0.0), velocity: (0.5, 0.0, 0.0)),
-                        (species: "s", position: (0.00101, 0.0, 0.0), velocity: (-0.5, 0.0, 0.0))])"#,
-        material(law, 0.5, 0.0)
+            particles: [{particles}],
+            walls: [{walls}])"#,
+        material(law, restitution, 0.0)
+    ))
+}
+
+/// Two spheres head on at ±0.5 m/s: the rebound speed ratio.
+fn impact(law: &str, fraction: f64) -> f64 {
+    let mut sim = two_spheres(
+        law,
+        fraction,
+        0.5,
+        r#"(species: "s", position: (-0.00101, 0.0, 0.0), velocity: (0.5, 0.0, 0.0)),
+           (species: "s", position: (0.00101, 0.0, 0.0), velocity: (-0.5, 0.0, 0.0))"#,
+        "",
     );
-    let mut sim = build(&text);
     let mut seen = false;
     loop {
         sim.step().unwrap();
@@ -78,23 +96,21 @@ fn impact(law: &str, fraction: f64) -> f64 {
         seen |= touching;
     }
     let v = &sim.bodies().velocity;
-    (v[1].x - v[0].x) / 1.0
+    // Separation speed over the approach speed of 1 m/s.
+    v[1].x - v[0].x
 }
 
 /// |ΔE|/E per simulated second: two elastic spheres bouncing in a 6 mm box,
 /// no gravity, for 50 impacts' worth of time.
 fn drift(law: &str, fraction: f64) -> f64 {
-    let text = format!(
-        r#"(time_step: Critical({fraction}), end: Steps(100000000), max_overlap: 1e-4,
-            gravity: (0.0, 0.0, 0.0), force_law: "{law}",
-            materials: [{}],
-            species: [(name: "s", material: "glass", shape: Sphere(radius: 0.001))],
-            particles: [(species: "s", position: (-0.0015, 0.0002, 0.0), velocity: (0.5, 0.1, 0.05)),
-                        (species: "s", position: (0.0015, -0.0003, 0.0001), velocity: (-0.4, 0.2, -0.1))],
-            walls: [Box(min: (-0.003, -0.003, -0.003), max: (0.003, 0.003, 0.003))])"#,
-        material(law, 1.0, 0.0)
+    let mut sim = two_spheres(
+        law,
+        fraction,
+        1.0,
+        r#"(species: "s", position: (-0.0015, 0.0002, 0.0), velocity: (0.5, 0.1, 0.05)),
+           (species: "s", position: (0.0015, -0.0003, 0.0001), velocity: (-0.4, 0.2, -0.1))"#,
+        "Box(min: (-0.003, -0.003, -0.003), max: (0.003, 0.003, 0.003))",
     );
-    let mut sim = build(&text);
     let e0 = sim.kinetic_energy();
     // About 50 wall and pair impacts: 4 mm of free flight at ~0.5 m/s each.
     let t = 50.0 * 0.004 / 0.5;
