@@ -19,16 +19,24 @@
 //! 16ε·P. P itself is computed in floating point and rounded upwards by the
 //! factor (1 + 16ε) in the comparison.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
 use glam::DVec3;
 
-static FILTER_FAILURES: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static FILTER_FAILURES: Cell<u64> = const { Cell::new(0) };
+}
 
-/// How many predicate calls the floating-point filter could not decide
-/// (each then ran the exact evaluation), since the start of the process.
+/// How many predicate calls on this thread the floating-point filter could
+/// not decide (each then ran the exact evaluation), since the thread began.
+/// Per thread, so that the difference over one triangulation's work is that
+/// work's count whatever else runs beside it.
 pub fn filter_failures() -> u64 {
-    FILTER_FAILURES.load(Ordering::Relaxed)
+    FILTER_FAILURES.with(Cell::get)
+}
+
+fn count_filter_failure() {
+    FILTER_FAILURES.with(|c| c.set(c.get() + 1));
 }
 
 const EPS: f64 = f64::EPSILON / 2.0;
@@ -227,7 +235,7 @@ pub fn orient3d(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
     if det < -bound {
         return 1;
     }
-    let _ = FILTER_FAILURES.fetch_add(1, Ordering::Relaxed);
+    count_filter_failure();
     -orient3d_exact(a, b, c, d)
 }
 
@@ -311,7 +319,7 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
     if det < -bound {
         return 1;
     }
-    let _ = FILTER_FAILURES.fetch_add(1, Ordering::Relaxed);
+    count_filter_failure();
     -power_exact(p, t)
 }
 

@@ -21,6 +21,10 @@ use glam::DVec3;
 
 use super::predicates::{WeightedPoint, orient3d, power_test};
 
+mod kinetic;
+
+pub use kinetic::RepairCounters;
+
 /// The infinite vertex.
 pub const INFINITE: u32 = u32::MAX;
 /// No tetrahedron.
@@ -73,15 +77,24 @@ pub struct Regular {
     tets: Vec<Tet>,
     alive: Vec<bool>,
     free: Vec<u32>,
-    /// A tetrahedron incident to each vertex (NONE if hidden).
+    /// A tetrahedron incident to each vertex; for a hidden point, the
+    /// tetrahedron it was last found in (where the next walk to it starts;
+    /// it may have died since).
     incident: Vec<u32>,
     hidden: Vec<bool>,
+    /// Points taken out ([`Regular::remove`]): neither vertices nor hidden.
+    removed: Vec<bool>,
     counters: BuildCounters,
+    repairs: RepairCounters,
     // Reused buffers of an insertion.
     conflict: Vec<u32>,
     boundary: Vec<(u32, usize)>,
     edges: HashMap<(u32, u32), (u32, usize), EdgeHash>,
     mark: Vec<u32>,
+    // Reused buffers of a flip: outer faces (sorted vertices, neighbour,
+    // its slot back) and the new tetrahedra.
+    outer: Vec<([u32; 3], u32, usize)>,
+    made: Vec<u32>,
     stamp: u32,
 }
 
@@ -180,6 +193,20 @@ pub fn insertion_order(points: &[WeightedPoint]) -> Vec<u32> {
 impl Regular {
     /// The triangulation of `points` (weights are squared radii).
     pub fn build(points: &[WeightedPoint]) -> Result<Regular, TriangulationError> {
+        let mut t = Regular {
+            points: points.to_vec(),
+            removed: vec![false; points.len()],
+            ..Regular::default()
+        };
+        t.triangulate()?;
+        Ok(t)
+    }
+
+    /// Triangulate the points not removed from scratch (the counters carry
+    /// on). Ranks are point ids whatever is left out, so that the result is
+    /// the one a repair reaches.
+    fn triangulate(&mut self) -> Result<(), TriangulationError> {
+        let points = &self.points;
         if let Some(i) = points
             .iter()
             .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
@@ -187,22 +214,30 @@ impl Regular {
             return Err(TriangulationError::NonFinite(i));
         }
         let n = points.len();
-        let mut t = Regular {
-            points: points.to_vec(),
-            incident: vec![NONE; n],
-            hidden: vec![false; n],
-            ..Regular::default()
-        };
-        let order = insertion_order(points);
+        self.tets.clear();
+        self.alive.clear();
+        self.free.clear();
+        self.mark.clear();
+        self.incident = vec![NONE; n];
+        self.hidden = vec![false; n];
+        let removed = &self.removed;
+        let order: Vec<u32> = insertion_order(points)
+            .into_iter()
+            .filter(|&i| !removed[i as usize])
+            .collect();
         // The first tetrahedron: the first point, then the first that makes a
         // segment, a triangle and a tetrahedron with them.
-        let first = order.first().copied().ok_or(TriangulationError::Flat(n))?;
+        let left = order.len();
+        let first = order
+            .first()
+            .copied()
+            .ok_or(TriangulationError::Flat(left))?;
         let pt = |i: u32| points[i as usize].point;
         let second = order
             .iter()
             .copied()
             .find(|&i| pt(i) != pt(first))
-            .ok_or(TriangulationError::Flat(n))?;
+            .ok_or(TriangulationError::Flat(left))?;
         let third = order
             .iter()
             .copied()
@@ -212,21 +247,21 @@ impl Regular {
                     .length_squared()
                     > 0.0
             })
-            .ok_or(TriangulationError::Flat(n))?;
+            .ok_or(TriangulationError::Flat(left))?;
         let fourth = order
             .iter()
             .copied()
             .find(|&i| orient3d(pt(first), pt(second), pt(third), pt(i)) != 0)
-            .ok_or(TriangulationError::Flat(n))?;
-        t.initial([first, second, third, fourth]);
+            .ok_or(TriangulationError::Flat(left))?;
+        self.initial([first, second, third, fourth]);
         let mut last = 0u32;
         for &i in &order {
             if [first, second, third, fourth].contains(&i) {
                 continue;
             }
-            last = t.insert(i, last);
+            last = self.insert(i, last);
         }
-        Ok(t)
+        Ok(())
     }
 
     fn new_tet(&mut self, v: [u32; 4]) -> u32 {
@@ -360,6 +395,7 @@ impl Regular {
             if !self.tets[start as usize].is_infinite() {
                 // Inside a tetrahedron it does not conflict with: redundant.
                 self.hidden[i as usize] = true;
+                self.incident[i as usize] = start;
                 return start;
             }
             // On the plane of a hull facet it does not conflict with: it may
@@ -371,6 +407,7 @@ impl Regular {
                 Some(k) => start = k,
                 None => {
                     self.hidden[i as usize] = true;
+                    self.incident[i as usize] = start;
                     return start;
                 }
             }
@@ -455,7 +492,7 @@ impl Regular {
                     && !self.alive[self.incident[x as usize] as usize]
                 {
                     self.hidden[x as usize] = true;
-                    self.incident[x as usize] = NONE;
+                    self.incident[x as usize] = last;
                 }
             }
         }
@@ -479,9 +516,14 @@ impl Regular {
             .map(|(t, _)| t)
     }
 
-    /// Whether point `i` is hidden (not a vertex).
+    /// Whether point `i` is hidden (redundant: not a vertex).
     pub fn is_hidden(&self, i: usize) -> bool {
         self.hidden[i]
+    }
+
+    /// Whether point `i` was taken out by [`Regular::remove`].
+    pub fn is_removed(&self, i: usize) -> bool {
+        self.removed[i]
     }
 
     /// Counters of the build.

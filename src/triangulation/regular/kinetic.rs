@@ -1,0 +1,624 @@
+//! Changes to the point set of a [`Regular`] triangulation without building
+//! it again: moving points (kinetic repair by flips), adding points and
+//! removing them.
+//!
+//! Repair after motion (Edelsbrunner & Shah's flips, run as Lawson's
+//! algorithm): every tetrahedron with a moved vertex must still be
+//! positively oriented and the hull still convex, or the combinatorics no
+//! longer describe a triangulation and it is built again (a counted
+//! fallback). Then each facet with a moved point among its five (its
+//! tetrahedra's vertices) is tested for local regularity, and a failing one
+//! is flipped by the move its five points allow: 2-3 when the segment
+//! between the two opposite vertices crosses the facet, 3-2 when it passes
+//! beyond an edge of degree three, 4-1 when beyond a vertex of degree four
+//! (that vertex is hidden now). Each flip lowers the lifted surface, so the
+//! flips end; a facet that no move fits yet waits until the others are done
+//! and is tried again, and if some still fail the triangulation is built
+//! again. Finally every hidden point is located and, if the moved
+//! triangulation conflicts with it, inserted again (the 1-4 flip and its
+//! larger cavities). The result is the unique regular triangulation of the
+//! moved points under the predicates' symbolic perturbation — the one a
+//! build gives.
+
+use super::{INFINITE, NONE, Regular, TriangulationError};
+use crate::triangulation::predicates::{WeightedPoint, filter_failures, orient3d, power_test};
+
+/// Counters of the changes since the triangulation was made (builds from
+/// scratch after it are counted here too, not restarted).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RepairCounters {
+    /// Repairs after motion ([`Regular::move_to`]).
+    pub repairs: u64,
+    /// Local regularity tests of facets.
+    pub facets_tested: u64,
+    /// 2-3 flips.
+    pub flips_23: u64,
+    /// 3-2 flips.
+    pub flips_32: u64,
+    /// 4-1 flips (a vertex became hidden).
+    pub flips_41: u64,
+    /// Motions halved because a tetrahedron turned over on the way.
+    pub halvings: u64,
+    /// Hidden points that became vertices again.
+    pub reinserted: u64,
+    /// Builds from scratch a repair or a removal fell back to.
+    pub rebuilds: u64,
+    /// Of those, repairs that found a tetrahedron turned over even after
+    /// the motion was halved six times.
+    pub inverted: u64,
+    /// Of those, repairs left with facets no flip fits.
+    pub stuck: u64,
+    /// Predicate calls the floating-point filter could not decide, during
+    /// repairs, additions and removals.
+    pub filter_failures: u64,
+}
+
+impl RepairCounters {
+    /// All flips.
+    pub fn flips(&self) -> u64 {
+        self.flips_23 + self.flips_32 + self.flips_41
+    }
+}
+
+/// Why a repair gave way to a build from scratch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Broken {
+    /// A tetrahedron turned over (or flat): no longer a triangulation.
+    Inverted,
+    /// A hull facet sees a point: the hull is no longer convex.
+    Hull,
+    /// Facets fail that no flip fits.
+    Stuck,
+}
+
+/// For face f of a positively oriented tetrahedron, its other three
+/// positions in an order (a, b, c) with orient3d(a, b, c, v[f]) > 0.
+const FACE: [[usize; 3]; 4] = [[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]];
+
+/// What a facet test found.
+enum Facet {
+    Regular,
+    Flipped,
+    /// Not regular, and no flip fits its five points now.
+    Stuck,
+}
+
+/// The three vertices of face f, sorted: the key that matches a face
+/// between tetrahedra.
+fn face_key(v: &[u32; 4], f: usize) -> [u32; 3] {
+    let mut k = [0u32; 3];
+    let mut j = 0;
+    for (x, &id) in v.iter().enumerate() {
+        if x != f {
+            k[j] = id;
+            j += 1;
+        }
+    }
+    k.sort_unstable();
+    k
+}
+
+impl Regular {
+    /// Counters of the changes made to this triangulation.
+    pub fn repair_counters(&self) -> RepairCounters {
+        self.repairs
+    }
+
+    /// Move every point to `points` (same ids; weights may change too) and
+    /// restore regularity by flips, or by a build from scratch when the
+    /// motion turned a tetrahedron over, broke the hull's convexity or left
+    /// facets no flip fits (each counted). Returns whether the
+    /// triangulation changed (any flip, insertion or build): when it did
+    /// not, its edges are the ones before.
+    pub fn move_to(&mut self, points: &[WeightedPoint]) -> Result<bool, TriangulationError> {
+        assert_eq!(
+            points.len(),
+            self.points.len(),
+            "move_to keeps the point ids"
+        );
+        if let Some(i) = points
+            .iter()
+            .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
+        {
+            return Err(TriangulationError::NonFinite(i));
+        }
+        let failures = filter_failures();
+        self.repairs.repairs += 1;
+        if !self.alive.contains(&true) {
+            self.points.copy_from_slice(points);
+            self.triangulate()?;
+            return Ok(true);
+        }
+        let old = std::mem::take(&mut self.points);
+        self.points = old.clone();
+        let changed = match self.advance(&old, points, 0) {
+            Ok(changed) => changed,
+            Err(why) => {
+                self.repairs.rebuilds += 1;
+                match why {
+                    Broken::Inverted => self.repairs.inverted += 1,
+                    Broken::Stuck => self.repairs.stuck += 1,
+                    Broken::Hull => {}
+                }
+                self.points.copy_from_slice(points);
+                self.triangulate()?;
+                true
+            }
+        };
+        self.repairs.filter_failures += filter_failures() - failures;
+        Ok(changed)
+    }
+
+    /// Repair from `old` to `new`. A tetrahedron that turns over on the way
+    /// went flat between them, past an event the flips would have met had
+    /// the motion been followed closer: the motion is halved and each half
+    /// repaired in turn, down to 1/64 of it.
+    fn advance(
+        &mut self,
+        old: &[WeightedPoint],
+        new: &[WeightedPoint],
+        depth: u32,
+    ) -> Result<bool, Broken> {
+        let moved: Vec<bool> = old.iter().zip(new).map(|(a, b)| a != b).collect();
+        self.points.copy_from_slice(new);
+        match self.repair(&moved) {
+            Err(Broken::Inverted) if depth < 6 => {
+                self.repairs.halvings += 1;
+                let mid: Vec<WeightedPoint> = old
+                    .iter()
+                    .zip(new)
+                    .map(|(a, b)| WeightedPoint {
+                        point: a.point.lerp(b.point, 0.5),
+                        weight: 0.5 * (a.weight + b.weight),
+                    })
+                    .collect();
+                let first = self.advance(old, &mid, depth + 1)?;
+                Ok(self.advance(&mid, new, depth + 1)? || first)
+            }
+            done => done,
+        }
+    }
+
+    fn repair(&mut self, moved: &[bool]) -> Result<bool, Broken> {
+        let moves = |v: &[u32; 4]| v.iter().any(|&x| x != INFINITE && moved[x as usize]);
+        for k in 0..self.tets.len() {
+            let t = self.tets[k];
+            if self.alive[k] && !t.is_infinite() && moves(&t.v) {
+                let p = t.v.map(|x| self.points[x as usize].point);
+                if orient3d(p[0], p[1], p[2], p[3]) <= 0 {
+                    return Err(Broken::Inverted);
+                }
+            }
+        }
+        let mut stack = Vec::new();
+        for k in 0..self.tets.len() as u32 {
+            if !self.alive[k as usize] {
+                continue;
+            }
+            let t = self.tets[k as usize];
+            let any = moves(&t.v);
+            for f in 0..4 {
+                let m = t.n[f];
+                if k < m {
+                    let opposite = self.opposite(k, f);
+                    if any || (opposite != INFINITE && moved[opposite as usize]) {
+                        stack.push((k, f));
+                    }
+                }
+            }
+        }
+        let mut changed = false;
+        let mut stuck = Vec::new();
+        loop {
+            while let Some((k, f)) = stack.pop() {
+                if !self.alive[k as usize] {
+                    continue;
+                }
+                match self.facet(k, f, &mut stack)? {
+                    Facet::Regular => {}
+                    Facet::Flipped => changed = true,
+                    Facet::Stuck => stuck.push((k, f)),
+                }
+            }
+            if stuck.is_empty() {
+                break;
+            }
+            // Try the waiting facets again now that the others are done:
+            // any flip among them may unlock the rest.
+            let before = self.repairs.flips();
+            let mut still = Vec::new();
+            for (k, f) in stuck.drain(..) {
+                if !self.alive[k as usize] {
+                    continue;
+                }
+                match self.facet(k, f, &mut stack)? {
+                    Facet::Regular => {}
+                    Facet::Flipped => changed = true,
+                    Facet::Stuck => still.push((k, f)),
+                }
+            }
+            if self.repairs.flips() == before && stack.is_empty() {
+                if still.is_empty() {
+                    break;
+                }
+                return Err(Broken::Stuck);
+            }
+            stuck = still;
+        }
+        changed |= self.reinsert_hidden();
+        Ok(changed)
+    }
+
+    /// The vertex of the neighbour across face f of tetrahedron k that is
+    /// not on that face.
+    fn opposite(&self, k: u32, f: usize) -> u32 {
+        let m = self.tets[k as usize].n[f];
+        let u = &self.tets[m as usize];
+        let g =
+            u.n.iter()
+                .position(|&x| x == k)
+                .expect("neighbours are mutual");
+        u.v[g]
+    }
+
+    /// Test face f of tetrahedron k and flip it if it is not regular and a
+    /// flip fits; the faces of new tetrahedra go on `stack`.
+    fn facet(&mut self, k: u32, f: usize, stack: &mut Vec<(u32, usize)>) -> Result<Facet, Broken> {
+        let t1 = self.tets[k as usize];
+        let m = t1.n[f];
+        let t2 = self.tets[m as usize];
+        let g =
+            t2.n.iter()
+                .position(|&x| x == k)
+                .expect("neighbours are mutual");
+        let (d, e) = (t1.v[f], t2.v[g]);
+        match (t1.is_infinite(), t2.is_infinite()) {
+            (false, false) => {}
+            (true, true) => {
+                // Two hull facets meeting at an edge: convex if neither
+                // sees the other's far vertex. Flat or reflex: rebuild
+                // (hull flips are not done here).
+                let far = |t: &super::Tet, x: u32| {
+                    let w =
+                        t.v.map(|y| self.points[if y == INFINITE { x } else { y } as usize].point);
+                    orient3d(w[0], w[1], w[2], w[3])
+                };
+                if far(&t1, e) >= 0 || far(&t2, d) >= 0 {
+                    return Err(Broken::Hull);
+                }
+                return Ok(Facet::Regular);
+            }
+            // A hull facet: regular by definition.
+            _ => return Ok(Facet::Regular),
+        }
+        self.repairs.facets_tested += 1;
+        if power_test(t1.v.map(|x| self.weighted(x)), self.weighted(e)) < 0 {
+            return Ok(Facet::Regular);
+        }
+        let [a, b, c] = FACE[f].map(|x| t1.v[x]);
+        let p = |x: u32| self.points[x as usize].point;
+        let (pd, pe) = (p(d), p(e));
+        // The tetrahedra a 2-3 flip would make, and their orientations:
+        // negative ones mark the facet edges the segment de passes beyond.
+        let around = [[a, b, e, d], [b, c, e, d], [c, a, e, d]];
+        let o = around.map(|w| orient3d(p(w[0]), p(w[1]), pe, pd));
+        if o.contains(&0) {
+            // Four of the five points coplanar: a 4-4 or 2-2 flip, not done.
+            return Ok(Facet::Stuck);
+        }
+        let negative = o.iter().filter(|&&s| s < 0).count();
+        let pos = |t: &super::Tet, x: u32| t.v.iter().position(|&y| y == x).expect("a vertex");
+        let made = match negative {
+            0 => {
+                self.repairs.flips_23 += 1;
+                self.replace(&[k, m], &around)
+            }
+            1 => {
+                // Reflex edge xy (z the facet's third vertex): a 3-2 flip if
+                // the edge has degree three.
+                let r = o.iter().position(|&s| s < 0).expect("one negative");
+                let z = [c, a, b][r];
+                let t3 = t1.n[pos(&t1, z)];
+                if t3 != t2.n[pos(&t2, z)] {
+                    return Ok(Facet::Stuck);
+                }
+                self.repairs.flips_32 += 1;
+                let keep = [around[(r + 1) % 3], around[(r + 2) % 3]];
+                self.replace(&[k, m, t3], &keep)
+            }
+            _ => {
+                // Beyond the vertex z of both negative edges: z lies inside
+                // the tetrahedron of the positive one; a 4-1 flip if z has
+                // degree four.
+                let r = o.iter().position(|&s| s > 0).expect("one positive");
+                let z = [c, a, b][r];
+                let [x, y] = [[a, b], [b, c], [c, a]][r];
+                let (tx, ty) = (t1.n[pos(&t1, x)], t1.n[pos(&t1, y)]);
+                if tx != t2.n[pos(&t2, x)] || ty != t2.n[pos(&t2, y)] {
+                    return Ok(Facet::Stuck);
+                }
+                self.repairs.flips_41 += 1;
+                let made = self.replace(&[k, m, tx, ty], &[around[r]]);
+                self.hidden[z as usize] = true;
+                self.incident[z as usize] = made[0];
+                made
+            }
+        };
+        for &t in &made {
+            if t != NONE {
+                stack.extend((0..4).map(|f| (t, f)));
+            }
+        }
+        Ok(Facet::Flipped)
+    }
+
+    /// Replace tetrahedra `old` by tetrahedra with vertices `new` filling
+    /// the same region: faces between new ones are glued to each other, the
+    /// rest to the old region's outer neighbours. Returns the first three
+    /// new tetrahedra (NONE past the end).
+    fn replace(&mut self, old: &[u32], new: &[[u32; 4]]) -> [u32; 3] {
+        let mut outer = std::mem::take(&mut self.outer);
+        outer.clear();
+        for &o in old {
+            let t = self.tets[o as usize];
+            for f in 0..4 {
+                let nb = t.n[f];
+                if old.contains(&nb) {
+                    continue;
+                }
+                let back = self.tets[nb as usize]
+                    .n
+                    .iter()
+                    .position(|&x| x == o)
+                    .expect("neighbours are mutual");
+                outer.push((face_key(&t.v, f), nb, back));
+            }
+        }
+        for &o in old {
+            self.alive[o as usize] = false;
+            self.free.push(o);
+        }
+        let mut made = std::mem::take(&mut self.made);
+        made.clear();
+        for v in new {
+            let t = self.new_tet(*v);
+            made.push(t);
+        }
+        for (j, v) in new.iter().enumerate() {
+            let t = made[j];
+            for f in 0..4 {
+                if self.tets[t as usize].n[f] != NONE {
+                    continue;
+                }
+                let key = face_key(v, f);
+                if let Some(&(_, nb, back)) = outer.iter().find(|o| o.0 == key) {
+                    self.tets[t as usize].n[f] = nb;
+                    self.tets[nb as usize].n[back] = t;
+                    continue;
+                }
+                let (j2, f2) = new
+                    .iter()
+                    .enumerate()
+                    .skip(j + 1)
+                    .find_map(|(j2, w)| {
+                        (0..4).find(|&f2| face_key(w, f2) == key).map(|f2| (j2, f2))
+                    })
+                    .expect("the new tetrahedra fill the region");
+                self.tets[t as usize].n[f] = made[j2];
+                self.tets[made[j2] as usize].n[f2] = t;
+            }
+            for &x in v {
+                if x != INFINITE {
+                    self.incident[x as usize] = t;
+                }
+            }
+        }
+        let first = [0, 1, 2].map(|j| made.get(j).copied().unwrap_or(NONE));
+        self.outer = outer;
+        self.made = made;
+        first
+    }
+
+    /// Locate every hidden point and insert again those the triangulation
+    /// now conflicts with. Returns whether any was.
+    fn reinsert_hidden(&mut self) -> bool {
+        let mut any = false;
+        let mut last = 0u32;
+        for i in 0..self.points.len() {
+            if !self.hidden[i] || self.removed[i] {
+                continue;
+            }
+            let near = self.incident[i];
+            let start = if (near as usize) < self.tets.len() && self.alive[near as usize] {
+                near
+            } else {
+                last
+            };
+            let t = self.locate(self.points[i].point, start);
+            if self.conflicts(t, i as u32) {
+                self.hidden[i] = false;
+                self.incident[i] = NONE;
+                self.repairs.reinserted += 1;
+                last = self.insert(i as u32, t);
+                any = true;
+            } else {
+                self.incident[i] = t;
+                last = t;
+            }
+        }
+        any
+    }
+
+    /// Add a point (a new id, the next one) and insert it. Returns its id.
+    pub fn add(&mut self, p: WeightedPoint) -> Result<u32, TriangulationError> {
+        let i = self.points.len() as u32;
+        if !(p.point.is_finite() && p.weight.is_finite()) {
+            return Err(TriangulationError::NonFinite(i as usize));
+        }
+        let failures = filter_failures();
+        self.points.push(p);
+        self.incident.push(NONE);
+        self.hidden.push(false);
+        self.removed.push(false);
+        if !self.alive.contains(&true) {
+            // Nothing triangulated yet (too few points, or all flat).
+            return self.triangulate().map(|()| i);
+        }
+        let near = (0..i as usize)
+            .rev()
+            .map(|x| self.incident[x])
+            .find(|&t| t != NONE && self.alive[t as usize])
+            .unwrap_or(0);
+        let _ = self.insert(i, near);
+        self.repairs.filter_failures += filter_failures() - failures;
+        Ok(i)
+    }
+
+    /// Take point `i` out: a hidden point just leaves; a vertex's star is
+    /// filled with the regular triangulation of its link (the tetrahedra of
+    /// that triangulation inside the star), then hidden points the removal
+    /// uncovers are inserted. A hull vertex, or a link whose triangulation
+    /// does not match the star's boundary, falls back to a counted build.
+    pub fn remove(&mut self, i: u32) -> Result<(), TriangulationError> {
+        let iu = i as usize;
+        if self.removed[iu] {
+            return Ok(());
+        }
+        let failures = filter_failures();
+        self.removed[iu] = true;
+        if self.hidden[iu] {
+            self.hidden[iu] = false;
+            self.incident[iu] = NONE;
+            return Ok(());
+        }
+        let result = match self.fill_star(i) {
+            Some(()) => {
+                let _ = self.reinsert_hidden();
+                Ok(())
+            }
+            None => {
+                self.repairs.rebuilds += 1;
+                self.triangulate()
+            }
+        };
+        self.repairs.filter_failures += filter_failures() - failures;
+        result
+    }
+
+    /// Replace the star of vertex `i` by the regular triangulation of its
+    /// link restricted to the star; None (nothing changed) when it cannot.
+    fn fill_star(&mut self, i: u32) -> Option<()> {
+        // The star, by a walk over tetrahedra holding i.
+        let mut star = vec![self.incident[i as usize]];
+        let mut head = 0;
+        while head < star.len() {
+            let t = self.tets[star[head] as usize];
+            head += 1;
+            if t.is_infinite() {
+                return None;
+            }
+            for f in 0..4 {
+                if t.v[f] != i && !star.contains(&t.n[f]) {
+                    star.push(t.n[f]);
+                }
+            }
+        }
+        let mut link: Vec<u32> = star
+            .iter()
+            .flat_map(|&t| self.tets[t as usize].v)
+            .filter(|&x| x != i)
+            .collect();
+        link.sort_unstable();
+        link.dedup();
+        // Local ids in the order of the global ones: the same ranks, so the
+        // same symbolic perturbation.
+        let local = Regular::build(
+            &link
+                .iter()
+                .map(|&x| self.points[x as usize])
+                .collect::<Vec<_>>(),
+        )
+        .ok()?;
+        let global = |x: u32| {
+            if x == INFINITE {
+                INFINITE
+            } else {
+                link[x as usize]
+            }
+        };
+        let tets: Vec<super::Tet> = local.tets.clone();
+        let mut keys = std::collections::HashMap::new();
+        for (k, t) in tets.iter().enumerate() {
+            if local.alive[k] {
+                for f in 0..4 {
+                    let _ = keys.insert(face_key(&t.v.map(global), f), (k, f));
+                }
+            }
+        }
+        // The local tetrahedron on the inner side of each boundary face
+        // (where i was), then all those reached from them without crossing
+        // the boundary.
+        let boundary: std::collections::HashSet<[u32; 3]> = star
+            .iter()
+            .map(|&t| {
+                let v = self.tets[t as usize].v;
+                face_key(&v, v.iter().position(|&x| x == i).expect("in the star"))
+            })
+            .collect();
+        let mut inside = Vec::new();
+        let mut seen = vec![false; tets.len()];
+        for &t in &star {
+            let v = self.tets[t as usize].v;
+            let f = v.iter().position(|&x| x == i).expect("in the star");
+            let key = face_key(&v, f);
+            // Of the two local tetrahedra on this face, the one whose fourth
+            // vertex is on i's side.
+            let (k, g) = *keys.get(&key)?;
+            let mut w = v;
+            let candidates = [(k, g), {
+                let nb = tets[k].n[g];
+                let h = tets[nb as usize].n.iter().position(|&x| x as usize == k)?;
+                (nb as usize, h)
+            }];
+            let mut found = None;
+            for (c, h) in candidates {
+                let x = global(tets[c].v[h]);
+                if x == INFINITE {
+                    continue;
+                }
+                w[f] = x;
+                let p = w.map(|y| self.points[y as usize].point);
+                if orient3d(p[0], p[1], p[2], p[3]) > 0 {
+                    found = Some(c);
+                }
+            }
+            let c = found?;
+            if !seen[c] {
+                seen[c] = true;
+                inside.push(c);
+            }
+        }
+        let mut head = 0;
+        while head < inside.len() {
+            let t = tets[inside[head]];
+            head += 1;
+            for f in 0..4 {
+                if boundary.contains(&face_key(&t.v.map(global), f)) {
+                    continue;
+                }
+                let nb = t.n[f] as usize;
+                if tets[nb].is_infinite() {
+                    return None;
+                }
+                if !seen[nb] {
+                    seen[nb] = true;
+                    inside.push(nb);
+                }
+            }
+        }
+        let new: Vec<[u32; 4]> = inside.iter().map(|&k| tets[k].v.map(global)).collect();
+        let _ = self.replace(&star, &new);
+        self.incident[i as usize] = NONE;
+        Some(())
+    }
+}

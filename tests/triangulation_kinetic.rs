@@ -1,0 +1,293 @@
+//! Kinetic repair, addition and removal against a build from scratch: the
+//! regular triangulation of a point set is unique under the predicates'
+//! symbolic perturbation, so after every change the tetrahedra (finite and
+//! infinite) and the hidden points must be exactly those of
+//! `Regular::build` on the same points. Inputs: random points, rigid
+//! clusters of overlapping spheres (the covering spheres of particles),
+//! jittered lattices that start massively cospherical, far offsets, weights
+//! over fourteen decades, and weights that change (points hidden and
+//! uncovered).
+
+use glam::{DQuat, DVec3};
+use proptest::prelude::*;
+use spherodem::triangulation::predicates::{WeightedPoint, orient3d, power_test};
+use spherodem::triangulation::regular::{INFINITE, Regular};
+
+/// A small deterministic generator.
+struct Rng(u64);
+
+impl Rng {
+    fn unit(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn centred(&mut self) -> DVec3 {
+        DVec3::new(self.unit(), self.unit(), self.unit()) - 0.5
+    }
+}
+
+fn wp(point: DVec3, weight: f64) -> WeightedPoint {
+    WeightedPoint { point, weight }
+}
+
+/// The triangulation as sorted vertex sets, and which points are hidden.
+fn canonical(t: &Regular) -> (Vec<[u32; 4]>, Vec<bool>) {
+    let mut tets: Vec<[u32; 4]> = t
+        .tets()
+        .map(|x| {
+            let mut v = x.v;
+            v.sort_unstable();
+            v
+        })
+        .collect();
+    tets.sort_unstable();
+    let hidden = (0..t.points().len()).map(|i| t.is_hidden(i)).collect();
+    (tets, hidden)
+}
+
+/// Orientation and local regularity of every finite tetrahedron, checked
+/// directly (not through the build).
+fn assert_regular(t: &Regular) {
+    let pts = t.points();
+    let tets: Vec<_> = t.tets().copied().collect();
+    for tet in tets.iter().filter(|x| !x.is_infinite()) {
+        let p = tet.v.map(|x| pts[x as usize].point);
+        assert_eq!(
+            orient3d(p[0], p[1], p[2], p[3]),
+            1,
+            "tetrahedron not positive"
+        );
+    }
+    for tet in tets.iter().filter(|x| !x.is_infinite()) {
+        for u in tets
+            .iter()
+            .filter(|u| u.v.iter().filter(|x| tet.v.contains(x)).count() == 3)
+        {
+            let e = u.v.iter().copied().find(|x| !tet.v.contains(x)).unwrap();
+            if e != INFINITE {
+                let r = |x: u32| (pts[x as usize], x as u64);
+                assert_eq!(power_test(tet.v.map(r), r(e)), -1, "facet not regular");
+            }
+        }
+    }
+}
+
+/// Move `points` by `step` for `steps` steps, repairing each time and
+/// comparing with a build; returns the repair counters' rebuilds.
+fn follow(
+    mut points: Vec<WeightedPoint>,
+    steps: usize,
+    mut step: impl FnMut(usize, &mut [WeightedPoint]),
+) -> (u64, u64) {
+    let mut t = Regular::build(&points).expect("3D input");
+    for s in 0..steps {
+        step(s, &mut points);
+        let _ = t.move_to(&points).expect("finite points");
+        let fresh = Regular::build(&points).expect("3D input");
+        assert_eq!(
+            canonical(&t),
+            canonical(&fresh),
+            "step {s}: repair differs from a build"
+        );
+    }
+    assert_regular(&t);
+    let c = t.repair_counters();
+    println!("{c:?}");
+    (c.rebuilds, c.flips())
+}
+
+/// Four far weightless points around the unit cube: a fixed convex hull.
+fn enclosed(mut points: Vec<WeightedPoint>, centre: DVec3, reach: f64) -> Vec<WeightedPoint> {
+    let turn = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, 0.7, 1.1);
+    for u in [
+        DVec3::new(1.0, 1.0, 1.0),
+        DVec3::new(1.0, -1.0, -1.0),
+        DVec3::new(-1.0, 1.0, -1.0),
+        DVec3::new(-1.0, -1.0, 1.0),
+    ] {
+        points.insert(0, wp(centre + turn * u.normalize() * 10.0 * reach, 0.0));
+    }
+    points
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Random weighted points jiggling by up to 2 % of their spacing per
+    /// step, with and without a fixed enclosing hull, near the origin and
+    /// offset by 1e4.
+    #[test]
+    fn random_points_repair_to_the_build(
+        seed in 1u64..u64::MAX,
+        n in 20usize..160,
+        enclose in any::<bool>(),
+        far in any::<bool>(),
+    ) {
+        let mut rng = Rng(seed);
+        let offset = if far { DVec3::new(1e4, -1e4, 1e4) } else { DVec3::ZERO };
+        let spacing = 1.0 / (n as f64).cbrt();
+        let points: Vec<_> = (0..n)
+            .map(|_| wp(offset + rng.centred(), 0.1 * spacing * spacing * rng.unit()))
+            .collect();
+        let points = if enclose { enclosed(points, offset, 1.0) } else { points };
+        let fixed = if enclose { 4 } else { 0 };
+        let (rebuilds, flips) = follow(points, 30, |_, p| {
+            for q in &mut p[fixed..] {
+                q.point += rng.centred() * 0.04 * spacing;
+            }
+        });
+        if enclose {
+            // With the hull fixed, motion this small is repaired by flips.
+            prop_assert!(rebuilds <= 3, "{rebuilds} rebuilds in 30 steps");
+        }
+        prop_assert!(flips > 0 || rebuilds > 0);
+    }
+
+    /// Rigid clusters of four overlapping spheres (a particle's covering
+    /// spheres: most are hidden by their siblings' neighbours or not) that
+    /// translate and turn, as grains do.
+    #[test]
+    fn rigid_clusters_repair_to_the_build(seed in 1u64..u64::MAX, n in 5usize..40) {
+        let mut rng = Rng(seed);
+        let body: Vec<DVec3> = (0..4).map(|k| DVec3::new(0.03 * k as f64 - 0.045, 0.0, 0.0)).collect();
+        let centres: Vec<DVec3> = (0..n).map(|_| rng.centred()).collect();
+        let turns: Vec<DQuat> = (0..n)
+            .map(|_| DQuat::from_scaled_axis(rng.centred() * 6.0))
+            .collect();
+        let place = |c: &[DVec3], q: &[DQuat]| -> Vec<WeightedPoint> {
+            let mut out = Vec::new();
+            for (x, r) in c.iter().zip(q) {
+                for b in &body {
+                    out.push(wp(*x + *r * *b, 0.04 * 0.04));
+                }
+            }
+            enclosed(out, DVec3::ZERO, 1.0)
+        };
+        let velocity: Vec<DVec3> = (0..n).map(|_| rng.centred() * 0.004).collect();
+        let spin: Vec<DVec3> = (0..n).map(|_| rng.centred() * 0.05).collect();
+        let (mut c, mut q) = (centres, turns);
+        let (rebuilds, _) = follow(place(&c, &q), 40, |_, p| {
+            for k in 0..n {
+                c[k] += velocity[k];
+                q[k] = DQuat::from_scaled_axis(spin[k]) * q[k];
+            }
+            p.copy_from_slice(&place(&c, &q));
+        });
+        prop_assert!(rebuilds <= 4, "{rebuilds} rebuilds in 40 steps");
+    }
+
+    /// Weights that grow and shrink: points are hidden (4-1 flips) and
+    /// uncovered (insertion again), over weights of fourteen decades.
+    #[test]
+    fn changing_weights_hide_and_uncover(seed in 1u64..u64::MAX, n in 20usize..100) {
+        let mut rng = Rng(seed);
+        let base: Vec<f64> = (0..n).map(|_| 10f64.powf(-12.0 + 14.0 * rng.unit())).collect();
+        let points: Vec<_> = (0..n).map(|k| wp(rng.centred(), base[k].min(1e-2))).collect();
+        let points = enclosed(points, DVec3::ZERO, 1.0);
+        let phase: Vec<f64> = (0..n).map(|_| rng.unit() * 6.3).collect();
+        let (_, flips) = follow(points, 30, |s, p| {
+            for k in 0..n {
+                p[k + 4].weight = 0.01 * (1.0 + (phase[k] + 0.3 * s as f64).sin());
+            }
+        });
+        prop_assert!(flips > 0);
+    }
+}
+
+/// A simple-cubic lattice (every eight neighbours cospherical) set moving:
+/// the first steps leave exact degeneracy.
+#[test]
+fn lattice_leaves_degeneracy() {
+    let mut rng = Rng(7);
+    let mut points = Vec::new();
+    for i in 0..6 {
+        for j in 0..6 {
+            for k in 0..6 {
+                points.push(wp(DVec3::new(i as f64, j as f64, k as f64), 0.25));
+            }
+        }
+    }
+    let points = enclosed(points, DVec3::splat(2.5), 5.0);
+    let velocity: Vec<DVec3> = (0..points.len()).map(|_| rng.centred() * 0.01).collect();
+    let (rebuilds, flips) = follow(points, 20, |_, p| {
+        for (q, v) in p.iter_mut().zip(&velocity).skip(4) {
+            q.point += *v;
+        }
+    });
+    println!("lattice: {rebuilds} rebuilds, {flips} flips over 20 steps");
+    assert!(flips > 0);
+}
+
+/// Points added one at a time after a build give the build of all.
+#[test]
+fn additions_give_the_build_of_all() {
+    let mut rng = Rng(11);
+    let points: Vec<_> = (0..400)
+        .map(|_| wp(rng.centred(), 0.003 * rng.unit()))
+        .collect();
+    let mut t = Regular::build(&points[..50]).unwrap();
+    for p in &points[50..] {
+        let _ = t.add(*p).unwrap();
+    }
+    assert_eq!(canonical(&t), canonical(&Regular::build(&points).unwrap()));
+    // Added beyond the hull too.
+    let mut t = Regular::build(&points[..50]).unwrap();
+    let wide: Vec<_> = (0..50).map(|_| wp(rng.centred() * 8.0, 0.01)).collect();
+    for p in &wide {
+        let _ = t.add(*p).unwrap();
+    }
+    let all: Vec<_> = points[..50].iter().chain(&wide).copied().collect();
+    assert_eq!(canonical(&t), canonical(&Regular::build(&all).unwrap()));
+}
+
+/// Removing points (vertices and hidden ones, interior and on the hull)
+/// gives the build of the rest; points they hid come back.
+#[test]
+fn removals_give_the_build_of_the_rest() {
+    for seed in 1..6u64 {
+        let mut rng = Rng(seed);
+        let n = 300;
+        let points: Vec<_> = (0..n)
+            .map(|_| wp(rng.centred(), 0.02 * rng.unit().powi(3)))
+            .collect();
+        let mut t = Regular::build(&points).unwrap();
+        let mut gone = vec![false; n];
+        for _ in 0..150 {
+            let i = (rng.unit() * n as f64) as usize;
+            t.remove(i as u32).unwrap();
+            gone[i] = true;
+        }
+        let kept: Vec<u32> = (0..n as u32).filter(|&i| !gone[i as usize]).collect();
+        let rest: Vec<_> = kept.iter().map(|&i| points[i as usize]).collect();
+        let fresh = Regular::build(&rest).unwrap();
+        let (tets, hidden) = canonical(&fresh);
+        let global = |x: u32| {
+            if x == INFINITE {
+                INFINITE
+            } else {
+                kept[x as usize]
+            }
+        };
+        let mut mapped: Vec<[u32; 4]> = tets
+            .iter()
+            .map(|v| {
+                let mut w = v.map(global);
+                w.sort_unstable();
+                w
+            })
+            .collect();
+        mapped.sort_unstable();
+        let (mine, my_hidden) = canonical(&t);
+        assert_eq!(mine, mapped, "seed {seed}");
+        for (k, &i) in kept.iter().enumerate() {
+            assert_eq!(my_hidden[i as usize], hidden[k], "seed {seed} point {i}");
+        }
+        for (i, &g) in gone.iter().enumerate() {
+            assert_eq!(t.is_removed(i), g);
+        }
+        assert_regular(&t);
+        println!("seed {seed}: {:?}", t.repair_counters());
+    }
+}
