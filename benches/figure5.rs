@@ -83,7 +83,7 @@ fn experiment(root: &Path, n: u32, iterations: u64) -> Vec<Point> {
                 .iter()
                 .map(|&s| sim.species()[s as usize].covering.len())
                 .sum::<usize>() as f64;
-            edges += sim.stats().edges as f64;
+            edges += sim.stats().broad.edges as f64;
         }
         let seconds = start.elapsed().as_secs_f64() / iterations as f64;
         let k = iterations as f64;

@@ -411,12 +411,8 @@ pub struct Stats {
     pub max_overlap_run: f64,
     /// Whether the overlap warning was given.
     pub warned: bool,
-    /// Broad-phase rebuilds.
-    pub rebuilds: u64,
-    /// Steps whose candidate pairs stood without a rebuild.
-    pub reuses: u64,
-    /// Edges of the broad phase's triangulation, if it has one.
-    pub edges: u64,
+    /// The broad phase's counters after this step.
+    pub broad: crate::broad::BroadPhaseCounters,
 }
 
 /// Why a run stopped early: what was seen, at which step, on which

@@ -425,8 +425,9 @@ impl Recorder {
             ("mean_overlap_over_xi_m", mean_overlap / limit),
             ("max_overlap_over_xi_m", stats.max_overlap.0 / limit),
             ("candidate_pairs", stats.candidates as f64),
-            ("broad_phase_rebuilds", stats.rebuilds as f64),
-            ("triangulation_edges", stats.edges as f64),
+            ("broad_phase_rebuilds", stats.broad.rebuilds as f64),
+            ("triangulation_edges", stats.broad.edges as f64),
+            ("triangulation_flips", stats.broad.flips as f64),
             ("wall_seconds_per_step", wall_seconds_per_step),
         ] {
             self.log(&format!("plots/{name}"), &Scalars::single(value))?;

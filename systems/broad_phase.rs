@@ -110,8 +110,5 @@ pub fn broad_phase(
         .update(&posed, &bodies.position, &bounding.0, &mut candidates.0);
     stats.candidates = candidates.0.len();
     stats.candidates_total += candidates.0.len() as u64;
-    let counters = active.0.counters();
-    stats.rebuilds = counters.rebuilds;
-    stats.reuses = counters.reuses;
-    stats.edges = counters.edges;
+    stats.broad = active.0.counters();
 }

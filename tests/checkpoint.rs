@@ -115,7 +115,7 @@ fn resume_is_bitwise_on_one_and_two_threads() {
 
 #[test]
 fn resume_is_bitwise_with_the_triangulation() {
-    // Short: the triangulation is rebuilt every step.
+    // The triangulation is carried in the checkpoint and repaired after it.
     let text = pour(100_000, "Triangulation", "");
     let whole = straight_run(&text, 600, 2);
     assert!(split_run(&text, (400, 200), (2, 1), false) == whole);

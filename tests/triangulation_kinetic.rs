@@ -10,7 +10,9 @@
 
 use glam::{DQuat, DVec3};
 use proptest::prelude::*;
-use spherodem::triangulation::predicates::{WeightedPoint, orient3d, power_test};
+use spherodem::triangulation::predicates::{
+    WeightedPoint, orient_slack, orient3d, power_slack, power_test,
+};
 use spherodem::triangulation::regular::{INFINITE, Regular};
 
 /// A small deterministic generator.
@@ -194,6 +196,144 @@ proptest! {
         });
         prop_assert!(flips > 0);
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// The certificates' slack against the exact predicates: moving every
+    /// point by less than the slack, in random directions and straight
+    /// towards making the determinant vanish, never changes a sign. Near-
+    /// degenerate inputs (a fifth point close to the orthosphere, a fourth
+    /// close to the plane) give small slacks, far offsets scale-tests them.
+    #[test]
+    fn slack_is_never_too_generous(
+        seed in 1u64..u64::MAX,
+        squash in 0.0f64..1.0,
+        offset in prop_oneof![Just(0.0), Just(1e4)],
+        scale in prop_oneof![Just(1.0), Just(1e-3), Just(1e3)],
+    ) {
+        let mut rng = Rng(seed);
+        let base = DVec3::splat(offset);
+        let mut p: Vec<DVec3> = (0..5).map(|_| base + rng.centred() * scale).collect();
+        // Squash the fourth point towards the plane of the first three.
+        let n = (p[1] - p[0]).cross(p[2] - p[0]).normalize();
+        let lift = n * n.dot(p[3] - p[0]) * squash;
+        p[3] -= lift;
+        let w: Vec<f64> = (0..5).map(|_| 0.05 * scale * scale * rng.unit()).collect();
+        if orient3d(p[0], p[1], p[2], p[3]) <= 0 {
+            p.swap(0, 1);
+        }
+        let o = orient3d(p[0], p[1], p[2], p[3]);
+        let orient = orient_slack(p[0], p[1], p[2], p[3]);
+        let ranked = |q: &[DVec3]| -> ([(WeightedPoint, u64); 4], (WeightedPoint, u64)) {
+            let r = |k: usize| (wp(q[k], w[k]), k as u64);
+            ([r(0), r(1), r(2), r(3)], r(4))
+        };
+        let (tet, t) = ranked(&p);
+        let power = power_slack(tet.map(|x| x.0), t.0);
+        let sign = power_test(tet, t);
+        // Straight down the gradient: each point moved by 0.999 slack along
+        // the direction that shrinks |D| fastest (finite differences).
+        let steepest = |f: &dyn Fn(&[DVec3]) -> f64, slack: f64| -> Vec<DVec3> {
+            let d0 = f(&p);
+            let h = 1e-7 * scale;
+            let mut q = p.clone();
+            for k in 0..p.len() {
+                let mut g = DVec3::ZERO;
+                for a in 0..3 {
+                    let mut r = p.clone();
+                    r[k][a] += h;
+                    g[a] = (f(&r) - d0) / h;
+                }
+                q[k] = p[k] - g.normalize_or_zero() * d0.signum() * 0.999 * slack;
+            }
+            q
+        };
+        let det3 = |q: &[DVec3]| (q[1] - q[0]).cross(q[2] - q[0]).dot(q[3] - q[0]);
+        let q = steepest(&det3, orient);
+        prop_assert_eq!(orient3d(q[0], q[1], q[2], q[3]), o, "steepest orientation");
+        let lifted = |q: &[DVec3]| {
+            let row = |k: usize| {
+                let d = q[k] - q[4];
+                [d.x, d.y, d.z, d.length_squared() - (w[k] - w[4])]
+            };
+            let m = [row(0), row(1), row(2), row(3)];
+            let minor = |r: [usize; 3]| {
+                let v = |i: usize| DVec3::new(m[i][0], m[i][1], m[i][2]);
+                v(r[0]).cross(v(r[1])).dot(v(r[2]))
+            };
+            -m[0][3] * minor([1, 2, 3]) + m[1][3] * minor([0, 2, 3]) - m[2][3] * minor([0, 1, 3])
+                + m[3][3] * minor([0, 1, 2])
+        };
+        let both = power.min(orient);
+        if both > 0.0 {
+            let q = steepest(&lifted, both);
+            let (tet, t) = ranked(&q);
+            prop_assert_eq!(power_test(tet, t), sign, "steepest power");
+        }
+        for _ in 0..40 {
+            let q: Vec<DVec3> = p
+                .iter()
+                .map(|x| *x + rng.centred().normalize_or_zero() * 0.999 * rng.unit().sqrt() * orient)
+                .collect();
+            prop_assert_eq!(orient3d(q[0], q[1], q[2], q[3]), o, "orientation slack {}", orient);
+            // The power test's sign means regularity only on a positive
+            // tetrahedron: a repair holds both certificates.
+            let both = power.min(orient);
+            let q: Vec<DVec3> = p
+                .iter()
+                .map(|x| *x + rng.centred().normalize_or_zero() * 0.999 * both)
+                .collect();
+            if both > 0.0 {
+                let (tet, t) = ranked(&q);
+                prop_assert_eq!(power_test(tet, t), sign, "power slack {}", power);
+            }
+        }
+    }
+}
+
+/// Motion at every scale: steps far below the certificates' slack stand
+/// without a test, larger ones are repaired; after every step the
+/// triangulation is the build's.
+#[test]
+fn certified_steps_match_the_build() {
+    let mut rng = Rng(5);
+    let n = 300;
+    let points: Vec<_> = (0..n)
+        .map(|_| wp(rng.centred(), 0.001 * rng.unit()))
+        .collect();
+    let points = enclosed(points, DVec3::ZERO, 1.0);
+    let velocity: Vec<DVec3> = (0..n + 4).map(|_| rng.centred()).collect();
+    let scales = [1e-9, 1e-7, 1e-5, 1e-3];
+    let mut t = Regular::build(&points).unwrap();
+    let mut points = points;
+    // Facets tested per step at each scale (after its first step, which
+    // renews the budgets the larger motion before it used up).
+    let mut tested = [0u64; 4];
+    for s in 0..200 {
+        let phase = (s / 10) % 4;
+        for (q, v) in points.iter_mut().zip(&velocity).skip(4) {
+            q.point += *v * scales[phase];
+        }
+        let before = t.repair_counters().facets_tested;
+        let _ = t.move_to(&points).unwrap();
+        if s % 10 != 0 {
+            tested[phase] += t.repair_counters().facets_tested - before;
+        }
+        assert_eq!(
+            canonical(&t),
+            canonical(&Regular::build(&points).unwrap()),
+            "step {s}"
+        );
+    }
+    let c = t.repair_counters();
+    println!("{c:?}; facets tested at each scale {tested:?}");
+    let facets = 2 * t.tets().count() as u64;
+    // At 1e-9 of the box per step, far fewer than all facets per step.
+    assert!(tested[0] < 45 * facets / 20, "{tested:?} of {facets}");
+    assert!(tested[0] < tested[3], "{tested:?}");
+    assert!(c.flips() > 0, "{c:?}");
 }
 
 /// A simple-cubic lattice (every eight neighbours cospherical) set moving:

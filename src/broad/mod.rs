@@ -9,15 +9,22 @@ use rayon::prelude::*;
 use crate::components::Posed;
 
 /// Figures a broad phase exposes.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BroadPhaseCounters {
     /// Full rebuilds of the structure since the start.
     pub rebuilds: u64,
-    /// Steps whose pairs stood without a rebuild (a triangulation proven
-    /// still regular).
+    /// Steps whose pairs stood as they were: a grid within its skin, a
+    /// triangulation that needed no flip.
     pub reuses: u64,
     /// Edges of the current triangulation (0 for broad phases without one).
     pub edges: u64,
+    /// Local regularity tests of facets since the start (triangulation).
+    pub facets_tested: u64,
+    /// Flips since the start (triangulation).
+    pub flips: u64,
+    /// Predicate calls the floating-point filter could not decide since the
+    /// start (triangulation repairs).
+    pub filter_failures: u64,
 }
 
 /// A broad phase over covering spheres.
@@ -277,7 +284,7 @@ impl BroadPhase for Grid {
         BroadPhaseCounters {
             rebuilds: self.rebuilds,
             reuses: self.reuses,
-            edges: 0,
+            ..BroadPhaseCounters::default()
         }
     }
 

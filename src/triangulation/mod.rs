@@ -1,11 +1,15 @@
 //! Regular (weighted Delaunay) triangulations of covering spheres, the
 //! paper's §3 broad phase: if two particles intersect, some covering spheres
 //! of theirs are joined by an edge. Self-contained: exact predicates
-//! ([`predicates`]), the triangulation ([`regular`]), and the broad-phase
-//! adapter below, which knows the engine only through [`Posed`].
+//! ([`predicates`]), the triangulation with its kinetic repair
+//! ([`regular`]), and the broad-phase adapter below, which knows the engine
+//! only through [`Posed`].
 //!
-//! This broad phase rebuilds the triangulation every step (each build is
-//! counted as a rebuild). Kinetic repair by flips is not implemented yet.
+//! The adapter keeps one triangulation for the whole run: each step it
+//! moves the covering spheres and repairs by flips, inserts the spheres of
+//! particles poured since, and builds from scratch only at the start, when
+//! a sphere leaves the enclosing tetrahedron, or when a repair falls back
+//! (all counted). A step whose repair changed nothing keeps its pairs.
 
 pub mod predicates;
 pub mod regular;
@@ -15,16 +19,33 @@ use glam::DVec3;
 use crate::broad::{BroadPhase, BroadPhaseCounters, decode_state, encode_state};
 use crate::components::Posed;
 use predicates::WeightedPoint;
-use regular::Regular;
+use regular::{Regular, RepairCounters};
 
 /// The triangulation broad phase: candidate pairs are the particle pairs
 /// joined by an edge between two of their covering spheres.
 #[derive(Debug, Default)]
 pub struct TriangulationBroadPhase {
+    triangulation: Option<Regular>,
+    /// The enclosing tetrahedron's points (ids 0..4 of the triangulation;
+    /// covering sphere k is point k + 4), and the ball about its centre
+    /// that is safely inside it.
+    enclosing: Option<Enclosing>,
+    points: Vec<WeightedPoint>,
     rebuilds: u64,
+    reuses: u64,
     edges: u64,
     spheres: u64,
+    /// Repair counters of triangulations dropped for a new one.
+    before: RepairCounters,
     failed: Option<String>,
+}
+
+/// See [`enclosing_tetrahedron`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+struct Enclosing {
+    points: [(DVec3, f64); 4],
+    centre: DVec3,
+    safe: f64,
 }
 
 impl TriangulationBroadPhase {
@@ -38,6 +59,81 @@ impl TriangulationBroadPhase {
     pub fn failure(&self) -> Option<&str> {
         self.failed.as_deref()
     }
+
+    /// Repair counters over the run (every triangulation it kept).
+    pub fn repair_counters(&self) -> RepairCounters {
+        let now = self
+            .triangulation
+            .as_ref()
+            .map(Regular::repair_counters)
+            .unwrap_or_default();
+        add(self.before, now)
+    }
+
+    /// Bring the triangulation to `posed`'s spheres; whether its edges may
+    /// have changed.
+    fn follow(&mut self, posed: &Posed) -> Result<bool, regular::TriangulationError> {
+        let centres = &posed.sphere_centres;
+        let n = centres.len();
+        self.points.clear();
+        let inside = self.enclosing.is_some_and(|e| {
+            centres
+                .iter()
+                .all(|c| (*c - e.centre).length_squared() < e.safe * e.safe)
+        });
+        if !inside {
+            self.enclosing = Some(enclosing_tetrahedron(centres));
+        }
+        let e = self.enclosing.expect("set above");
+        self.points.extend(
+            e.points
+                .map(|(point, weight)| WeightedPoint { point, weight }),
+        );
+        self.points.extend(
+            centres
+                .iter()
+                .zip(&posed.sphere_radii)
+                .map(|(c, r)| WeightedPoint {
+                    point: *c,
+                    weight: r * r,
+                }),
+        );
+        let kept = self.triangulation.as_ref().map_or(0, |t| t.points().len());
+        if !inside || kept == 0 || kept > n + 4 {
+            if let Some(t) = self.triangulation.take() {
+                self.before = add(self.before, t.repair_counters());
+            }
+            self.rebuilds += 1;
+            self.triangulation = Some(Regular::build(&self.points)?);
+            return Ok(true);
+        }
+        let t = self.triangulation.as_mut().expect("kept > 0");
+        let mut changed = t.move_to(&self.points[..kept])?;
+        for p in &self.points[kept..] {
+            let _ = t.add(*p)?;
+            changed = true;
+        }
+        Ok(changed)
+    }
+}
+
+/// Sum of two sets of repair counters.
+fn add(a: RepairCounters, b: RepairCounters) -> RepairCounters {
+    RepairCounters {
+        repairs: a.repairs + b.repairs,
+        certified: a.certified + b.certified,
+        violations: a.violations + b.violations,
+        facets_tested: a.facets_tested + b.facets_tested,
+        flips_23: a.flips_23 + b.flips_23,
+        flips_32: a.flips_32 + b.flips_32,
+        flips_41: a.flips_41 + b.flips_41,
+        halvings: a.halvings + b.halvings,
+        reinserted: a.reinserted + b.reinserted,
+        rebuilds: a.rebuilds + b.rebuilds,
+        inverted: a.inverted + b.inverted,
+        stuck: a.stuck + b.stuck,
+        filter_failures: a.filter_failures + b.filter_failures,
+    }
 }
 
 /// Four weightless points far around `centres` (a tetrahedron ten times the
@@ -49,7 +145,7 @@ impl TriangulationBroadPhase {
 /// sphere (zero weight, far outside, so their power there exceeds every
 /// covering sphere's), so no contact loses its edge; edges to them are no
 /// pairs.
-fn enclosing_tetrahedron(centres: &[DVec3]) -> [WeightedPoint; 4] {
+fn enclosing_tetrahedron(centres: &[DVec3]) -> Enclosing {
     let lo = centres.iter().fold(DVec3::INFINITY, |m, c| m.min(*c));
     let hi = centres.iter().fold(DVec3::NEG_INFINITY, |m, c| m.max(*c));
     let (centre, reach) = if lo.is_finite() && hi.is_finite() {
@@ -64,16 +160,20 @@ fn enclosing_tetrahedron(centres: &[DVec3]) -> [WeightedPoint; 4] {
         (DVec3::ZERO, 1.0)
     };
     let turn = glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.3, 0.7, 1.1);
-    [
-        DVec3::new(1.0, 1.0, 1.0),
-        DVec3::new(1.0, -1.0, -1.0),
-        DVec3::new(-1.0, 1.0, -1.0),
-        DVec3::new(-1.0, -1.0, 1.0),
-    ]
-    .map(|u| WeightedPoint {
-        point: centre + turn * u.normalize() * (10.0 * reach),
-        weight: 0.0,
-    })
+    let size = 10.0 * reach;
+    Enclosing {
+        points: [
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(1.0, -1.0, -1.0),
+            DVec3::new(-1.0, 1.0, -1.0),
+            DVec3::new(-1.0, -1.0, 1.0),
+        ]
+        .map(|u| (centre + turn * u.normalize() * size, 0.0)),
+        centre,
+        // The inscribed ball of a regular tetrahedron has a third of its
+        // circumradius; keep a margin inside it.
+        safe: 0.95 * size / 3.0,
+    }
 }
 
 impl BroadPhase for TriangulationBroadPhase {
@@ -82,63 +182,82 @@ impl BroadPhase for TriangulationBroadPhase {
     }
 
     fn update(&mut self, posed: &Posed, centres: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
-        self.rebuilds += 1;
-        pairs.clear();
-        let points: Vec<WeightedPoint> = posed
-            .sphere_centres
-            .iter()
-            .zip(&posed.sphere_radii)
-            .map(|(c, r)| WeightedPoint {
-                point: *c,
-                weight: r * r,
-            })
-            .collect();
-        self.spheres = points.len() as u64;
-        let n = points.len();
-        let mut points = points;
-        points.extend(enclosing_tetrahedron(&posed.sphere_centres));
-        match Regular::build(&points) {
-            Ok(t) => {
+        self.spheres = posed.sphere_centres.len() as u64;
+        match self.follow(posed) {
+            Ok(false) => self.reuses += 1,
+            Ok(true) => {
                 self.failed = None;
-                let edges = t.edges();
-                // An edge to an enclosing point (ids n..n + 4) has b ≥ n.
-                self.edges = edges.iter().filter(|&&(_, b)| (b as usize) < n).count() as u64;
+                pairs.clear();
+                let t = self.triangulation.as_ref().expect("followed");
                 let owner = &posed.sphere_owner;
-                pairs.extend(edges.iter().filter_map(|&(a, b)| {
-                    if b as usize >= n {
-                        return None;
+                let mut edges = 0u64;
+                // Ids 0..4 are the enclosing points: their edges are no pairs.
+                for (a, b) in t.edges() {
+                    if a < 4 {
+                        continue;
                     }
-                    let (i, j) = (owner[a as usize], owner[b as usize]);
-                    (i != j).then(|| (i.min(j), i.max(j)))
-                }));
+                    edges += 1;
+                    let (i, j) = (owner[a as usize - 4], owner[b as usize - 4]);
+                    if i != j {
+                        pairs.push((i.min(j), i.max(j)));
+                    }
+                }
+                self.edges = edges;
                 pairs.sort_unstable();
                 pairs.dedup();
             }
             Err(e) => {
-                // No sphere (or a non-finite one): every pair.
+                // No sphere (or a non-finite one): every pair, and a build
+                // from scratch next step.
+                if let Some(t) = self.triangulation.take() {
+                    self.before = add(self.before, t.repair_counters());
+                }
                 self.failed = Some(e.to_string());
                 self.edges = 0;
+                pairs.clear();
                 let n = centres.len() as u32;
                 pairs.extend((0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))));
             }
         }
     }
 
-    /// Counters only: the triangulation is rebuilt every step.
+    /// Counters, the enclosing tetrahedron and the triangulation itself,
+    /// so that a resumed run repairs as this one would (the pairs would be
+    /// the same from a build, the counters would not).
     fn save_state(&self) -> Vec<u8> {
-        encode_state(&(self.rebuilds, self.edges, self.spheres))
+        encode_state(&(
+            self.rebuilds,
+            self.reuses,
+            self.edges,
+            self.spheres,
+            self.enclosing,
+            self.before,
+            &self.triangulation,
+        ))
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
-        (self.rebuilds, self.edges, self.spheres) = decode_state("triangulation", state)?;
+        (
+            self.rebuilds,
+            self.reuses,
+            self.edges,
+            self.spheres,
+            self.enclosing,
+            self.before,
+            self.triangulation,
+        ) = decode_state("triangulation", state)?;
         Ok(())
     }
 
     fn counters(&self) -> BroadPhaseCounters {
+        let r = self.repair_counters();
         BroadPhaseCounters {
-            rebuilds: self.rebuilds,
-            reuses: 0,
+            rebuilds: self.rebuilds + r.rebuilds,
+            reuses: self.reuses,
             edges: self.edges,
+            facets_tested: r.facets_tested,
+            flips: r.flips(),
+            filter_failures: r.filter_failures,
         }
     }
 }

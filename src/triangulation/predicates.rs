@@ -260,7 +260,7 @@ fn orient3d_exact(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
 // ---- Power test ----
 
 /// A weighted point: centre and weight (a sphere's squared radius).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WeightedPoint {
     /// Centre.
     pub point: DVec3,
@@ -321,6 +321,142 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
     }
     count_filter_failure();
     -power_exact(p, t)
+}
+
+// ---- Certificates: how far points may move before a sign can change ----
+
+/// The largest ρ this finds with Π(a_k + ρ) − Π a_k ≤ m: the left side is
+/// Σ_{j≥1} σ_{n−j}(a) ρ^j (σ the elementary symmetric polynomials of the
+/// row norms a), and ρ is the smallest of the values that make each of its
+/// n terms at most m/n.
+fn row_growth<const N: usize>(a: [f64; N], m: f64) -> f64 {
+    // sigma[j] = σ_j(a).
+    let mut sigma = [0.0f64; 5];
+    sigma[0] = 1.0;
+    for &x in &a {
+        for j in (1..=N).rev() {
+            sigma[j] += sigma[j - 1] * x;
+        }
+    }
+    // Usually ρ is small beside the norms and the linear term decides:
+    // try 0.9 m / σ_{n−1}, halving while the whole sum is above m.
+    let excess = |rho: f64| (1..=N).rev().fold(0.0, |acc, j| (acc + sigma[N - j]) * rho);
+    if sigma[N - 1] > 0.0 {
+        let mut rho = 0.9 * m / sigma[N - 1];
+        for _ in 0..4 {
+            if excess(rho) <= m {
+                return rho;
+            }
+            rho *= 0.5;
+        }
+    }
+    let share = m / N as f64;
+    (1..=N)
+        .map(|j| {
+            let c = sigma[N - j];
+            if c > 0.0 {
+                let x = share / c;
+                match j {
+                    1 => x,
+                    2 => x.sqrt(),
+                    3 => x.cbrt(),
+                    _ => x.sqrt().sqrt(),
+                }
+            } else {
+                f64::INFINITY
+            }
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// A distance δ such that moving each of a, b, c, d by less than δ leaves
+/// the sign of orient3d(a, b, c, d) as it is now (0 when the filter cannot
+/// prove the present sign). The determinant is multilinear in its rows
+/// r_k = (b, c, d) − a, each of which moves by less than 2δ; expanding and
+/// bounding each mixed determinant by Hadamard's inequality,
+/// |D' − D| ≤ Π(‖r_k‖ + 2δ) − Π‖r_k‖, which must stay below |D| less its
+/// rounding bound.
+pub fn orient_slack(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
+    let r = [b - a, c - a, d - a];
+    let m = r.map(|x| [x.x, x.y, x.z]);
+    let det = det3f(m);
+    let perm = det3f_abs(m.map(|row| row.map(f64::abs)));
+    let margin = det.abs() - 16.0 * EPS * perm;
+    if margin <= 0.0 {
+        return 0.0;
+    }
+    let delta = 0.49 * row_growth(r.map(|x| x.length()), margin);
+    if delta.is_finite() { delta } else { 0.0 }
+}
+
+/// A distance δ such that moving each point of `p` and `t` by less than δ
+/// (weights fixed) leaves the sign of the power test as it is now (0 when
+/// the filter cannot prove the present sign). Rows are (d, |d|² − Δw) with
+/// d = p_k − t; the lift column is divided by s = max ‖d‖ so that every
+/// column is a length and the bound is not lost to units. Then d moves by
+/// less than 2δ and the scaled lift by less than (4δs + 4δ²)/s, so each row
+/// by less than ρ = 6δ + 4δ²/s; as for [`orient_slack`],
+/// |D' − D| ≤ Π(‖r_k‖ + ρ) − Π‖r_k‖ must stay below |D|/s less its
+/// rounding bound.
+pub fn power_slack(p: [WeightedPoint; 4], t: WeightedPoint) -> f64 {
+    let (rows, abs_rows) = power_rows(&p, t);
+    let (det, perm) = (det4(&rows), det4_abs(&abs_rows));
+    slack_of(&rows, det, perm)
+}
+
+/// The power test of `t` against the tetrahedron `p` (as [`power_test`])
+/// and the [`power_slack`] of its answer, from one evaluation: the slack
+/// is 0 when the filter could not decide.
+pub fn power_test_certified(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> (i32, f64) {
+    let (rows, abs_rows) = power_rows(&p.map(|x| x.0), t.0);
+    let (det, perm) = (det4(&rows), det4_abs(&abs_rows));
+    let bound = 16.0 * EPS * perm * (1.0 + 16.0 * EPS);
+    if det.abs() > bound {
+        (if det > 0.0 { -1 } else { 1 }, slack_of(&rows, det, perm))
+    } else {
+        (power_test(p, t), 0.0)
+    }
+}
+
+/// Rows of the power-test matrix relative to t and their absolute values
+/// (the lift's bound adds the weights' magnitudes).
+fn power_rows(p: &[WeightedPoint; 4], t: WeightedPoint) -> ([[f64; 4]; 4], [[f64; 4]; 4]) {
+    let mut rows = [[0.0f64; 4]; 4];
+    let mut abs_rows = [[0.0f64; 4]; 4];
+    for k in 0..4 {
+        let d = p[k].point - t.point;
+        let lift = d.length_squared() - (p[k].weight - t.weight);
+        rows[k] = [d.x, d.y, d.z, lift];
+        abs_rows[k] = [
+            d.x.abs(),
+            d.y.abs(),
+            d.z.abs(),
+            d.length_squared() + p[k].weight.abs() + t.weight.abs(),
+        ];
+    }
+    (rows, abs_rows)
+}
+
+/// See [`power_slack`].
+fn slack_of(rows: &[[f64; 4]; 4], det: f64, perm: f64) -> f64 {
+    let reach = rows
+        .iter()
+        .map(|r| r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        .fold(0.0, f64::max)
+        .sqrt();
+    if reach == 0.0 {
+        return 0.0;
+    }
+    let margin = (det.abs() - 32.0 * EPS * perm) / reach;
+    if margin <= 0.0 {
+        return 0.0;
+    }
+    let norms =
+        rows.map(|r| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + (r[3] / reach).powi(2)).sqrt());
+    let rho = row_growth(norms, margin);
+    // The δ of 4δ²/s + 6δ = ρ, in the form without cancellation.
+    let delta = 0.99 * 2.0 * rho / (6.0 + (36.0 + 16.0 * rho / reach).sqrt());
+    if delta.is_finite() { delta } else { 0.0 }
 }
 
 fn det3f(m: [[f64; 3]; 3]) -> f64 {

@@ -33,7 +33,7 @@ const NONE: u32 = u32::MAX;
 /// A tetrahedron: vertices (positively oriented when finite; the infinite
 /// vertex stands for a point beyond the hull facet it closes) and the
 /// neighbour opposite each vertex.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Tet {
     /// Vertex ids (point indices, or [`INFINITE`]).
     pub v: [u32; 4],
@@ -60,7 +60,7 @@ pub enum TriangulationError {
 }
 
 /// Counters of a build.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BuildCounters {
     /// Tetrahedra created.
     pub created: u64,
@@ -70,8 +70,9 @@ pub struct BuildCounters {
     pub walk_steps: u64,
 }
 
-/// A regular triangulation.
-#[derive(Debug, Clone, Default)]
+/// A regular triangulation. It serialises whole (buffers aside), so that a
+/// restored one goes on exactly as the original would.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Regular {
     points: Vec<WeightedPoint>,
     tets: Vec<Tet>,
@@ -84,16 +85,32 @@ pub struct Regular {
     hidden: Vec<bool>,
     /// Points taken out ([`Regular::remove`]): neither vertices nor hidden.
     removed: Vec<bool>,
+    /// Certificates: each point's position when its budget was last reset,
+    /// and how far it may go from there with every facet, orientation and
+    /// hidden point it takes part in proven unchanged (see `kinetic`).
+    reference: Vec<DVec3>,
+    budget: Vec<f64>,
+    /// Distance of each point from its reference, during a repair.
+    #[serde(skip)]
+    used: Vec<f64>,
+    /// Tetrahedra with a moved vertex, during a repair.
+    #[serde(skip)]
+    touched: Vec<u32>,
     counters: BuildCounters,
     repairs: RepairCounters,
     // Reused buffers of an insertion.
+    #[serde(skip)]
     conflict: Vec<u32>,
+    #[serde(skip)]
     boundary: Vec<(u32, usize)>,
+    #[serde(skip)]
     edges: HashMap<(u32, u32), (u32, usize), EdgeHash>,
     mark: Vec<u32>,
     // Reused buffers of a flip: outer faces (sorted vertices, neighbour,
     // its slot back) and the new tetrahedra.
+    #[serde(skip)]
     outer: Vec<([u32; 3], u32, usize)>,
+    #[serde(skip)]
     made: Vec<u32>,
     stamp: u32,
 }
@@ -220,6 +237,9 @@ impl Regular {
         self.mark.clear();
         self.incident = vec![NONE; n];
         self.hidden = vec![false; n];
+        // Nothing certified yet: the first repair tests everything.
+        self.reference = points.iter().map(|p| p.point).collect();
+        self.budget = vec![0.0; n];
         let removed = &self.removed;
         let order: Vec<u32> = insertion_order(points)
             .into_iter()
@@ -474,6 +494,8 @@ impl Regular {
             for &x in &v {
                 if x != INFINITE {
                     self.incident[x as usize] = new;
+                    // The new facets are not certified: test them next time.
+                    self.budget[x as usize] = 0.0;
                 }
             }
         }

@@ -21,14 +21,23 @@
 //! build gives.
 
 use super::{INFINITE, NONE, Regular, TriangulationError};
-use crate::triangulation::predicates::{WeightedPoint, filter_failures, orient3d, power_test};
+use crate::triangulation::predicates::{
+    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test_certified,
+};
 
 /// Counters of the changes since the triangulation was made (builds from
 /// scratch after it are counted here too, not restarted).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RepairCounters {
     /// Repairs after motion ([`Regular::move_to`]).
     pub repairs: u64,
+    /// Of those, repairs that no point's certificate sent to a test: every
+    /// point stayed within its budget, so the triangulation stood as it
+    /// was without a predicate call.
+    pub certified: u64,
+    /// Points whose motion left their budget (each then had its facets
+    /// tested and its budget renewed).
+    pub violations: u64,
     /// Local regularity tests of facets.
     pub facets_tested: u64,
     /// 2-3 flips.
@@ -129,9 +138,14 @@ impl Regular {
             self.triangulate()?;
             return Ok(true);
         }
-        let old = std::mem::take(&mut self.points);
-        self.points = old.clone();
-        let changed = match self.advance(&old, points, 0) {
+        let violators = self.violators(points);
+        if !violators.contains(&true) {
+            self.points.copy_from_slice(points);
+            self.repairs.certified += 1;
+            return Ok(false);
+        }
+        let old = self.points.clone();
+        let changed = match self.advance(&old, points, &violators, 0) {
             Ok(changed) => changed,
             Err(why) => {
                 self.repairs.rebuilds += 1;
@@ -157,11 +171,11 @@ impl Regular {
         &mut self,
         old: &[WeightedPoint],
         new: &[WeightedPoint],
+        moved: &[bool],
         depth: u32,
     ) -> Result<bool, Broken> {
-        let moved: Vec<bool> = old.iter().zip(new).map(|(a, b)| a != b).collect();
         self.points.copy_from_slice(new);
-        match self.repair(&moved) {
+        match self.repair(moved) {
             Err(Broken::Inverted) if depth < 6 => {
                 self.repairs.halvings += 1;
                 let mid: Vec<WeightedPoint> = old
@@ -172,41 +186,100 @@ impl Regular {
                         weight: 0.5 * (a.weight + b.weight),
                     })
                     .collect();
-                let first = self.advance(old, &mid, depth + 1)?;
-                Ok(self.advance(&mid, new, depth + 1)? || first)
+                let first = self.advance(old, &mid, moved, depth + 1)?;
+                Ok(self.advance(&mid, new, moved, depth + 1)? || first)
             }
             done => done,
         }
     }
 
-    fn repair(&mut self, moved: &[bool]) -> Result<bool, Broken> {
-        let moves = |v: &[u32; 4]| v.iter().any(|&x| x != INFINITE && moved[x as usize]);
-        for k in 0..self.tets.len() {
-            let t = self.tets[k];
-            if self.alive[k] && !t.is_infinite() && moves(&t.v) {
-                let p = t.v.map(|x| self.points[x as usize].point);
-                if orient3d(p[0], p[1], p[2], p[3]) <= 0 {
-                    return Err(Broken::Inverted);
-                }
-            }
-        }
-        let mut stack = Vec::new();
-        for k in 0..self.tets.len() as u32 {
-            if !self.alive[k as usize] {
+    /// The points whose motion to `new` leaves their budget (or whose
+    /// weight changed): each is re-based at its new position with an
+    /// unbounded budget, which the tests of its facets then bound.
+    fn violators(&mut self, new: &[WeightedPoint]) -> Vec<bool> {
+        let mut out = vec![false; new.len()];
+        for (i, p) in new.iter().enumerate() {
+            if self.removed[i] {
                 continue;
             }
-            let t = self.tets[k as usize];
-            let any = moves(&t.v);
+            let b = self.budget[i];
+            let off = p.weight != self.points[i].weight
+                || b <= 0.0
+                || (p.point - self.reference[i]).length_squared() >= b * b;
+            if off {
+                out[i] = true;
+                self.reference[i] = p.point;
+                self.budget[i] = f64::INFINITY;
+                self.repairs.violations += 1;
+            }
+        }
+        out
+    }
+
+    /// How far each point is from its reference, for [`Regular::tighten`].
+    fn measure_use(&mut self) {
+        let mut used = std::mem::take(&mut self.used);
+        used.clear();
+        used.extend(
+            self.points
+                .iter()
+                .zip(&self.reference)
+                .map(|(p, r)| (p.point - *r).length()),
+        );
+        self.used = used;
+    }
+
+    /// Bound the budgets of points `ids` by a certificate proven at the
+    /// present positions with `slack`: each may go on while it stays within
+    /// `slack` of where it is now.
+    fn tighten(&mut self, ids: &[u32], slack: f64) {
+        for &x in ids {
+            if x != INFINITE {
+                let i = x as usize;
+                let used = self.used[i];
+                self.budget[i] = self.budget[i].min(slack - used);
+            }
+        }
+    }
+
+    fn repair(&mut self, moved: &[bool]) -> Result<bool, Broken> {
+        self.measure_use();
+        let moves = |v: &[u32; 4]| v.iter().any(|&x| x != INFINITE && moved[x as usize]);
+        // The tetrahedra with a moved vertex (marked with a fresh stamp):
+        // each must still be positive, and its facets are the ones to test
+        // (a facet whose five points include a moved one has it in one of
+        // its two tetrahedra).
+        self.stamp += 1;
+        let stamp = self.stamp;
+        let mut touched = std::mem::take(&mut self.touched);
+        touched.clear();
+        for k in 0..self.tets.len() {
+            let t = self.tets[k];
+            if !self.alive[k] || !moves(&t.v) {
+                continue;
+            }
+            self.mark[k] = stamp;
+            touched.push(k as u32);
+            if !t.is_infinite() {
+                let p = t.v.map(|x| self.points[x as usize].point);
+                if orient3d(p[0], p[1], p[2], p[3]) <= 0 {
+                    self.touched = touched;
+                    return Err(Broken::Inverted);
+                }
+                self.tighten(&t.v, orient_slack(p[0], p[1], p[2], p[3]));
+            }
+        }
+        let mut stack = Vec::with_capacity(4 * touched.len());
+        for &k in &touched {
+            let t = &self.tets[k as usize];
             for f in 0..4 {
                 let m = t.n[f];
-                if k < m {
-                    let opposite = self.opposite(k, f);
-                    if any || (opposite != INFINITE && moved[opposite as usize]) {
-                        stack.push((k, f));
-                    }
+                if k < m || self.mark[m as usize] != stamp {
+                    stack.push((k, f));
                 }
             }
         }
+        self.touched = touched;
         let mut changed = false;
         let mut stuck = Vec::new();
         loop {
@@ -245,20 +318,8 @@ impl Regular {
             }
             stuck = still;
         }
-        changed |= self.reinsert_hidden();
+        changed |= self.reinsert_hidden(Some(moved), changed);
         Ok(changed)
-    }
-
-    /// The vertex of the neighbour across face f of tetrahedron k that is
-    /// not on that face.
-    fn opposite(&self, k: u32, f: usize) -> u32 {
-        let m = self.tets[k as usize].n[f];
-        let u = &self.tets[m as usize];
-        let g =
-            u.n.iter()
-                .position(|&x| x == k)
-                .expect("neighbours are mutual");
-        u.v[g]
     }
 
     /// Test face f of tetrahedron k and flip it if it is not regular and a
@@ -278,13 +339,13 @@ impl Regular {
                 // Two hull facets meeting at an edge: convex if neither
                 // sees the other's far vertex. Flat or reflex: rebuild
                 // (hull flips are not done here).
-                let far = |t: &super::Tet, x: u32| {
-                    let w =
-                        t.v.map(|y| self.points[if y == INFINITE { x } else { y } as usize].point);
-                    orient3d(w[0], w[1], w[2], w[3])
-                };
-                if far(&t1, e) >= 0 || far(&t2, d) >= 0 {
-                    return Err(Broken::Hull);
+                for (t, x) in [(t1, e), (t2, d)] {
+                    let ids = t.v.map(|y| if y == INFINITE { x } else { y });
+                    let w = ids.map(|y| self.points[y as usize].point);
+                    if orient3d(w[0], w[1], w[2], w[3]) >= 0 {
+                        return Err(Broken::Hull);
+                    }
+                    self.tighten(&ids, orient_slack(w[0], w[1], w[2], w[3]));
                 }
                 return Ok(Facet::Regular);
             }
@@ -292,7 +353,10 @@ impl Regular {
             _ => return Ok(Facet::Regular),
         }
         self.repairs.facets_tested += 1;
-        if power_test(t1.v.map(|x| self.weighted(x)), self.weighted(e)) < 0 {
+        let (sign, slack) = power_test_certified(t1.v.map(|x| self.weighted(x)), self.weighted(e));
+        if sign < 0 {
+            self.tighten(&t1.v, slack);
+            self.tighten(&[e], slack);
             return Ok(Facet::Regular);
         }
         let [a, b, c] = FACE[f].map(|x| t1.v[x]);
@@ -347,6 +411,9 @@ impl Regular {
         for &t in &made {
             if t != NONE {
                 stack.extend((0..4).map(|f| (t, f)));
+                let v = self.tets[t as usize].v;
+                let q = v.map(|x| self.points[x as usize].point);
+                self.tighten(&v, orient_slack(q[0], q[1], q[2], q[3]));
             }
         }
         Ok(Facet::Flipped)
@@ -419,9 +486,12 @@ impl Regular {
         first
     }
 
-    /// Locate every hidden point and insert again those the triangulation
-    /// now conflicts with. Returns whether any was.
-    fn reinsert_hidden(&mut self) -> bool {
+    /// Locate hidden points and insert again those the triangulation now
+    /// conflicts with; the others are certified in the tetrahedron holding
+    /// them. All of them when `all` (or `moved` is None), else those whose
+    /// certificate may have lapsed: moved, or held by a tetrahedron that
+    /// died or has a moved vertex. Returns whether any was inserted.
+    fn reinsert_hidden(&mut self, moved: Option<&[bool]>, all: bool) -> bool {
         let mut any = false;
         let mut last = 0u32;
         for i in 0..self.points.len() {
@@ -429,6 +499,17 @@ impl Regular {
                 continue;
             }
             let near = self.incident[i];
+            if let Some(moved) = moved.filter(|_| !all) {
+                let held = (near as usize) < self.tets.len()
+                    && self.alive[near as usize]
+                    && !self.tets[near as usize]
+                        .v
+                        .iter()
+                        .any(|&x| x == INFINITE || moved[x as usize]);
+                if held && !moved[i] {
+                    continue;
+                }
+            }
             let start = if (near as usize) < self.tets.len() && self.alive[near as usize] {
                 near
             } else {
@@ -444,9 +525,33 @@ impl Regular {
             } else {
                 self.incident[i] = t;
                 last = t;
+                self.certify_hidden(i as u32, t);
             }
         }
         any
+    }
+
+    /// Bound the budgets of hidden point `i` and the corners of the
+    /// tetrahedron `t` holding it by how far they may move with `i` still
+    /// inside `t` and still redundant there.
+    fn certify_hidden(&mut self, i: u32, t: u32) {
+        let tet = self.tets[t as usize];
+        let mut ids = [i; 5];
+        ids[..4].copy_from_slice(&tet.v);
+        if tet.is_infinite() {
+            // On the plane of a hull facet: test again next time.
+            self.tighten(&ids, 0.0);
+            return;
+        }
+        let corners = tet.v.map(|x| self.points[x as usize]);
+        let p = self.points[i as usize];
+        let mut slack = power_slack(corners, p);
+        for f in 0..4 {
+            let mut w = corners.map(|c| c.point);
+            w[f] = p.point;
+            slack = slack.min(orient_slack(w[0], w[1], w[2], w[3]));
+        }
+        self.tighten(&ids, slack);
     }
 
     /// Add a point (a new id, the next one) and insert it. Returns its id.
@@ -457,6 +562,8 @@ impl Regular {
         }
         let failures = filter_failures();
         self.points.push(p);
+        self.reference.push(p.point);
+        self.budget.push(0.0);
         self.incident.push(NONE);
         self.hidden.push(false);
         self.removed.push(false);
@@ -493,7 +600,8 @@ impl Regular {
         }
         let result = match self.fill_star(i) {
             Some(()) => {
-                let _ = self.reinsert_hidden();
+                self.measure_use();
+                let _ = self.reinsert_hidden(None, true);
                 Ok(())
             }
             None => {
@@ -618,6 +726,10 @@ impl Regular {
         }
         let new: Vec<[u32; 4]> = inside.iter().map(|&k| tets[k].v.map(global)).collect();
         let _ = self.replace(&star, &new);
+        // The new tetrahedra are not certified: test them next time.
+        for &x in &link {
+            self.budget[x as usize] = 0.0;
+        }
         self.incident[i as usize] = NONE;
         Some(())
     }
