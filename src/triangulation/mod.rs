@@ -191,20 +191,35 @@ impl BroadPhase for TriangulationBroadPhase {
                 let t = self.triangulation.as_ref().expect("followed");
                 let owner = &posed.sphere_owner;
                 let mut edges = 0u64;
-                // Ids 0..4 are the enclosing points: their edges are no pairs.
-                for (a, b) in t.edges() {
+                // Edges come in increasing smaller end a, and covering
+                // spheres are numbered particle by particle, so the owner of
+                // b is never below a's: each particle's partners are
+                // gathered, sorted and appended, and the whole list comes
+                // out sorted. Ids 0..4 are the enclosing points: their edges
+                // are no pairs.
+                let mut current = u32::MAX;
+                let mut partners: Vec<u32> = Vec::new();
+                let flush = |i: u32, partners: &mut Vec<u32>, pairs: &mut Vec<(u32, u32)>| {
+                    partners.sort_unstable();
+                    partners.dedup();
+                    pairs.extend(partners.drain(..).map(|j| (i, j)));
+                };
+                t.for_each_edge(|a, b| {
                     if a < 4 {
-                        continue;
+                        return;
                     }
                     edges += 1;
                     let (i, j) = (owner[a as usize - 4], owner[b as usize - 4]);
-                    if i != j {
-                        pairs.push((i.min(j), i.max(j)));
+                    if i != current {
+                        flush(current, &mut partners, pairs);
+                        current = i;
                     }
-                }
+                    if j != i {
+                        partners.push(j);
+                    }
+                });
+                flush(current, &mut partners, pairs);
                 self.edges = edges;
-                pairs.sort_unstable();
-                pairs.dedup();
             }
             Err(e) => {
                 // No sphere (or a non-finite one): every pair, and a build

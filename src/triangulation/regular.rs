@@ -556,18 +556,46 @@ impl Regular {
     /// Every finite edge once, as (smaller, larger) vertex ids, sorted.
     pub fn edges(&self) -> Vec<(u32, u32)> {
         let mut out = Vec::new();
-        for t in self.tets() {
-            for a in 0..4 {
-                for b in a + 1..4 {
-                    let (x, y) = (t.v[a], t.v[b]);
-                    if x != INFINITE && y != INFINITE {
-                        out.push((x.min(y), x.max(y)));
+        self.for_each_edge(|a, b| out.push((a, b)));
+        out.sort_unstable();
+        out
+    }
+
+    /// Call `f(a, b)` once for every finite edge, a < b, in increasing a
+    /// (b in no set order): a walk over each vertex's star, with no sort
+    /// and no table of edges.
+    pub fn for_each_edge(&self, mut f: impl FnMut(u32, u32)) {
+        // Marks hold the vertex whose star is being walked, plus one.
+        let mut seen_tet = vec![0u32; self.tets.len()];
+        let mut seen_vertex = vec![0u32; self.points.len()];
+        let mut stack = Vec::new();
+        for a in 0..self.points.len() as u32 {
+            let start = self.incident[a as usize];
+            if self.hidden[a as usize] || self.removed[a as usize] || start == NONE {
+                continue;
+            }
+            let stamp = a + 1;
+            seen_tet[start as usize] = stamp;
+            stack.push(start);
+            while let Some(t) = stack.pop() {
+                let tet = &self.tets[t as usize];
+                for k in 0..4 {
+                    let b = tet.v[k];
+                    if b == a {
+                        continue;
+                    }
+                    // Across the face opposite b: another tetrahedron with a.
+                    let m = tet.n[k];
+                    if seen_tet[m as usize] != stamp {
+                        seen_tet[m as usize] = stamp;
+                        stack.push(m);
+                    }
+                    if b != INFINITE && b > a && seen_vertex[b as usize] != stamp {
+                        seen_vertex[b as usize] = stamp;
+                        f(a, b);
                     }
                 }
             }
         }
-        out.sort_unstable();
-        out.dedup();
-        out
     }
 }
