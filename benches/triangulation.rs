@@ -136,9 +136,12 @@ fn record(sim: &mut Simulation, steps: usize) -> Recorded {
     }
 }
 
+/// Makes a fresh broad phase.
+type Make<'a> = &'a dyn Fn() -> Box<dyn BroadPhase>;
+
 /// Seconds for steps 1.. of `run` with a broad phase from `make`, which
 /// sees step 0 untimed (its first build).
-fn pass(run: &Recorded, make: &dyn Fn() -> Box<dyn BroadPhase>, fresh: bool) -> f64 {
+fn pass(run: &Recorded, make: Make, fresh: bool) -> f64 {
     let mut pairs = Vec::new();
     let mut bp = make();
     bp.update(&run.posed[0], &run.centres[0], &run.bounding, &mut pairs);
@@ -164,7 +167,7 @@ fn per_step(c: &mut Criterion, name: &str, run: &Recorded) {
     let skin = run.skin;
     let grid = move || Box::new(Grid::new(skin)) as Box<dyn BroadPhase>;
     let tri = || Box::new(TriangulationBroadPhase::default()) as Box<dyn BroadPhase>;
-    let cases: [(&str, &dyn Fn() -> Box<dyn BroadPhase>, bool); 3] = [
+    let cases: [(&str, Make, bool); 3] = [
         ("grid", &grid, false),
         ("triangulation_repaired", &tri, false),
         ("triangulation_rebuilt", &tri, true),
