@@ -439,23 +439,24 @@ fn power_rows(p: &[WeightedPoint; 4], t: WeightedPoint) -> ([[f64; 4]; 4], [[f64
 
 /// See [`power_slack`].
 fn slack_of(rows: &[[f64; 4]; 4], det: f64, perm: f64) -> f64 {
-    let reach = rows
-        .iter()
-        .map(|r| r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-        .fold(0.0, f64::max)
-        .sqrt();
-    if reach == 0.0 {
+    let spread = rows.map(|r| r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    let reach2 = spread.iter().copied().fold(0.0, f64::max);
+    if reach2 == 0.0 {
         return 0.0;
     }
-    let margin = (det.abs() - 32.0 * EPS * perm) / reach;
+    let inv = 1.0 / reach2.sqrt();
+    let margin = (det.abs() - 32.0 * EPS * perm) * inv;
     if margin <= 0.0 {
         return 0.0;
     }
-    let norms =
-        rows.map(|r| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + (r[3] / reach).powi(2)).sqrt());
+    let norms = [0, 1, 2, 3].map(|k| {
+        let lift = rows[k][3] * inv;
+        (spread[k] + lift * lift).sqrt()
+    });
     let rho = row_growth(norms, margin);
-    // The δ of 4δ²/s + 6δ = ρ, in the form without cancellation.
-    let delta = 0.99 * 2.0 * rho / (6.0 + (36.0 + 16.0 * rho / reach).sqrt());
+    // The δ of 4δ²/s + 6δ = ρ is 2ρ / (6 + √(36 + 16ρ/s)); with
+    // √(36 + x) ≤ 6 + x/12 this is at least 2ρ / (12 + 4ρ/(3s)).
+    let delta = 0.99 * 2.0 * rho / (12.0 + (4.0 / 3.0) * rho * inv);
     if delta.is_finite() { delta } else { 0.0 }
 }
 

@@ -253,13 +253,46 @@ impl Regular {
         let stamp = self.stamp;
         let mut touched = std::mem::take(&mut self.touched);
         touched.clear();
-        for k in 0..self.tets.len() {
-            let t = self.tets[k];
-            if !self.alive[k] || !moves(&t.v) {
-                continue;
+        let count = moved.iter().filter(|&&m| m).count();
+        if count * 32 < self.tets.len() {
+            // Few moved: walk their stars (`seen` marks each walk's
+            // tetrahedra with its point, plus one).
+            let mut seen = vec![0u32; self.tets.len()];
+            let mut stack = Vec::new();
+            for (i, _) in moved.iter().enumerate().filter(|(_, m)| **m) {
+                let start = self.incident[i];
+                if self.hidden[i] || self.removed[i] || start == NONE {
+                    continue;
+                }
+                let walk = i as u32 + 1;
+                seen[start as usize] = walk;
+                stack.push(start);
+                while let Some(k) = stack.pop() {
+                    if self.mark[k as usize] != stamp {
+                        self.mark[k as usize] = stamp;
+                        touched.push(k);
+                    }
+                    let t = &self.tets[k as usize];
+                    for f in 0..4 {
+                        // Across the face opposite v[f]: holds i unless v[f] is i.
+                        let m = t.n[f];
+                        if t.v[f] != i as u32 && seen[m as usize] != walk {
+                            seen[m as usize] = walk;
+                            stack.push(m);
+                        }
+                    }
+                }
             }
-            self.mark[k] = stamp;
-            touched.push(k as u32);
+        } else {
+            for k in 0..self.tets.len() {
+                if self.alive[k] && moves(&self.tets[k].v) {
+                    self.mark[k] = stamp;
+                    touched.push(k as u32);
+                }
+            }
+        }
+        for &k in &touched {
+            let t = self.tets[k as usize];
             if !t.is_infinite() {
                 let p = t.v.map(|x| self.points[x as usize].point);
                 if orient3d(p[0], p[1], p[2], p[3]) <= 0 {
