@@ -324,12 +324,19 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
 }
 
 // ---- Certificates: how far points may move before a sign can change ----
+//
+// det(M + Δ) − det(M) is the sum, over the nonempty sets S of rows, of the
+// determinant with the rows in S taken from Δ. The one-row terms are exact
+// by Laplace expansion: Σ_k Δr_k · C_k with C_k the cofactors of row k, so
+// they are at most ρ Σ_k ‖C_k‖ when every row moves by less than ρ. Each
+// term of j ≥ 2 rows is at most ρ^j times the product of the other rows'
+// norms (Hadamard), and those sum to σ_{n−j}(a) ρ^j, σ the elementary
+// symmetric polynomials of the row norms a. The slack is a ρ that keeps
+// the whole bound below the determinant's proven magnitude.
 
-/// The largest ρ this finds with Π(a_k + ρ) − Π a_k ≤ m: the left side is
-/// Σ_{j≥1} σ_{n−j}(a) ρ^j (σ the elementary symmetric polynomials of the
-/// row norms a), and ρ is the smallest of the values that make each of its
-/// n terms at most m/n.
-fn row_growth<const N: usize>(a: [f64; N], m: f64) -> f64 {
+/// A ρ with `linear` ρ + Σ_{j≥2} σ_{N−j}(a) ρ^j ≤ m (`linear` bounds the
+/// sum of the cofactor norms).
+fn row_growth<const N: usize>(a: [f64; N], linear: f64, m: f64) -> f64 {
     // sigma[j] = σ_j(a).
     let mut sigma = [0.0f64; 5];
     sigma[0] = 1.0;
@@ -338,44 +345,26 @@ fn row_growth<const N: usize>(a: [f64; N], m: f64) -> f64 {
             sigma[j] += sigma[j - 1] * x;
         }
     }
-    // Usually ρ is small beside the norms and the linear term decides:
-    // try 0.9 m / σ_{n−1}, halving while the whole sum is above m.
-    let excess = |rho: f64| (1..=N).rev().fold(0.0, |acc, j| (acc + sigma[N - j]) * rho);
-    if sigma[N - 1] > 0.0 {
-        let mut rho = 0.9 * m / sigma[N - 1];
-        for _ in 0..4 {
-            if excess(rho) <= m {
-                return rho;
-            }
-            rho *= 0.5;
+    let excess = |rho: f64| {
+        let higher = (2..=N).rev().fold(0.0, |acc, j| (acc + sigma[N - j]) * rho);
+        (higher + linear) * rho
+    };
+    // Usually ρ is small beside the norms and the linear term decides: try
+    // 0.9 m / linear, halving while the whole sum is above m.
+    let mut rho = 0.9 * m / linear.max(f64::MIN_POSITIVE);
+    for _ in 0..60 {
+        if excess(rho) <= m {
+            return rho;
         }
+        rho *= 0.5;
     }
-    let share = m / N as f64;
-    (1..=N)
-        .map(|j| {
-            let c = sigma[N - j];
-            if c > 0.0 {
-                let x = share / c;
-                match j {
-                    1 => x,
-                    2 => x.sqrt(),
-                    3 => x.cbrt(),
-                    _ => x.sqrt().sqrt(),
-                }
-            } else {
-                f64::INFINITY
-            }
-        })
-        .fold(f64::INFINITY, f64::min)
+    0.0
 }
 
 /// A distance δ such that moving each of a, b, c, d by less than δ leaves
 /// the sign of orient3d(a, b, c, d) as it is now (0 when the filter cannot
-/// prove the present sign). The determinant is multilinear in its rows
-/// r_k = (b, c, d) − a, each of which moves by less than 2δ; expanding and
-/// bounding each mixed determinant by Hadamard's inequality,
-/// |D' − D| ≤ Π(‖r_k‖ + 2δ) − Π‖r_k‖, which must stay below |D| less its
-/// rounding bound.
+/// prove the present sign). Rows r_k = (b, c, d) − a each move by less than
+/// 2δ; the cofactors of a row are the cross product of the other two.
 pub fn orient_slack(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
     let r = [b - a, c - a, d - a];
     let m = r.map(|x| [x.x, x.y, x.z]);
@@ -385,7 +374,12 @@ pub fn orient_slack(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
     if margin <= 0.0 {
         return 0.0;
     }
-    let delta = 0.49 * row_growth(r.map(|x| x.length()), margin);
+    let norms = r.map(|x| x.length());
+    let cross = r[1].cross(r[2]).length() + r[2].cross(r[0]).length() + r[0].cross(r[1]).length();
+    // The cross products carry rounding of a few ε of their norms' products.
+    let linear = cross * (1.0 + 64.0 * EPS)
+        + 16.0 * EPS * (norms[1] * norms[2] + norms[2] * norms[0] + norms[0] * norms[1]);
+    let delta = 0.49 * row_growth(norms, linear, margin);
     if delta.is_finite() { delta } else { 0.0 }
 }
 
@@ -449,15 +443,70 @@ fn slack_of(rows: &[[f64; 4]; 4], det: f64, perm: f64) -> f64 {
     if margin <= 0.0 {
         return 0.0;
     }
-    let norms = [0, 1, 2, 3].map(|k| {
-        let lift = rows[k][3] * inv;
-        (spread[k] + lift * lift).sqrt()
-    });
-    let rho = row_growth(norms, margin);
+    let m = rows.map(|r| [r[0], r[1], r[2], r[3] * inv]);
+    let norms = [0, 1, 2, 3].map(|k| (spread[k] + m[k][3] * m[k][3]).sqrt());
+    let hadamard: f64 = (0..4)
+        .map(|k| {
+            (0..4)
+                .filter(|&j| j != k)
+                .map(|j| norms[j])
+                .product::<f64>()
+        })
+        .sum();
+    let linear = cofactor_norms(&m) * (1.0 + 64.0 * EPS) + 32.0 * EPS * hadamard;
+    let rho = row_growth(norms, linear, margin);
     // The δ of 4δ²/s + 6δ = ρ is 2ρ / (6 + √(36 + 16ρ/s)); with
     // √(36 + x) ≤ 6 + x/12 this is at least 2ρ / (12 + 4ρ/(3s)).
     let delta = 0.99 * 2.0 * rho / (12.0 + (4.0 / 3.0) * rho * inv);
     if delta.is_finite() { delta } else { 0.0 }
+}
+
+/// Σ_k ‖C_k‖ for the rows of a 4×4 matrix, C_k the cofactors of row k (the
+/// columns of the adjugate), from the twelve 2×2 minors of rows (0, 1) and
+/// (2, 3).
+fn cofactor_norms(m: &[[f64; 4]; 4]) -> f64 {
+    let s0 = m[0][0] * m[1][1] - m[1][0] * m[0][1];
+    let s1 = m[0][0] * m[1][2] - m[1][0] * m[0][2];
+    let s2 = m[0][0] * m[1][3] - m[1][0] * m[0][3];
+    let s3 = m[0][1] * m[1][2] - m[1][1] * m[0][2];
+    let s4 = m[0][1] * m[1][3] - m[1][1] * m[0][3];
+    let s5 = m[0][2] * m[1][3] - m[1][2] * m[0][3];
+    let c5 = m[2][2] * m[3][3] - m[3][2] * m[2][3];
+    let c4 = m[2][1] * m[3][3] - m[3][1] * m[2][3];
+    let c3 = m[2][1] * m[3][2] - m[3][1] * m[2][2];
+    let c2 = m[2][0] * m[3][3] - m[3][0] * m[2][3];
+    let c1 = m[2][0] * m[3][2] - m[3][0] * m[2][2];
+    let c0 = m[2][0] * m[3][1] - m[3][0] * m[2][1];
+    // adj[r][k]: column k of the adjugate is row k's cofactors.
+    let adj = [
+        [
+            m[1][1] * c5 - m[1][2] * c4 + m[1][3] * c3,
+            -m[0][1] * c5 + m[0][2] * c4 - m[0][3] * c3,
+            m[3][1] * s5 - m[3][2] * s4 + m[3][3] * s3,
+            -m[2][1] * s5 + m[2][2] * s4 - m[2][3] * s3,
+        ],
+        [
+            -m[1][0] * c5 + m[1][2] * c2 - m[1][3] * c1,
+            m[0][0] * c5 - m[0][2] * c2 + m[0][3] * c1,
+            -m[3][0] * s5 + m[3][2] * s2 - m[3][3] * s1,
+            m[2][0] * s5 - m[2][2] * s2 + m[2][3] * s1,
+        ],
+        [
+            m[1][0] * c4 - m[1][1] * c2 + m[1][3] * c0,
+            -m[0][0] * c4 + m[0][1] * c2 - m[0][3] * c0,
+            m[3][0] * s4 - m[3][1] * s2 + m[3][3] * s0,
+            -m[2][0] * s4 + m[2][1] * s2 - m[2][3] * s0,
+        ],
+        [
+            -m[1][0] * c3 + m[1][1] * c1 - m[1][2] * c0,
+            m[0][0] * c3 - m[0][1] * c1 + m[0][2] * c0,
+            -m[3][0] * s3 + m[3][1] * s1 - m[3][2] * s0,
+            m[2][0] * s3 - m[2][1] * s1 + m[2][2] * s0,
+        ],
+    ];
+    (0..4)
+        .map(|k| (0..4).map(|r| adj[r][k] * adj[r][k]).sum::<f64>().sqrt())
+        .sum()
 }
 
 fn det3f(m: [[f64; 3]; 3]) -> f64 {
