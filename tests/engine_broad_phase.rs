@@ -1,6 +1,7 @@
-//! The grid broad phase against the all-pairs oracle, every step of a
-//! 2000-particle mixed-shape pour; and bitwise determinism across thread
-//! counts.
+//! The grid broad phase against the all-pairs oracle and the triangulation
+//! against the grid, every step of a 2000-particle mixed-shape pour; the
+//! triangulation's edges against brute force over intersecting covering
+//! spheres; and bitwise determinism across thread counts.
 
 use std::path::Path;
 
@@ -90,6 +91,79 @@ fn triangulation_finds_exactly_the_grid_contacts() {
     let (mut grid, mut tri) = (pour("Grid()", 2000), pour("Triangulation", 2000));
     let total = same_contacts(&mut grid, &mut tri, 1500);
     assert!(total > 10_000, "only {total} contacts");
+}
+
+/// The paper's claim at the level of spheres, every 100 steps of the pour:
+/// every pair of intersecting covering spheres of two particles has that
+/// pair of particles joined by some edge of the kept triangulation (its
+/// candidate pairs), checked by brute force over all sphere pairs. A given
+/// intersecting sphere pair need not be an edge itself when a sibling
+/// sphere dominates it; how often that happens is printed.
+#[test]
+fn intersecting_spheres_have_their_particles_joined() {
+    let mut tri = pour("Triangulation", 2000);
+    let (mut sphere_pairs, mut not_edges) = (0usize, 0usize);
+    for round in 0..15 {
+        tri.run(Some(100)).unwrap();
+        let posed = tri.world.resource::<spherodem::components::Posed>().clone();
+        let candidates = &tri.world.resource::<spherodem::components::Candidates>().0;
+        let mut points: Vec<spherodem::triangulation::predicates::WeightedPoint> = posed
+            .sphere_centres
+            .iter()
+            .zip(&posed.sphere_radii)
+            .map(
+                |(c, r)| spherodem::triangulation::predicates::WeightedPoint {
+                    point: *c,
+                    weight: r * r,
+                },
+            )
+            .collect();
+        // Four far weightless points, as the broad phase adds.
+        for u in [
+            (1.0, 1.0, 1.0),
+            (1.0, -1.0, -1.0),
+            (-1.0, 1.0, -1.0),
+            (-1.0, -1.0, 1.0),
+        ] {
+            points.push(spherodem::triangulation::predicates::WeightedPoint {
+                point: glam::DVec3::from(u) * 10.0,
+                weight: 0.0,
+            });
+        }
+        let n = posed.sphere_centres.len();
+        let edges: std::collections::HashSet<(u32, u32)> =
+            spherodem::triangulation::regular::Regular::build(&points)
+                .unwrap()
+                .edges()
+                .into_iter()
+                .collect();
+        let owner = &posed.sphere_owner;
+        for a in 0..n {
+            for b in a + 1..n {
+                let (i, j) = (owner[a], owner[b]);
+                let reach = posed.sphere_radii[a] + posed.sphere_radii[b];
+                if i == j
+                    || (posed.sphere_centres[a] - posed.sphere_centres[b]).length_squared()
+                        >= reach * reach
+                {
+                    continue;
+                }
+                sphere_pairs += 1;
+                if !edges.contains(&(a as u32, b as u32)) {
+                    not_edges += 1;
+                }
+                assert!(
+                    candidates.binary_search(&(i.min(j), i.max(j))).is_ok(),
+                    "round {round}: particles {i} and {j} intersect but share no edge"
+                );
+            }
+        }
+    }
+    println!("{not_edges} of {sphere_pairs} intersecting sphere pairs were not edges themselves");
+    assert!(
+        sphere_pairs > 1000,
+        "only {sphere_pairs} intersecting sphere pairs"
+    );
 }
 
 /// A monolayer of balls at rest on a floor: every covering sphere is
