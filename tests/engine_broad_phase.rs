@@ -166,6 +166,43 @@ fn intersecting_spheres_have_their_particles_joined() {
     );
 }
 
+/// The triangulation broad phase applies a repair's edge changes to its
+/// pair list; at every step of a pour that list must be the one read afresh
+/// from the repaired triangulation (a copy restored from the same state
+/// reads it afresh).
+#[test]
+fn pair_list_updates_match_a_fresh_reading() {
+    use spherodem::broad::BroadPhase;
+    use spherodem::triangulation::TriangulationBroadPhase;
+    let mut sim = pour("Grid()", 2000);
+    let mut kept = TriangulationBroadPhase::default();
+    let mut pairs = Vec::new();
+    let mut applied = 0;
+    for step in 0..600 {
+        sim.step().unwrap();
+        let posed = sim.world.resource::<spherodem::components::Posed>().clone();
+        let bounding = sim
+            .world
+            .resource::<spherodem::systems::broad_phase::Bounding>()
+            .0
+            .clone();
+        let centres = sim.bodies().position.clone();
+        let mut fresh = TriangulationBroadPhase::default();
+        fresh.restore_state(&kept.save_state()).unwrap();
+        let mut again = pairs.clone();
+        let flips = kept.counters().flips;
+        kept.update(&posed, &centres, &bounding, &mut pairs);
+        fresh.update(&posed, &centres, &bounding, &mut again);
+        assert_eq!(pairs, again, "step {step}");
+        assert_eq!(kept.counters().edges, fresh.counters().edges, "step {step}");
+        if kept.counters().flips > flips {
+            applied += 1;
+        }
+    }
+    println!("{applied} of 600 steps had flips");
+    assert!(applied > 50, "only {applied} steps with flips");
+}
+
 /// A monolayer of balls at rest on a floor: every covering sphere is
 /// coplanar, which no 3D triangulation of the spheres alone can hold. The
 /// enclosing points make it one; its contacts are the grid's and its

@@ -37,6 +37,9 @@ pub struct TriangulationBroadPhase {
     spheres: u64,
     /// Repair counters of triangulations dropped for a new one.
     before: RepairCounters,
+    /// Whether the caller's pair list is the one this triangulation gives
+    /// (so that a repair's edge changes can be applied to it).
+    synced: bool,
     failed: Option<String>,
 }
 
@@ -117,6 +120,51 @@ impl TriangulationBroadPhase {
     }
 }
 
+impl TriangulationBroadPhase {
+    /// Bring `pairs` up to date from the last repair's edge changes alone
+    /// (flips only: the usual case). Each particle pair an added or removed
+    /// edge touches is a candidate exactly when some edge of the repaired
+    /// triangulation joins two of its spheres. False (nothing done) when
+    /// the repair did more than flips.
+    fn apply_changes(&mut self, posed: &Posed, pairs: &mut Vec<(u32, u32)>) -> bool {
+        let t = self.triangulation.as_ref().expect("followed");
+        let Some(log) = t.edge_changes() else {
+            return false;
+        };
+        let owner = &posed.sphere_owner;
+        let mut touched: Vec<(u32, u32)> = Vec::new();
+        for &(a, b, added) in log {
+            if a < 4 {
+                continue;
+            }
+            if added {
+                self.edges += 1;
+            } else {
+                self.edges -= 1;
+            }
+            let (i, j) = (owner[a as usize - 4], owner[b as usize - 4]);
+            if i != j {
+                touched.push((i.min(j), i.max(j)));
+            }
+        }
+        touched.sort_unstable();
+        touched.dedup();
+        let first = &posed.first;
+        for (i, j) in touched {
+            let spheres = |p: u32| first[p as usize]..first[p as usize + 1];
+            let joined = spheres(i).any(|a| spheres(j).any(|b| t.has_edge(a + 4, b + 4)));
+            match (pairs.binary_search(&(i, j)), joined) {
+                (Err(at), true) => pairs.insert(at, (i, j)),
+                (Ok(at), false) => {
+                    let _ = pairs.remove(at);
+                }
+                _ => {}
+            }
+        }
+        true
+    }
+}
+
 /// Sum of two sets of repair counters.
 fn add(a: RepairCounters, b: RepairCounters) -> RepairCounters {
     RepairCounters {
@@ -185,8 +233,10 @@ impl BroadPhase for TriangulationBroadPhase {
         self.spheres = posed.sphere_centres.len() as u64;
         match self.follow(posed) {
             Ok(false) => self.reuses += 1,
+            Ok(true) if self.synced && self.apply_changes(posed, pairs) => {}
             Ok(true) => {
                 self.failed = None;
+                self.synced = true;
                 pairs.clear();
                 let t = self.triangulation.as_ref().expect("followed");
                 let owner = &posed.sphere_owner;
@@ -228,6 +278,7 @@ impl BroadPhase for TriangulationBroadPhase {
                     self.before = add(self.before, t.repair_counters());
                 }
                 self.failed = Some(e.to_string());
+                self.synced = false;
                 self.edges = 0;
                 pairs.clear();
                 let n = centres.len() as u32;
@@ -261,6 +312,8 @@ impl BroadPhase for TriangulationBroadPhase {
             self.before,
             self.triangulation,
         ) = decode_state("triangulation", state)?;
+        // The caller's pair list is not this one's until read afresh.
+        self.synced = false;
         Ok(())
     }
 

@@ -96,6 +96,12 @@ pub struct Regular {
     /// Tetrahedra with a moved vertex, during a repair.
     #[serde(skip)]
     touched: Vec<u32>,
+    /// Edges the last repair added and removed, and whether that is all it
+    /// changed (see [`Regular::edge_changes`]).
+    #[serde(skip)]
+    edge_log: Vec<(u32, u32, bool)>,
+    #[serde(skip)]
+    logged: bool,
     counters: BuildCounters,
     repairs: RepairCounters,
     // Reused buffers of an insertion.
@@ -223,6 +229,7 @@ impl Regular {
     /// on). Ranks are point ids whatever is left out, so that the result is
     /// the one a repair reaches.
     fn triangulate(&mut self) -> Result<(), TriangulationError> {
+        self.logged = false;
         let points = &self.points;
         if let Some(i) = points
             .iter()
@@ -409,6 +416,7 @@ impl Regular {
 
     /// Insert point `i`; returns a tetrahedron near it (the next walk's start).
     fn insert(&mut self, i: u32, hint: u32) -> u32 {
+        self.logged = false;
         let p = self.points[i as usize].point;
         let mut start = self.locate(p, hint);
         if !self.conflicts(start, i) {

@@ -108,6 +108,42 @@ fn face_key(v: &[u32; 4], f: usize) -> [u32; 3] {
 }
 
 impl Regular {
+    /// The edges the last [`Regular::move_to`] added (true) and removed
+    /// (false), in order, as (smaller, larger) ids; None when it made a
+    /// change it does not log (an insertion or a build from scratch), after
+    /// which the edges must be read afresh.
+    pub fn edge_changes(&self) -> Option<&[(u32, u32, bool)]> {
+        self.logged.then_some(&self.edge_log[..])
+    }
+
+    fn log_edge(&mut self, a: u32, b: u32, added: bool) {
+        self.edge_log.push((a.min(b), a.max(b), added));
+    }
+
+    /// Whether vertices a and b are joined by an edge (a walk over a's
+    /// star).
+    pub fn has_edge(&self, a: u32, b: u32) -> bool {
+        let start = self.incident[a as usize];
+        if self.hidden[a as usize] || self.removed[a as usize] || start == NONE {
+            return false;
+        }
+        let mut seen = vec![start];
+        let mut head = 0;
+        while head < seen.len() {
+            let t = &self.tets[seen[head] as usize];
+            head += 1;
+            if t.v.contains(&b) {
+                return true;
+            }
+            for f in 0..4 {
+                if t.v[f] != a && !seen.contains(&t.n[f]) {
+                    seen.push(t.n[f]);
+                }
+            }
+        }
+        false
+    }
+
     /// Counters of the changes made to this triangulation.
     pub fn repair_counters(&self) -> RepairCounters {
         self.repairs
@@ -133,6 +169,8 @@ impl Regular {
         }
         let failures = filter_failures();
         self.repairs.repairs += 1;
+        self.edge_log.clear();
+        self.logged = true;
         if !self.alive.contains(&true) {
             self.points.copy_from_slice(points);
             self.triangulate()?;
@@ -408,6 +446,7 @@ impl Regular {
         let made = match negative {
             0 => {
                 self.repairs.flips_23 += 1;
+                self.log_edge(d, e, true);
                 self.replace(&[k, m], &around)
             }
             1 => {
@@ -420,6 +459,8 @@ impl Regular {
                     return Ok(Facet::Stuck);
                 }
                 self.repairs.flips_32 += 1;
+                let [x, y] = [[a, b], [b, c], [c, a]][r];
+                self.log_edge(x, y, false);
                 let keep = [around[(r + 1) % 3], around[(r + 2) % 3]];
                 self.replace(&[k, m, t3], &keep)
             }
@@ -435,6 +476,9 @@ impl Regular {
                     return Ok(Facet::Stuck);
                 }
                 self.repairs.flips_41 += 1;
+                for w in [x, y, d, e] {
+                    self.log_edge(z, w, false);
+                }
                 let made = self.replace(&[k, m, tx, ty], &[around[r]]);
                 self.hidden[z as usize] = true;
                 self.incident[z as usize] = made[0];
