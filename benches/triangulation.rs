@@ -1,9 +1,10 @@
 //! Regular triangulations: construction (points per second, random
 //! weighted points 10³..10⁶ and the covering spheres of a dense packing),
 //! and the broad phase per step on recorded runs of a settled bed (the
-//! peers' 8000 spheres) and a flowing one (the rotating drum): the grid,
-//! the kept and repaired triangulation, and a triangulation built afresh
-//! each step, on the same posed spheres; then the whole DEM step with the
+//! peers' 8000 spheres) and a flowing one (the rotating drum): the grid
+//! (reusing its Verlet list, and rebuilt every step), the kept and repaired
+//! triangulation, and a triangulation built afresh each step, on the same
+//! posed spheres; then the whole DEM step with the
 //! grid and with the triangulation. Prints µs per particle-step and the
 //! ratios to the grid measured in the same run.
 //!
@@ -170,8 +171,9 @@ fn per_step(c: &mut Criterion, name: &str, run: &Recorded) {
     let skin = run.skin;
     let grid = move || Box::new(Grid::new(skin)) as Box<dyn BroadPhase>;
     let tri = || Box::new(TriangulationBroadPhase::default()) as Box<dyn BroadPhase>;
-    let cases: [(&str, Make, bool); 3] = [
+    let cases: [(&str, Make, bool); 4] = [
         ("grid", &grid, false),
+        ("grid_rebuilt", &grid, true),
         ("triangulation_repaired", &tri, false),
         ("triangulation_rebuilt", &tri, true),
     ];

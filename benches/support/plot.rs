@@ -97,12 +97,14 @@ pub fn chart(
             (x0 / 1.5..x1 * 1.5).log_scale(),
             (y0 / 3.0..y1 * 3.0).log_scale(),
         )?;
-        draw(c, labels, series, paired)?;
+        // Error against cost falls to the lower right: the legend goes
+        // where no point is.
+        draw(c, labels, series, paired, SeriesLabelPosition::UpperRight)?;
     } else {
         let pad = |a: f64, b: f64| 0.05 * (b - a).max(1e-12);
         let (px, py) = (pad(x0, x1), pad(y0, y1));
         let c = builder.build_cartesian_2d((x0 - px)..(x1 + px), (y0.min(0.0) - py)..(y1 + py))?;
-        draw(c, labels, series, paired)?;
+        draw(c, labels, series, paired, SeriesLabelPosition::UpperLeft)?;
     }
     root.present()?;
     Ok(())
@@ -114,6 +116,7 @@ fn draw<'a, X, Y>(
     (x_label, y_label): (&str, &str),
     series: &[Series],
     paired: bool,
+    corner: SeriesLabelPosition,
 ) -> Result<(), String>
 where
     X: Ranged<ValueType = f64> + ValueFormatter<f64>,
@@ -146,7 +149,7 @@ where
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(corner)
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(())
