@@ -5,9 +5,10 @@
 //! Each scene pours with the grid broad phase (the same contacts, faster:
 //! `tests/engine_broad_phase.rs` proves the two broad phases find the same
 //! set). At every 100 particles poured the run switches to the triangulation
-//! broad phase for 400 iterations, times them on one thread (the paper's
-//! average), reads the triangulation's edges, and switches back to a fresh
-//! grid. The time index is the time per iteration divided by that of
+//! broad phase for 400 iterations (built at the switch in one untimed
+//! iteration, then kept and repaired), times them on one thread (the
+//! paper's average), reads the triangulation's edges, and switches back to a
+//! fresh grid. The time index is the time per iteration divided by that of
 //! experiment 4 (1000 spherosegments, l/r = 6) at 1000 particles, as in the
 //! paper.
 //!
