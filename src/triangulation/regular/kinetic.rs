@@ -354,15 +354,8 @@ impl Regular {
         let mut changed = false;
         let mut stuck = Vec::new();
         loop {
-            while let Some((k, f)) = stack.pop() {
-                if !self.alive[k as usize] {
-                    continue;
-                }
-                match self.facet(k, f, &mut stack)? {
-                    Facet::Regular => {}
-                    Facet::Flipped => changed = true,
-                    Facet::Stuck => stuck.push((k, f)),
-                }
+            while let Some(facet) = stack.pop() {
+                self.visit(facet, &mut stack, &mut changed, &mut stuck)?;
             }
             if stuck.is_empty() {
                 break;
@@ -371,15 +364,8 @@ impl Regular {
             // any flip among them may unlock the rest.
             let before = self.repairs.flips();
             let mut still = Vec::new();
-            for (k, f) in stuck.drain(..) {
-                if !self.alive[k as usize] {
-                    continue;
-                }
-                match self.facet(k, f, &mut stack)? {
-                    Facet::Regular => {}
-                    Facet::Flipped => changed = true,
-                    Facet::Stuck => still.push((k, f)),
-                }
+            for facet in stuck.drain(..) {
+                self.visit(facet, &mut stack, &mut changed, &mut still)?;
             }
             if self.repairs.flips() == before && stack.is_empty() {
                 if still.is_empty() {
@@ -391,6 +377,25 @@ impl Regular {
         }
         changed |= self.reinsert_hidden(Some(moved), changed);
         Ok(changed)
+    }
+
+    /// Test a facet (tetrahedron, face) if its tetrahedron still lives:
+    /// `changed` when it flipped, onto `waiting` when no flip fits yet.
+    fn visit(
+        &mut self,
+        (k, f): (u32, usize),
+        stack: &mut Vec<(u32, usize)>,
+        changed: &mut bool,
+        waiting: &mut Vec<(u32, usize)>,
+    ) -> Result<(), Broken> {
+        if self.alive[k as usize] {
+            match self.facet(k, f, stack)? {
+                Facet::Regular => {}
+                Facet::Flipped => *changed = true,
+                Facet::Stuck => waiting.push((k, f)),
+            }
+        }
+        Ok(())
     }
 
     /// Test face f of tetrahedron k and flip it if it is not regular and a
