@@ -285,8 +285,9 @@ pub enum BroadPhaseSpec {
     },
     /// Every pair of particles: O(N²), the oracle of the tests.
     AllPairs,
-    /// The paper's regular triangulation of covering spheres (rebuilt every
-    /// step; candidates are particles joined by an edge).
+    /// The paper's regular triangulation of covering spheres (kept for the
+    /// run and repaired by flips; candidates are particles joined by an
+    /// edge).
     Triangulation,
 }
 
