@@ -2,21 +2,32 @@
 //! it again: moving points (kinetic repair by flips), adding points and
 //! removing them.
 //!
+//! Which points count as moved: each point has a budget, how far it may go
+//! from its reference position with every certificate it takes part in
+//! (orientation of its tetrahedra, regularity of its facets, a hidden
+//! point's redundancy) proven to hold — the predicates' slack
+//! (`orient_slack`, `power_slack`), less what the facet's other points have
+//! already used of theirs. Only points past their budget (or with a new
+//! weight) are re-based and treated as moved; when none is, the step costs
+//! no predicate. Facets are re-certified as they are tested.
+//!
 //! Repair after motion (Edelsbrunner & Shah's flips, run as Lawson's
 //! algorithm): every tetrahedron with a moved vertex must still be
 //! positively oriented and the hull still convex, or the combinatorics no
-//! longer describe a triangulation and it is built again (a counted
-//! fallback). Then each facet with a moved point among its five (its
-//! tetrahedra's vertices) is tested for local regularity, and a failing one
+//! longer describe a triangulation: the motion is halved, and past six
+//! halvings it is built again (a counted fallback). Then each facet with a
+//! moved point among its five (its tetrahedra's vertices) is tested for
+//! local regularity, and a failing one
 //! is flipped by the move its five points allow: 2-3 when the segment
 //! between the two opposite vertices crosses the facet, 3-2 when it passes
 //! beyond an edge of degree three, 4-1 when beyond a vertex of degree four
 //! (that vertex is hidden now). Each flip lowers the lifted surface, so the
 //! flips end; a facet that no move fits yet waits until the others are done
 //! and is tried again, and if some still fail the triangulation is built
-//! again. Finally every hidden point is located and, if the moved
-//! triangulation conflicts with it, inserted again (the 1-4 flip and its
-//! larger cavities). The result is the unique regular triangulation of the
+//! again. Finally hidden points whose certificate may have lapsed (all of
+//! them after any flip) are located and, if the moved triangulation
+//! conflicts with them, inserted again (the 1-4 flip and its larger
+//! cavities). The result is the unique regular triangulation of the
 //! moved points under the predicates' symbolic perturbation — the one a
 //! build gives.
 
