@@ -6,8 +6,8 @@
 //! from its reference position with every certificate it takes part in
 //! (orientation of its tetrahedra, regularity of its facets, a hidden
 //! point's redundancy) proven to hold — the predicates' slack
-//! (`orient_slack`, `power_slack`), less what the facet's other points have
-//! already used of theirs. Only points past their budget (or with a new
+//! (`orient_slack`, `power_slack`) at the positions it was proven at, less
+//! how far the point had already gone from its reference then. Only points past their budget (or with a new
 //! weight) are re-based and treated as moved; when none is, the step costs
 //! no predicate. Facets are re-certified as they are tested.
 //!
