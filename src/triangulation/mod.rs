@@ -35,8 +35,6 @@ pub struct TriangulationBroadPhase {
     reuses: u64,
     edges: u64,
     spheres: u64,
-    /// Repair counters of triangulations dropped for a new one.
-    before: RepairCounters,
     /// Whether the caller's pair list is the one this triangulation gives
     /// (so that a repair's edge changes can be applied to it).
     synced: bool,
@@ -63,14 +61,12 @@ impl TriangulationBroadPhase {
         self.failed.as_deref()
     }
 
-    /// Repair counters over the run (every triangulation it kept).
+    /// Repair counters over the run.
     pub fn repair_counters(&self) -> RepairCounters {
-        let now = self
-            .triangulation
+        self.triangulation
             .as_ref()
             .map(Regular::repair_counters)
-            .unwrap_or_default();
-        add(self.before, now)
+            .unwrap_or_default()
     }
 
     /// Bring the triangulation to `posed`'s spheres; whether its edges may
@@ -103,11 +99,11 @@ impl TriangulationBroadPhase {
         );
         let kept = self.triangulation.as_ref().map_or(0, |t| t.points().len());
         if !inside || kept == 0 || kept > n + 4 {
-            if let Some(t) = self.triangulation.take() {
-                self.before = add(self.before, t.repair_counters());
-            }
             self.rebuilds += 1;
-            self.triangulation = Some(Regular::build(&self.points)?);
+            match &mut self.triangulation {
+                Some(t) => t.rebuild(&self.points)?,
+                None => self.triangulation = Some(Regular::build(&self.points)?),
+            }
             return Ok(true);
         }
         let t = self.triangulation.as_mut().expect("kept > 0");
@@ -165,25 +161,6 @@ impl TriangulationBroadPhase {
     }
 }
 
-/// Sum of two sets of repair counters.
-fn add(a: RepairCounters, b: RepairCounters) -> RepairCounters {
-    RepairCounters {
-        repairs: a.repairs + b.repairs,
-        certified: a.certified + b.certified,
-        violations: a.violations + b.violations,
-        facets_tested: a.facets_tested + b.facets_tested,
-        flips_23: a.flips_23 + b.flips_23,
-        flips_32: a.flips_32 + b.flips_32,
-        flips_41: a.flips_41 + b.flips_41,
-        halvings: a.halvings + b.halvings,
-        reinserted: a.reinserted + b.reinserted,
-        rebuilds: a.rebuilds + b.rebuilds,
-        inverted: a.inverted + b.inverted,
-        stuck: a.stuck + b.stuck,
-        filter_failures: a.filter_failures + b.filter_failures,
-    }
-}
-
 /// Four weightless points far around `centres` (a tetrahedron ten times the
 /// size of their bounding sphere, turned off the axes), added to every
 /// build: the hull is then one tetrahedron in general position, so that
@@ -232,9 +209,14 @@ impl BroadPhase for TriangulationBroadPhase {
     fn update(&mut self, posed: &Posed, centres: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
         self.spheres = posed.sphere_centres.len() as u64;
         match self.follow(posed) {
-            Ok(false) => self.reuses += 1,
+            Ok(false) if self.synced => self.reuses += 1,
             Ok(true) if self.synced && self.apply_changes(posed, pairs) => {}
-            Ok(true) => {
+            // Changed beyond flips, or the caller's list is not ours (after
+            // a failure or a restore): read the edges afresh.
+            Ok(changed) => {
+                if !changed {
+                    self.reuses += 1;
+                }
                 self.failed = None;
                 self.synced = true;
                 pairs.clear();
@@ -272,11 +254,9 @@ impl BroadPhase for TriangulationBroadPhase {
                 self.edges = edges;
             }
             Err(e) => {
-                // No sphere (or a non-finite one): every pair, and a build
-                // from scratch next step.
-                if let Some(t) = self.triangulation.take() {
-                    self.before = add(self.before, t.repair_counters());
-                }
+                // A non-finite sphere: every pair this step. The
+                // triangulation stays as it was (a failed build leaves it
+                // empty) and is followed again next step.
                 self.failed = Some(e.to_string());
                 self.synced = false;
                 self.edges = 0;
@@ -297,7 +277,6 @@ impl BroadPhase for TriangulationBroadPhase {
             self.edges,
             self.spheres,
             self.enclosing,
-            self.before,
             &self.triangulation,
         ))
     }
@@ -309,10 +288,10 @@ impl BroadPhase for TriangulationBroadPhase {
             self.edges,
             self.spheres,
             self.enclosing,
-            self.before,
             self.triangulation,
         ) = decode_state("triangulation", state)?;
-        // The caller's pair list is not this one's until read afresh.
+        // The caller's pair list is not known to be this one's: read it
+        // afresh at the next step.
         self.synced = false;
         Ok(())
     }

@@ -225,23 +225,33 @@ impl Regular {
         Ok(t)
     }
 
+    /// Replace every point by `points` (new ids, none removed) and
+    /// triangulate them from scratch; the counters carry on. On an error the
+    /// triangulation is left empty, and the next [`Regular::move_to`] or
+    /// [`Regular::add`] triangulates again.
+    pub fn rebuild(&mut self, points: &[WeightedPoint]) -> Result<(), TriangulationError> {
+        self.points = points.to_vec();
+        self.removed = vec![false; points.len()];
+        self.triangulate()
+    }
+
     /// Triangulate the points not removed from scratch (the counters carry
-    /// on). Ranks are point ids whatever is left out, so that the result is
-    /// the one a repair reaches.
+    /// on; an error leaves no tetrahedron). Ranks are point ids whatever is
+    /// left out, so that the result is the one a repair reaches.
     fn triangulate(&mut self) -> Result<(), TriangulationError> {
         self.logged = false;
         let points = &self.points;
+        let n = points.len();
+        self.tets.clear();
+        self.alive.clear();
+        self.free.clear();
+        self.mark.clear();
         if let Some(i) = points
             .iter()
             .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
         {
             return Err(TriangulationError::NonFinite(i));
         }
-        let n = points.len();
-        self.tets.clear();
-        self.alive.clear();
-        self.free.clear();
-        self.mark.clear();
         self.incident = vec![NONE; n];
         self.hidden = vec![false; n];
         // Nothing certified yet: the first repair tests everything.
