@@ -140,6 +140,74 @@ pub fn closest_points(p: &Skeleton, q: &Skeleton) -> Closest {
 /// [`closest_points`] on raw vertex lists (1 to 4 vertices each).
 pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
     let tol = tolerance(a, b);
+    if let ([a0, a1], [b0, b1]) = (a, b)
+        && let Some(c) = apart_segments([*a0, *a1], [*b0, *b1], tol)
+    {
+        return c;
+    }
+    general(a, b, tol)
+}
+
+/// Two segments apart whose minimiser is unique: the rod beds' common case,
+/// unrolled. The same candidates in the same order as [`general`], the same
+/// tie-breaking and the same supporting-vertex test of [`barycenter`], so the
+/// result is bit for bit the general one (parallel segments take the middle
+/// of their overlap as there); `None` leaves skeletons within `tol` of each
+/// other to [`general`].
+#[inline]
+fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64) -> Option<Closest> {
+    let mut best = (f64::INFINITY, a[0], b[0]);
+    let mut consider = |x: DVec3, y: DVec3| {
+        let d2 = (y - x).length_squared();
+        if d2 < best.0 {
+            best = (d2, x, y);
+        }
+    };
+    consider(a[0], point_segment(a[0], b[0], b[1]));
+    consider(a[1], point_segment(a[1], b[0], b[1]));
+    consider(point_segment(b[0], a[0], a[1]), b[0]);
+    consider(point_segment(b[1], a[0], a[1]), b[1]);
+    let (x, y) = segment_segment(a[0], a[1], b[0], b[1]);
+    consider(x, y);
+    let (d2, xa, xb) = best;
+    let d = d2.sqrt();
+    if d <= tol {
+        return None;
+    }
+    let v = xb - xa;
+    let u = v / d;
+    let band = parallel_band(&a, &b, xa, tol);
+    let xb = xa + v;
+    let (ha, hb) = ((a[0] - xa).dot(u), (a[1] - xa).dot(u));
+    let (lb, mb) = ((b[0] - xb).dot(u), (b[1] - xb).dot(u));
+    let (top, bottom) = (ha.max(hb), lb.min(mb));
+    let both_a = top - ha <= band && top - hb <= band;
+    let both_b = lb - bottom <= band && mb - bottom <= band;
+    let mut on_p = xa;
+    if both_a && both_b {
+        let (da, db) = (a[1] - a[0], b[1] - b[0]);
+        let scale = da.length().max(db.length());
+        if da.cross(db).dot(u).abs() <= 2.0 * band * scale {
+            // Parallel: the middle of their overlap, seen along u.
+            let e1 = any_perpendicular(u);
+            let e2 = u.cross(e1);
+            let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
+            let fa = [flat(a[0] - xa), flat(a[1] - xa)];
+            let fb = [flat(b[0] - xb), flat(b[1] - xb)];
+            if let Some(c) = overlap_of_segments(fa, fb, band) {
+                on_p = xa + e1 * c.x + e2 * c.y;
+            }
+        }
+    }
+    Some(Closest::Separated {
+        on_p,
+        on_q: on_p + v,
+        distance: d,
+    })
+}
+
+/// [`closest_vertices`] for any pair, the method of the module docs.
+fn general(a: &[DVec3], b: &[DVec3], tol: f64) -> Closest {
     if let ([pa], [pb]) = (a, b) {
         let d = (*pb - *pa).length();
         return if d > tol {
@@ -484,5 +552,94 @@ fn clip_triangles(a: [DVec2; 3], b: [DVec2; 3]) -> Option<DVec2> {
     } else {
         // A sliver: the polygon is a segment or a point.
         Some(0.5 * (lo + hi))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DQuat;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    use super::*;
+
+    /// The fast path agrees with the general one bit for bit, and says how
+    /// often it answered.
+    fn agree(a: [DVec3; 2], b: [DVec3; 2]) -> bool {
+        let tol = tolerance(&a, &b);
+        let fast = apart_segments(a, b, tol);
+        if let Some(c) = fast {
+            assert_eq!(c, general(&a, &b, tol), "{a:?} {b:?}");
+        }
+        assert_eq!(closest_vertices(&a, &b), general(&a, &b, tol));
+        fast.is_some()
+    }
+
+    fn unit() -> impl Strategy<Value = DVec3> {
+        (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)
+            .prop_map(|(x, y, z)| DVec3::new(x, y, z))
+            .prop_filter("a direction", |v| v.length_squared() > 1e-6)
+            .prop_map(DVec3::normalize)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// Random segments at scales 1e-6..1e3, offset up to 1e4.
+        #[test]
+        fn random_segments(
+            p in prop::array::uniform4(unit()),
+            lengths in prop::array::uniform4(0.0..2.0f64),
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let s = 10f64.powi(scale_exp);
+            let o = DVec3::new(offset.0, offset.1, offset.2);
+            let a = [o + p[0] * s * lengths[0], o + p[1] * s * lengths[1]];
+            let b = [o + p[2] * s * lengths[2], o + p[3] * s * lengths[3]];
+            let _ = agree(a, b);
+        }
+
+        /// Parallel and nearly parallel segments, side by side, overlapping,
+        /// end to end and collinear, tilted by 0 to 1e-4 rad about any axis
+        /// (across the barycenter rule's 1e-6 rad band), and crossing ones.
+        #[test]
+        fn nearly_parallel_segments(
+            d in unit(),
+            axis in unit(),
+            tilt_exp in -14i32..-3,
+            exact in prop::bool::ANY,
+            gap in prop::sample::select(vec![0.0, 1e-9, 1e-3, 0.3, 1.0]),
+            shift in -2.5..2.5f64,
+            len in 0.2..2.0f64,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let o = DVec3::new(offset.0, offset.1, offset.2);
+            let tilt = if exact { 0.0 } else { 10f64.powi(tilt_exp) };
+            let e = DQuat::from_axis_angle(axis, tilt) * d;
+            let side = any_perpendicular(d);
+            let a = [o, o + d];
+            let start = o + d * shift + side * gap;
+            let answered = agree(a, [start, start + e * len]);
+            prop_assert!(answered || gap < 0.3, "apart segments left to the general path");
+        }
+    }
+
+    /// On random segments apart the fast path answers nearly always, so it
+    /// is the one the bit-for-bit check exercises.
+    #[test]
+    fn the_fast_path_answers_random_apart_segments() {
+        let mut rng = Pcg64::seed_from_u64(7);
+        let mut answered = 0;
+        for _ in 0..2000 {
+            let mut v = || DVec3::new(rng.random(), rng.random(), rng.random());
+            let (a0, a1, b0, b1) = (v(), v(), v(), v());
+            let lift = DVec3::new(0.0, 0.0, 2.0);
+            if agree([a0, a1], [b0 + lift, b1 + lift]) {
+                answered += 1;
+            }
+        }
+        assert!(answered >= 1990, "{answered} of 2000");
     }
 }
