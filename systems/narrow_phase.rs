@@ -14,7 +14,7 @@ use crate::components::{
     Stats, Wall, WallContact, WallMotion, Walls,
 };
 use crate::contact::ContactGeometry;
-use crate::geometry::closest::{PARALLEL, closest_vertices};
+use crate::geometry::closest::{PARALLEL, closest_vertices_within};
 use crate::geometry::mass::any_perpendicular;
 use crate::scene::OverlapPolicy;
 
@@ -40,8 +40,7 @@ pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<Con
             return Some(ContactGeometry::of_spheres(*a, *b, d2.sqrt(), ra, rb));
         }
     }
-    let g = ContactGeometry::from_closest(&closest_vertices(va, vb), ra, rb);
-    (g.overlap > 0.0).then_some(g)
+    closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
 }
 
 /// A chunk's contacts, and its first pair of intersecting skeletons.
@@ -277,7 +276,15 @@ pub fn wall_contacts(
                 let s = &table[bodies.species[i] as usize];
                 let v = &posed.vertices[i][..s.vertex_count()];
                 let r = s.shape.radius();
+                // Beyond this from a wall, the mass centre keeps every
+                // vertex further than r from it (a distance to a surface
+                // changes no faster than the point moves), with room for
+                // rounding.
+                let clear = (1.0 + 1e-9) * s.bounding_radius;
                 for (w, wall) in walls.0.iter().enumerate() {
+                    if v.len() > 1 && point_to_wall(wall, bodies.position[i]).0 > clear {
+                        continue;
+                    }
                     let (d, normal, x) = wall_distance(wall, v);
                     if d < 0.0
                         && wall_distance(wall, std::slice::from_ref(&bodies.position[i])).0 < 0.0

@@ -139,13 +139,29 @@ pub fn closest_points(p: &Skeleton, q: &Skeleton) -> Closest {
 
 /// [`closest_points`] on raw vertex lists (1 to 4 vertices each).
 pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
+    dispatch(a, b, f64::INFINITY)
+}
+
+/// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
+/// others (a narrow phase's question, with `reach` the sum of the radii:
+/// pairs that turn out apart skip the barycenter rule).
+#[inline]
+pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
+    let c = dispatch(a, b, reach);
+    (c.distance() < reach).then_some(c)
+}
+
+/// The fast path where it applies, else the general one. With the distance
+/// at least `reach` the minimisers are left unrefined.
+#[inline]
+fn dispatch(a: &[DVec3], b: &[DVec3], reach: f64) -> Closest {
     let tol = tolerance(a, b);
     if let ([a0, a1], [b0, b1]) = (a, b)
-        && let Some(c) = apart_segments([*a0, *a1], [*b0, *b1], tol)
+        && let Some(c) = apart_segments([*a0, *a1], [*b0, *b1], tol, reach)
     {
         return c;
     }
-    general(a, b, tol)
+    general(a, b, tol, reach)
 }
 
 /// Two segments apart whose minimiser is unique: the rod beds' common case,
@@ -155,7 +171,7 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// of their overlap as there); `None` leaves skeletons within `tol` of each
 /// other to [`general`].
 #[inline]
-fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64) -> Option<Closest> {
+fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64, reach: f64) -> Option<Closest> {
     let mut best = (f64::INFINITY, a[0], b[0]);
     let mut consider = |x: DVec3, y: DVec3| {
         let d2 = (y - x).length_squared();
@@ -173,6 +189,13 @@ fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64) -> Option<Closest> {
     let d = d2.sqrt();
     if d <= tol {
         return None;
+    }
+    if d >= reach {
+        return Some(Closest::Separated {
+            on_p: xa,
+            on_q: xb,
+            distance: d,
+        });
     }
     let v = xb - xa;
     let u = v / d;
@@ -207,7 +230,7 @@ fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64) -> Option<Closest> {
 }
 
 /// [`closest_vertices`] for any pair, the method of the module docs.
-fn general(a: &[DVec3], b: &[DVec3], tol: f64) -> Closest {
+fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
     if let ([pa], [pb]) = (a, b) {
         let d = (*pb - *pa).length();
         return if d > tol {
@@ -276,7 +299,7 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64) -> Closest {
             depth,
         };
     }
-    if a.len() > 1 && b.len() > 1 {
+    if a.len() > 1 && b.len() > 1 && d < reach {
         let v = xb - xa;
         let band = parallel_band(a, b, xa, tol);
         xa = barycenter(a, b, xa, v / d, v, band);
@@ -568,11 +591,20 @@ mod tests {
     /// often it answered.
     fn agree(a: [DVec3; 2], b: [DVec3; 2]) -> bool {
         let tol = tolerance(&a, &b);
-        let fast = apart_segments(a, b, tol);
+        let fast = apart_segments(a, b, tol, f64::INFINITY);
+        let full = general(&a, &b, tol, f64::INFINITY);
         if let Some(c) = fast {
-            assert_eq!(c, general(&a, &b, tol), "{a:?} {b:?}");
+            assert_eq!(c, full, "{a:?} {b:?}");
         }
-        assert_eq!(closest_vertices(&a, &b), general(&a, &b, tol));
+        assert_eq!(closest_vertices(&a, &b), full);
+        // Asked within a reach: the same answer or none, as the distance
+        // says, from the fast and the general path alike.
+        for reach in [0.5, 0.9, 1.0, 1.1, 2.0].map(|f| f * full.distance()) {
+            let want = (full.distance() < reach).then_some(full);
+            assert_eq!(closest_vertices_within(&a, &b, reach), want);
+            let general = general(&a, &b, tol, reach);
+            assert_eq!((general.distance() < reach).then_some(general), want);
+        }
         fast.is_some()
     }
 
