@@ -1,8 +1,8 @@
-//! Where a step's time goes: runs a scene's systems one by one on one
-//! thread and prints µs per particle-step for each.
+//! Where a step's time goes: runs a scene's systems one by one and prints
+//! µs per particle-step for each.
 //!
-//! `cargo run --release --example system_times -- SCENE.ron [WARMUP] [STEPS]`
-//! (built-in force laws; defaults 500 and 1000 steps). For the sphere bed:
+//! `cargo run --release --example system_times -- SCENE.ron [WARMUP] [STEPS] [THREADS]`
+//! (built-in force laws; defaults 500 and 1000 steps, one thread). For the sphere bed:
 //! `cargo run --release --example bed_scene -- ../shared/peers/beds/settled_8000.txt > bed.ron`
 //! first.
 
@@ -31,12 +31,13 @@ struct Alone;
 fn main() {
     let mut args = std::env::args().skip(1);
     let path = args.next().unwrap_or_else(|| {
-        eprintln!("usage: system_times SCENE.ron [WARMUP] [STEPS]");
+        eprintln!("usage: system_times SCENE.ron [WARMUP] [STEPS] [THREADS]");
         std::process::exit(2)
     });
     let number =
         |a: Option<String>, default: u64| a.map_or(default, |s| s.parse().expect("a number"));
     let (warmup, steps) = (number(args.next(), 500), number(args.next(), 1000));
+    let threads = number(args.next(), 1) as usize;
     let file = SceneFile::load(Path::new(&path)).unwrap_or_else(|e| panic!("{e}"));
     let mut sim = SimulationBuilder::default()
         .build(&file)
@@ -64,7 +65,7 @@ fn main() {
         systems.insert(3, ("move walls", alone(narrow_phase::move_walls)));
     }
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
+        .num_threads(threads)
         .build()
         .expect("a thread pool");
     pool.install(|| {

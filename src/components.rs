@@ -187,17 +187,29 @@ pub struct WallContact {
     pub force: DVec3,
 }
 
-/// This step's contacts, and the last step's (whose histories carry over).
+/// A tangential history the narrow phase carries from the last step to the
+/// contact of the same key: (i, j) for pairs, (i, wall) for walls.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Carried {
+    /// The contact's key.
+    pub key: (u32, u32),
+    /// Its ξ_⊥.
+    pub history: DVec3,
+}
+
+/// This step's contacts, and the histories of the last step's (the narrow
+/// phase's scratch: only nonzero ones, 32 bytes each against a contact's
+/// 112).
 #[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Contacts {
     /// Particle pairs, sorted by (i, j).
     pub pairs: Vec<Contact>,
-    /// Last step's pairs.
-    pub previous: Vec<Contact>,
+    /// Last step's pair histories, sorted by key.
+    pub carried: Vec<Carried>,
     /// Wall contacts, sorted by (i, wall).
     pub walls: Vec<WallContact>,
-    /// Last step's wall contacts.
-    pub previous_walls: Vec<WallContact>,
+    /// Last step's wall histories, sorted by key.
+    pub carried_walls: Vec<Carried>,
 }
 
 /// Candidate particle pairs from the broad phase, sorted, each once.

@@ -210,6 +210,10 @@ fn execute(
         summary: args.summary.as_deref(),
         checkpoint,
     };
+    // The scene's text and particle list are the simulation's now: their
+    // memory goes back before the run (on a big explicit bed it is a
+    // quarter of the peak).
+    drop(file);
     match pool.install(|| run(&mut sim, args.steps, outputs, record)) {
         Ok(None) => ExitCode::SUCCESS,
         Ok(Some(failure)) => {

@@ -10,8 +10,8 @@ use rayon::prelude::*;
 use super::MIN_LEN;
 
 use crate::components::{
-    Bodies, Candidates, Clock, Contact, Contacts, Failure, Halt, Posed, Settings, SpeciesTable,
-    Stats, Wall, WallContact, WallMotion, Walls,
+    Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
+    SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
 };
 use crate::contact::ContactGeometry;
 use crate::geometry::closest::{PARALLEL, closest_vertices_within};
@@ -96,11 +96,18 @@ pub fn narrow_phase(
         bad
     };
     let c = &mut *contacts;
-    std::mem::swap(&mut c.previous, &mut c.pairs);
+    c.carried.clear();
+    if settings.history {
+        keep_histories(&c.pairs, |x| ((x.i, x.j), x.history), &mut c.carried);
+    }
     c.pairs.clear();
+    let carried = &c.carried;
+    let key = |x: &Contact| (x.i, x.j);
+    let set = |x: &mut Contact, h| x.history = h;
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no chunk buffers to copy.
         intersections.0 = find(&candidates.0, &mut c.pairs);
+        carry(carried, &mut c.pairs, key, set);
     } else {
         let found: Vec<ChunkContacts> = candidates
             .0
@@ -108,6 +115,7 @@ pub fn narrow_phase(
             .map(|chunk| {
                 let mut out = Vec::with_capacity(chunk.len());
                 let bad = find(chunk, &mut out);
+                carry(carried, &mut out, key, set);
                 (out, bad)
             })
             .collect();
@@ -117,33 +125,41 @@ pub fn narrow_phase(
             intersections.0 = intersections.0.or(bad);
         }
     }
-    if settings.history {
-        carry(
-            &c.previous,
-            &mut c.pairs,
-            |x| (x.i, x.j),
-            |x| x.history,
-            |x, h| x.history = h,
-        );
-    }
 }
 
-/// Copy histories from `old` to `new` for equal keys; both sorted by key.
-fn carry<T, K: Ord + Copy>(
-    old: &[T],
+/// The nonzero histories of `contacts` (sorted by key), appended to `out`.
+fn keep_histories<T: Sync>(
+    contacts: &[T],
+    history: impl Fn(&T) -> ((u32, u32), DVec3) + Sync + Send,
+    out: &mut Vec<Carried>,
+) {
+    let kept = |x: &T| {
+        let (key, history) = history(x);
+        (history != DVec3::ZERO).then_some(Carried { key, history })
+    };
+    out.extend(contacts.iter().filter_map(kept));
+}
+
+/// Give each of `new` the carried history of its key; both sorted by key,
+/// `new` any run of this step's contacts.
+fn carry<T>(
+    old: &[Carried],
     new: &mut [T],
-    key: impl Fn(&T) -> K,
-    get: impl Fn(&T) -> DVec3,
+    key: impl Fn(&T) -> (u32, u32),
     set: impl Fn(&mut T, DVec3),
 ) {
-    let mut k = 0;
+    let Some(first) = new.first() else {
+        return;
+    };
+    let start = key(first);
+    let mut k = old.partition_point(|o| o.key < start);
     for c in new.iter_mut() {
         let want = key(c);
-        while k < old.len() && key(&old[k]) < want {
+        while k < old.len() && old[k].key < want {
             k += 1;
         }
-        if k < old.len() && key(&old[k]) == want {
-            set(c, get(&old[k]));
+        if k < old.len() && old[k].key == want {
+            set(c, old[k].history);
         }
     }
 }
@@ -308,22 +324,26 @@ pub fn wall_contacts(
         })
         .collect();
     let c = &mut *contacts;
-    std::mem::swap(&mut c.previous_walls, &mut c.walls);
+    c.carried_walls.clear();
+    if settings.history {
+        keep_histories(
+            &c.walls,
+            |x| ((x.i, x.wall), x.history),
+            &mut c.carried_walls,
+        );
+    }
     c.walls.clear();
     escapes.0.clear();
     for (f, gone) in found {
         c.walls.extend(f);
         escapes.0.extend(gone);
     }
-    if settings.history {
-        carry(
-            &c.previous_walls,
-            &mut c.walls,
-            |x| (x.i, x.wall),
-            |x| x.history,
-            |x, h| x.history = h,
-        );
-    }
+    carry(
+        &c.carried_walls,
+        &mut c.walls,
+        |x| (x.i, x.wall),
+        |x, h| x.history = h,
+    );
 }
 
 /// Largest overlap of the step against ξ_m, intersecting skeletons, and
