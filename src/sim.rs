@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 use std::marker::PhantomData;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
@@ -921,7 +922,34 @@ impl Simulation {
     /// One step. A failure (NaN, overlap beyond ξ_m) is returned once the
     /// step has finished; the state is that of the failing step.
     pub fn step(&mut self) -> Result<(), Failure> {
-        self.schedule.run(&mut self.world);
+        let threads = rayon::current_num_threads();
+        if threads == 1 || rayon::current_thread_index().is_none() {
+            self.schedule.run(&mut self.world);
+        } else {
+            // The step's parallel loops are short and the serial work
+            // between them long enough for an idle worker to fall asleep;
+            // waking it costs more than a short loop saves (on this kind of
+            // VM, tens of µs per loop). So the other workers spend the step
+            // in a loop that takes each loop's tasks as they appear. Only
+            // for a step run inside the pool (`ThreadPool::install`, as the
+            // CLI and the benches do): steps called from outside it, as
+            // several tests do at once, would nest in each other's loops.
+            let done = AtomicBool::new(false);
+            let (schedule, world) = (&mut self.schedule, &mut self.world);
+            rayon::scope(|s| {
+                for _ in 1..threads {
+                    s.spawn(|_| {
+                        while !done.load(Ordering::Acquire) {
+                            if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                                std::hint::spin_loop();
+                            }
+                        }
+                    });
+                }
+                schedule.run(world);
+                done.store(true, Ordering::Release);
+            });
+        }
         match &self.world.resource::<Halt>().0 {
             Some(f) => Err(f.clone()),
             None => Ok(()),

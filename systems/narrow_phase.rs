@@ -119,12 +119,36 @@ pub fn narrow_phase(
                 (out, bad)
             })
             .collect();
-        intersections.0 = None;
-        for (chunk, bad) in found {
-            c.pairs.extend(chunk);
-            intersections.0 = intersections.0.or(bad);
-        }
+        intersections.0 = found.iter().find_map(|f| f.1);
+        concat(&found, &mut c.pairs);
     }
+}
+
+/// The chunks' contacts, in order, into `out` (emptied first), copied in
+/// parallel: a serial copy of a big bed's contacts costs as much as half the
+/// narrow phase on two threads.
+fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
+    out.clear();
+    let total: usize = found.iter().map(|f| f.0.len()).sum();
+    out.reserve(total);
+    let mut rest = &mut out.spare_capacity_mut()[..total];
+    let mut slots = Vec::with_capacity(found.len());
+    for f in found {
+        let (here, after) = rest.split_at_mut(f.0.len());
+        slots.push(here);
+        rest = after;
+    }
+    slots
+        .into_par_iter()
+        .zip(found)
+        .for_each(|(slot, (chunk, _))| {
+            for (s, c) in slot.iter_mut().zip(chunk) {
+                let _ = s.write(*c);
+            }
+        });
+    // SAFETY: the slots tile the first `total` spare places and each was
+    // written above, one contact per place.
+    unsafe { out.set_len(total) };
 }
 
 /// The nonzero histories of `contacts` (sorted by key), appended to `out`.
