@@ -15,7 +15,7 @@ use bevy_ecs::system::ScheduleSystem;
 use spherodem::contact::hertz_mindlin::HertzMindlin;
 use spherodem::contact::linear::Linear;
 use spherodem::scene::SceneFile;
-use spherodem::sim::SimulationBuilder;
+use spherodem::sim::{SimulationBuilder, keep_workers};
 use spherodem::systems::{broad_phase, forces, insert, integrate, narrow_phase};
 
 fn alone<M>(system: impl IntoScheduleConfigs<ScheduleSystem, M>) -> Schedule {
@@ -74,11 +74,13 @@ fn main() {
         let mut particle_steps = 0.0;
         for _ in 0..steps {
             particle_steps += sim.bodies().len() as f64;
-            for (k, (_, s)) in systems.iter_mut().enumerate() {
-                let start = Instant::now();
-                s.run(&mut sim.world);
-                seconds[k] += start.elapsed().as_secs_f64();
-            }
+            keep_workers(|| {
+                for (k, (_, s)) in systems.iter_mut().enumerate() {
+                    let start = Instant::now();
+                    s.run(&mut sim.world);
+                    seconds[k] += start.elapsed().as_secs_f64();
+                }
+            });
         }
         let mut total = 0.0;
         for ((name, _), s) in systems.iter().zip(&seconds) {

@@ -907,6 +907,36 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
     Ok(())
 }
 
+/// Run `work`, which is made of short parallel loops with serial work
+/// between them, with the pool's other workers kept taking the loops' tasks
+/// (`rayon::yield_now`) instead of falling asleep between loops: waking a
+/// worker costs more than a short loop saves (on this kind of VM, tens of µs
+/// per loop). Only when called inside the pool (`ThreadPool::install`, as the
+/// CLI and the benches do) with more than one thread: calls from outside it,
+/// as several tests make at once, would nest in each other's loops. The
+/// kept workers spin until `work` ends.
+pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
+    let threads = rayon::current_num_threads();
+    if threads == 1 || rayon::current_thread_index().is_none() {
+        return work();
+    }
+    let done = AtomicBool::new(false);
+    rayon::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(|_| {
+                while !done.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::hint::spin_loop();
+                    }
+                }
+            });
+        }
+        let out = work();
+        done.store(true, Ordering::Release);
+        out
+    })
+}
+
 /// A built simulation: the ECS world and the step's schedule.
 pub struct Simulation {
     /// The world: entities and resources.
@@ -922,34 +952,8 @@ impl Simulation {
     /// One step. A failure (NaN, overlap beyond ξ_m) is returned once the
     /// step has finished; the state is that of the failing step.
     pub fn step(&mut self) -> Result<(), Failure> {
-        let threads = rayon::current_num_threads();
-        if threads == 1 || rayon::current_thread_index().is_none() {
-            self.schedule.run(&mut self.world);
-        } else {
-            // The step's parallel loops are short and the serial work
-            // between them long enough for an idle worker to fall asleep;
-            // waking it costs more than a short loop saves (on this kind of
-            // VM, tens of µs per loop). So the other workers spend the step
-            // in a loop that takes each loop's tasks as they appear. Only
-            // for a step run inside the pool (`ThreadPool::install`, as the
-            // CLI and the benches do): steps called from outside it, as
-            // several tests do at once, would nest in each other's loops.
-            let done = AtomicBool::new(false);
-            let (schedule, world) = (&mut self.schedule, &mut self.world);
-            rayon::scope(|s| {
-                for _ in 1..threads {
-                    s.spawn(|_| {
-                        while !done.load(Ordering::Acquire) {
-                            if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                                std::hint::spin_loop();
-                            }
-                        }
-                    });
-                }
-                schedule.run(world);
-                done.store(true, Ordering::Release);
-            });
-        }
+        let (schedule, world) = (&mut self.schedule, &mut self.world);
+        keep_workers(|| schedule.run(world));
         match &self.world.resource::<Halt>().0 {
             Some(f) => Err(f.clone()),
             None => Ok(()),
