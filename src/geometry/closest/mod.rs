@@ -147,8 +147,37 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// pairs that turn out apart skip the barycenter rule).
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
+    if let ([a0, a1], [b0, b1]) = (a, b)
+        && across_gap(*a0, *a1, *b0, *b1) > reach
+    {
+        return None;
+    }
     let c = dispatch(a, b, reach);
     (c.distance() < reach).then_some(c)
+}
+
+/// A lower bound on the distance of segments [a0, a1] and [b0, b1], less a
+/// margin for rounding: the gap between their shadows on the direction
+/// across `a` towards `b`'s midpoint (a separating axis, so never more than
+/// the distance). Cheap, and it settles rods lying side by side, a bed's
+/// most common pair that does not touch.
+#[inline]
+pub fn across_gap(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3) -> f64 {
+    let (da, db) = (a1 - a0, b1 - b0);
+    let w = (b0 - a0) + 0.5 * (db - da);
+    let len2 = da.length_squared();
+    let across = if len2 > 0.0 {
+        w - da * (w.dot(da) / len2)
+    } else {
+        w
+    };
+    let len = across.length();
+    if len == 0.0 || !len.is_finite() {
+        return f64::NEG_INFINITY;
+    }
+    let n = across / len;
+    let gap = w.dot(n) - 0.5 * (da.dot(n).abs() + db.dot(n).abs());
+    gap - 1e-9 * (len + da.length() + db.length()) - tolerance(&[a0, a1], &[b0, b1])
 }
 
 /// The fast path where it applies, else the general one. With the distance
@@ -656,6 +685,56 @@ mod tests {
             let answered = agree(a, [start, start + e * len]);
             prop_assert!(answered || gap < 0.3, "apart segments left to the general path");
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// The shadow gap never exceeds the distance: rods side by side,
+        /// tilted, crossing, end to end, at scales 1e-6..1e3 and offsets to
+        /// 1e4.
+        #[test]
+        fn the_across_gap_is_a_lower_bound(
+            d in unit(),
+            e in unit(),
+            tilt_exp in -14i32..0,
+            parallel in prop::bool::ANY,
+            side in unit(),
+            gap in 0.0..3.0f64,
+            shift in -2.5..2.5f64,
+            lengths in (0.0..2.0f64, 0.0..2.0f64),
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let s = 10f64.powi(scale_exp);
+            let o = DVec3::new(offset.0, offset.1, offset.2);
+            let dir = if parallel {
+                DQuat::from_axis_angle(e, 10f64.powi(tilt_exp)) * d
+            } else {
+                e
+            };
+            let across = (side - d * side.dot(d)).normalize_or_zero();
+            let a = [o, o + d * s * lengths.0];
+            let start = o + (d * shift + across * gap) * s;
+            let b = [start, start + dir * s * lengths.1];
+            let bound = across_gap(a[0], a[1], b[0], b[1]);
+            let distance = closest_vertices(&a, &b).distance();
+            prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
+            for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
+                let within = closest_vertices_within(&a, &b, reach);
+                prop_assert_eq!(within.is_some(), distance < reach);
+            }
+        }
+    }
+
+    /// Rods side by side are settled by the shadow gap alone.
+    #[test]
+    fn the_across_gap_settles_rods_side_by_side() {
+        let a = [DVec3::ZERO, DVec3::X];
+        let b = [DVec3::new(0.3, 0.5, 0.0), DVec3::new(1.3, 0.5, 0.0)];
+        let bound = across_gap(a[0], a[1], b[0], b[1]);
+        assert!((bound - 0.5).abs() < 1e-8, "{bound}");
+        assert_eq!(closest_vertices_within(&a, &b, 0.4), None);
     }
 
     /// On random segments apart the fast path answers nearly always, so it
