@@ -147,13 +147,47 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// pairs that turn out apart skip the barycenter rule).
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
-    if let ([a0, a1], [b0, b1]) = (a, b)
-        && across_gap(*a0, *a1, *b0, *b1) > reach
-    {
+    let gap = match (a, b) {
+        ([_], [_]) => f64::NEG_INFINITY,
+        ([a0, a1], [b0, b1]) => across_gap(*a0, *a1, *b0, *b1),
+        _ => centroid_gap(a, b),
+    };
+    if gap > reach {
         return None;
     }
     let c = dispatch(a, b, reach);
     (c.distance() < reach).then_some(c)
+}
+
+/// A lower bound on the distance of two skeletons, less a margin for
+/// rounding: the gap between their shadows on the line through their
+/// centroids (a separating axis). Cheaper than the closest points, and it
+/// settles most neighbours that do not touch.
+#[inline]
+pub fn centroid_gap(a: &[DVec3], b: &[DVec3]) -> f64 {
+    let o = a[0];
+    let ca = centroid(a) - o;
+    let cb = centroid(b) - o;
+    let w = cb - ca;
+    let len = w.length();
+    if len == 0.0 || !len.is_finite() {
+        return f64::NEG_INFINITY;
+    }
+    let n = w / len;
+    let top = a
+        .iter()
+        .map(|p| (*p - o).dot(n))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let bottom = b
+        .iter()
+        .map(|p| (*p - o).dot(n))
+        .fold(f64::INFINITY, f64::min);
+    let extent = a
+        .iter()
+        .chain(b)
+        .map(|p| (*p - o).length())
+        .fold(0.0, f64::max);
+    bottom - top - 1e-9 * (len + extent) - tolerance(a, b)
 }
 
 /// A lower bound on the distance of segments [a0, a1] and [b0, b1], less a
@@ -718,6 +752,48 @@ mod tests {
             let start = o + (d * shift + across * gap) * s;
             let b = [start, start + dir * s * lengths.1];
             let bound = across_gap(a[0], a[1], b[0], b[1]);
+            let distance = closest_vertices(&a, &b).distance();
+            prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
+            for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
+                let within = closest_vertices_within(&a, &b, reach);
+                prop_assert_eq!(within.is_some(), distance < reach);
+            }
+        }
+    }
+
+    fn simplex(n: usize) -> impl Strategy<Value = Vec<DVec3>> {
+        prop::collection::vec(
+            (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_map(|(x, y, z)| DVec3::new(x, y, z)),
+            n,
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// The centroid shadow gap never exceeds the distance, for every
+        /// pair of skeleton kinds, nearly flat ones included, at scales
+        /// 1e-6..1e3 and offsets to 1e4.
+        #[test]
+        fn the_centroid_gap_is_a_lower_bound(
+            (a, b) in (1usize..5, 1usize..5).prop_flat_map(|(n, m)| (simplex(n), simplex(m))),
+            flatten in prop::sample::select(vec![1.0, 1e-2, 1e-4]),
+            shift in (-3.0..3.0f64, -3.0..3.0f64, -3.0..3.0f64),
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let s = 10f64.powi(scale_exp);
+            let o = DVec3::new(offset.0, offset.1, offset.2);
+            let d = DVec3::new(shift.0, shift.1, shift.2);
+            let a: Vec<DVec3> = a.iter().map(|p| o + *p * s).collect();
+            let b: Vec<DVec3> = b
+                .iter()
+                .map(|p| o + (DVec3::new(p.x, p.y, p.z * flatten) + d) * s)
+                .collect();
+            // Skeletons as scenes can have them (degenerate ones are refused).
+            let valid = |v: &[DVec3]| Skeleton::from_vertices(v).validate().is_ok();
+            prop_assume!(valid(&a) && valid(&b));
+            let bound = centroid_gap(&a, &b);
             let distance = closest_vertices(&a, &b).distance();
             prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
             for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
