@@ -100,6 +100,8 @@ pub fn narrow_phase(
     if settings.history {
         keep_histories(&c.pairs, |x| ((x.i, x.j), x.history), &mut c.carried);
     }
+    // Last step's share of candidates in contact sizes the chunk buffers.
+    let share = c.pairs.len() as f64 / candidates.0.len().max(1) as f64;
     c.pairs.clear();
     let carried = &c.carried;
     let key = |x: &Contact| (x.i, x.j);
@@ -113,7 +115,8 @@ pub fn narrow_phase(
             .0
             .par_chunks(MIN_LEN)
             .map(|chunk| {
-                let mut out = Vec::with_capacity(chunk.len());
+                let room = (1.25 * share * chunk.len() as f64) as usize + 64;
+                let mut out = Vec::with_capacity(room.min(chunk.len()));
                 let bad = find(chunk, &mut out);
                 carry(carried, &mut out, key, set);
                 (out, bad)
