@@ -174,14 +174,8 @@ pub fn centroid_gap(a: &[DVec3], b: &[DVec3]) -> f64 {
         return f64::NEG_INFINITY;
     }
     let n = w / len;
-    let top = a
-        .iter()
-        .map(|p| (*p - o).dot(n))
-        .fold(f64::NEG_INFINITY, f64::max);
-    let bottom = b
-        .iter()
-        .map(|p| (*p - o).dot(n))
-        .fold(f64::INFINITY, f64::min);
+    let top = interval(a, o, n).1;
+    let bottom = interval(b, o, n).0;
     let extent = a
         .iter()
         .chain(b)
@@ -404,8 +398,8 @@ fn separating_translation(a: &[DVec3], b: &[DVec3]) -> (DVec3, f64) {
             return;
         }
         let n = n / len;
-        let (lo_a, hi_a) = interval(a, n);
-        let (lo_b, hi_b) = interval(b, n);
+        let (lo_a, hi_a) = interval(a, DVec3::ZERO, n);
+        let (lo_b, hi_b) = interval(b, DVec3::ZERO, n);
         let forward = hi_a - lo_b;
         let backward = hi_b - lo_a;
         let (depth, dir) = if forward < backward || (forward == backward && towards.dot(n) >= 0.0) {
@@ -458,10 +452,12 @@ fn separating_translation(a: &[DVec3], b: &[DVec3]) -> (DVec3, f64) {
     (n, 0.0)
 }
 
-fn interval(s: &[DVec3], n: DVec3) -> (f64, f64) {
+/// The shadow of `s` on the line through `o` along `n`: the least and the
+/// greatest (v − o)·n.
+fn interval(s: &[DVec3], o: DVec3, n: DVec3) -> (f64, f64) {
     s.iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            let x = v.dot(n);
+            let x = (*v - o).dot(n);
             (lo.min(x), hi.max(x))
         })
 }
@@ -482,14 +478,8 @@ fn parallel_band(a: &[DVec3], b: &[DVec3], x: DVec3, tol: f64) -> f64 {
 /// module docs, step 3; v = 0 for a flat contact of touching skeletons).
 fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64) -> DVec3 {
     let xb = xa + v;
-    let top = a
-        .iter()
-        .map(|p| (*p - xa).dot(u))
-        .fold(f64::NEG_INFINITY, f64::max);
-    let bottom = b
-        .iter()
-        .map(|p| (*p - xb).dot(u))
-        .fold(f64::INFINITY, f64::min);
+    let top = interval(a, xa, u).1;
+    let bottom = interval(b, xb, u).0;
     // The common case first, without projecting: the minimiser is unique
     // when one side supports with a single vertex, or both with edges that
     // are not parallel (their cross product along u is what the planar test
