@@ -155,9 +155,9 @@ fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
 }
 
 /// The nonzero histories of `contacts` (sorted by key), appended to `out`.
-fn keep_histories<T: Sync>(
+fn keep_histories<T>(
     contacts: &[T],
-    history: impl Fn(&T) -> ((u32, u32), DVec3) + Sync + Send,
+    history: impl Fn(&T) -> ((u32, u32), DVec3),
     out: &mut Vec<Carried>,
 ) {
     let kept = |x: &T| {
@@ -175,7 +175,8 @@ fn carry<T>(
     key: impl Fn(&T) -> (u32, u32),
     set: impl Fn(&mut T, DVec3),
 ) {
-    let Some(first) = new.first() else {
+    // Nothing carried (no friction, or no contact last step): no pass.
+    let Some(first) = new.first().filter(|_| !old.is_empty()) else {
         return;
     };
     let start = key(first);
