@@ -143,8 +143,10 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 }
 
 /// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
-/// others (a narrow phase's question, with `reach` the sum of the radii:
-/// pairs that turn out apart skip the barycenter rule).
+/// others (a narrow phase's question, with `reach` the sum of the radii).
+/// Pairs whose shadows on a separating axis ([`across_gap`] for two
+/// segments, [`centroid_gap`] otherwise) are further apart get no closest
+/// points at all, and pairs that turn out apart skip the barycenter rule.
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
     let gap = match (a, b) {
