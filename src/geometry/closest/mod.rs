@@ -139,7 +139,7 @@ pub fn closest_points(p: &Skeleton, q: &Skeleton) -> Closest {
 
 /// [`closest_points`] on raw vertex lists (1 to 4 vertices each).
 pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
-    dispatch(a, b, f64::INFINITY)
+    dispatch(a, b, tolerance(a, b), f64::INFINITY)
 }
 
 /// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
@@ -149,24 +149,25 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// points at all, and pairs that turn out apart skip the barycenter rule.
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
+    let tol = tolerance(a, b);
     let gap = match (a, b) {
         ([_], [_]) => f64::NEG_INFINITY,
-        ([a0, a1], [b0, b1]) => across_gap(*a0, *a1, *b0, *b1),
-        _ => centroid_gap(a, b),
+        ([a0, a1], [b0, b1]) => across_gap(*a0, *a1, *b0, *b1, tol),
+        _ => centroid_gap(a, b, tol),
     };
     if gap > reach {
         return None;
     }
-    let c = dispatch(a, b, reach);
+    let c = dispatch(a, b, tol, reach);
     (c.distance() < reach).then_some(c)
 }
 
 /// A lower bound on the distance of two skeletons, less a margin for
-/// rounding: the gap between their shadows on the line through their
+/// rounding (`tol`, [`tolerance`] of the pair, and a relative 1e-9): the gap between their shadows on the line through their
 /// centroids (a separating axis). Cheaper than the closest points, and it
 /// settles most neighbours that do not touch.
 #[inline]
-pub fn centroid_gap(a: &[DVec3], b: &[DVec3]) -> f64 {
+fn centroid_gap(a: &[DVec3], b: &[DVec3], tol: f64) -> f64 {
     let o = a[0];
     let ca = centroid(a) - o;
     let cb = centroid(b) - o;
@@ -183,16 +184,16 @@ pub fn centroid_gap(a: &[DVec3], b: &[DVec3]) -> f64 {
         .chain(b)
         .map(|p| (*p - o).length())
         .fold(0.0, f64::max);
-    bottom - top - 1e-9 * (len + extent) - tolerance(a, b)
+    bottom - top - 1e-9 * (len + extent) - tol
 }
 
 /// A lower bound on the distance of segments [a0, a1] and [b0, b1], less a
-/// margin for rounding: the gap between their shadows on the direction
+/// margin for rounding (as [`centroid_gap`]'s): the gap between their shadows on the direction
 /// across `a` towards `b`'s midpoint (a separating axis, so never more than
 /// the distance). Cheap, and it settles rods lying side by side, a bed's
 /// most common pair that does not touch.
 #[inline]
-pub fn across_gap(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3) -> f64 {
+fn across_gap(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3, tol: f64) -> f64 {
     let (da, db) = (a1 - a0, b1 - b0);
     let w = (b0 - a0) + 0.5 * (db - da);
     let len2 = da.length_squared();
@@ -207,14 +208,13 @@ pub fn across_gap(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3) -> f64 {
     }
     let n = across / len;
     let gap = w.dot(n) - 0.5 * (da.dot(n).abs() + db.dot(n).abs());
-    gap - 1e-9 * (len + da.length() + db.length()) - tolerance(&[a0, a1], &[b0, b1])
+    gap - 1e-9 * (len + da.length() + db.length()) - tol
 }
 
 /// The fast path where it applies, else the general one. With the distance
 /// at least `reach` the minimisers are left unrefined.
 #[inline]
-fn dispatch(a: &[DVec3], b: &[DVec3], reach: f64) -> Closest {
-    let tol = tolerance(a, b);
+fn dispatch(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
     if let ([a0, a1], [b0, b1]) = (a, b)
         && let Some(c) = apart_segments([*a0, *a1], [*b0, *b1], tol, reach)
     {
@@ -743,7 +743,7 @@ mod tests {
             let a = [o, o + d * s * lengths.0];
             let start = o + (d * shift + across * gap) * s;
             let b = [start, start + dir * s * lengths.1];
-            let bound = across_gap(a[0], a[1], b[0], b[1]);
+            let bound = across_gap(a[0], a[1], b[0], b[1], tolerance(&a, &b));
             let distance = closest_vertices(&a, &b).distance();
             prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
             for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
@@ -785,7 +785,7 @@ mod tests {
             // Skeletons as scenes can have them (degenerate ones are refused).
             let valid = |v: &[DVec3]| Skeleton::from_vertices(v).validate().is_ok();
             prop_assume!(valid(&a) && valid(&b));
-            let bound = centroid_gap(&a, &b);
+            let bound = centroid_gap(&a, &b, tolerance(&a, &b));
             let distance = closest_vertices(&a, &b).distance();
             prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
             for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
@@ -800,7 +800,7 @@ mod tests {
     fn the_across_gap_settles_rods_side_by_side() {
         let a = [DVec3::ZERO, DVec3::X];
         let b = [DVec3::new(0.3, 0.5, 0.0), DVec3::new(1.3, 0.5, 0.0)];
-        let bound = across_gap(a[0], a[1], b[0], b[1]);
+        let bound = across_gap(a[0], a[1], b[0], b[1], tolerance(&a, &b));
         assert!((bound - 0.5).abs() < 1e-8, "{bound}");
         assert_eq!(closest_vertices_within(&a, &b, 0.4), None);
     }
