@@ -330,7 +330,7 @@ fn main() {
         ),
         (
             "triangulation, step 0.5",
-            bed(&particles, "linear", 0.5, "Triangulation", 5e-5, 0.5),
+            bed(&particles, "linear", 0.5, "Triangulation()", 5e-5, 0.5),
             1,
         ),
         (

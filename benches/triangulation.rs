@@ -3,9 +3,9 @@
 //! and the broad phase per step on recorded runs of a settled bed (the
 //! peers' 8000 spheres) and a flowing one (the rotating drum): the grid
 //! (reusing its Verlet list, and rebuilt every step), the kept and repaired
-//! triangulation, and a triangulation built afresh each step, on the same
-//! posed spheres; then the whole DEM step with the
-//! grid and with the triangulation. Prints µs per particle-step and the
+//! triangulation (without a skin, and with the grid's), and a triangulation
+//! built afresh each step, on the same posed spheres; then the whole DEM
+//! step with the grid and with the triangulation, without and with a skin. Prints µs per particle-step and the
 //! ratios to the grid measured in the same run.
 //!
 //! `cargo bench --bench triangulation` (about 6 minutes).
@@ -171,11 +171,13 @@ fn per_step(c: &mut Criterion, name: &str, run: &Recorded) {
     let skin = run.skin;
     let grid = move || Box::new(Grid::new(skin)) as Box<dyn BroadPhase>;
     let tri = || Box::new(TriangulationBroadPhase::default()) as Box<dyn BroadPhase>;
-    let cases: [(&str, Make, bool); 4] = [
+    let tri_skin = move || Box::new(TriangulationBroadPhase::new(skin)) as Box<dyn BroadPhase>;
+    let cases: [(&str, Make, bool); 5] = [
         ("grid", &grid, false),
         ("grid_rebuilt", &grid, true),
         ("triangulation_repaired", &tri, false),
         ("triangulation_rebuilt", &tri, true),
+        ("triangulation_skin", &tri_skin, false),
     ];
     let mut seconds = Vec::new();
     for (label, make, fresh) in cases {
@@ -232,11 +234,11 @@ fn whole_step(c: &mut Criterion, name: &str, sim: &mut Simulation, skin: f64) {
     let n = sim.bodies().len();
     group.throughput(Throughput::Elements(n as u64));
     let mut us = Vec::new();
-    for label in ["grid", "triangulation"] {
-        let fresh: Box<dyn BroadPhase> = if label == "grid" {
-            Box::new(Grid::new(skin))
-        } else {
-            Box::new(TriangulationBroadPhase::default())
+    for label in ["grid", "triangulation", "triangulation_skin"] {
+        let fresh: Box<dyn BroadPhase> = match label {
+            "grid" => Box::new(Grid::new(skin)),
+            "triangulation" => Box::new(TriangulationBroadPhase::default()),
+            _ => Box::new(TriangulationBroadPhase::new(skin)),
         };
         swap(sim, fresh);
         sim.run(Some(2)).unwrap_or_else(|e| panic!("{e}"));
@@ -253,10 +255,12 @@ fn whole_step(c: &mut Criterion, name: &str, sim: &mut Simulation, skin: f64) {
     }
     group.finish();
     println!(
-        "{name}: whole step {:.4} us per particle-step with the grid, {:.4} with the triangulation ({:.2}x)",
+        "{name}: whole step {:.4} us per particle-step with the grid, {:.4} with the triangulation ({:.2}x), {:.4} with the triangulation and the grid's skin ({:.2}x)",
         us[0],
         us[1],
-        us[1] / us[0]
+        us[1] / us[0],
+        us[2],
+        us[2] / us[0]
     );
 }
 

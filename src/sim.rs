@@ -697,25 +697,24 @@ impl SimulationBuilder {
                 ));
             }
         }
-        let broad: Box<dyn BroadPhase> = match sc.broad_phase {
-            BroadPhaseSpec::Grid { skin: Some(s) } => {
-                if !(s.is_finite() && s >= 0.0) {
-                    return Err(file.error(
-                        "broad_phase",
-                        format!("skin must be finite and >= 0, got {s}"),
-                    ));
-                }
-                Box::new(Grid::new(s))
-            }
-            BroadPhaseSpec::Grid { skin: None } => {
-                let smallest = table
+        let skin = |skin: Option<f64>| match skin {
+            Some(s) if !(s.is_finite() && s >= 0.0) => Err(file.error(
+                "broad_phase",
+                format!("skin must be finite and >= 0, got {s}"),
+            )),
+            Some(s) => Ok(s),
+            None => Ok(0.1
+                * table
                     .iter()
                     .flat_map(|s| s.covering.iter().map(|c| c.radius))
-                    .fold(f64::INFINITY, f64::min);
-                Box::new(Grid::new(0.1 * smallest))
-            }
+                    .fold(f64::INFINITY, f64::min)),
+        };
+        let broad: Box<dyn BroadPhase> = match sc.broad_phase {
+            BroadPhaseSpec::Grid { skin: s } => Box::new(Grid::new(skin(s)?)),
             BroadPhaseSpec::AllPairs => Box::new(AllPairs),
-            BroadPhaseSpec::Triangulation => Box::new(TriangulationBroadPhase::default()),
+            BroadPhaseSpec::Triangulation { skin: s } => {
+                Box::new(TriangulationBroadPhase::new(skin(s)?))
+            }
         };
         let broad_name = broad.name();
         let settings = Settings {

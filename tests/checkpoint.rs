@@ -115,10 +115,16 @@ fn resume_is_bitwise_on_one_and_two_threads() {
 
 #[test]
 fn resume_is_bitwise_with_the_triangulation() {
-    // The triangulation is carried in the checkpoint and repaired after it.
-    let text = pour(100_000, "Triangulation", "");
-    let whole = straight_run(&text, 600, 2);
-    assert!(split_run(&text, (400, 200), (2, 1), false) == whole);
+    // The triangulation (and with a skin, the particles' anchors) is
+    // carried in the checkpoint and repaired after it.
+    for broad in ["Triangulation()", "Triangulation(skin: 0.0)"] {
+        let text = pour(100_000, broad, "");
+        let whole = straight_run(&text, 600, 2);
+        assert!(
+            split_run(&text, (400, 200), (2, 1), false) == whole,
+            "{broad}"
+        );
+    }
 }
 
 fn bin(args: &[&std::ffi::OsStr]) -> Output {

@@ -85,12 +85,16 @@ fn results_do_not_depend_on_the_thread_count() {
 
 /// The triangulation broad phase yields exactly the grid's contact set at
 /// every step of a mixed-shape pour (both narrow-phased): the paper's claim
-/// that intersecting particles are joined by an edge of the triangulation.
+/// that intersecting particles are joined by an edge of the triangulation,
+/// with the spheres themselves repaired every step and with the default
+/// skin (grown spheres, particles moved once they have gone half of it).
 #[test]
 fn triangulation_finds_exactly_the_grid_contacts() {
-    let (mut grid, mut tri) = (pour("Grid()", 2000), pour("Triangulation", 2000));
-    let total = same_contacts(&mut grid, &mut tri, 1500);
-    assert!(total > 10_000, "only {total} contacts");
+    for broad in ["Triangulation(skin: 0.0)", "Triangulation()"] {
+        let (mut grid, mut tri) = (pour("Grid()", 2000), pour(broad, 2000));
+        let total = same_contacts(&mut grid, &mut tri, 1500);
+        assert!(total > 10_000, "{broad}: only {total} contacts");
+    }
 }
 
 /// The paper's claim at the level of spheres, every 100 steps of the pour:
@@ -101,7 +105,7 @@ fn triangulation_finds_exactly_the_grid_contacts() {
 /// sphere dominates it; how often that happens is printed.
 #[test]
 fn intersecting_spheres_have_their_particles_joined() {
-    let mut tri = pour("Triangulation", 2000);
+    let mut tri = pour("Triangulation(skin: 0.0)", 2000);
     let (mut sphere_pairs, mut not_edges) = (0usize, 0usize);
     for round in 0..15 {
         tri.run(Some(100)).unwrap();
@@ -172,10 +176,16 @@ fn intersecting_spheres_have_their_particles_joined() {
 /// reads it afresh).
 #[test]
 fn pair_list_updates_match_a_fresh_reading() {
+    for skin in [0.0, 1e-4] {
+        pair_list_updates_with(skin);
+    }
+}
+
+fn pair_list_updates_with(skin: f64) {
     use spherodem::broad::BroadPhase;
     use spherodem::triangulation::TriangulationBroadPhase;
     let mut sim = pour("Grid()", 2000);
-    let mut kept = TriangulationBroadPhase::default();
+    let mut kept = TriangulationBroadPhase::new(skin);
     let mut pairs = Vec::new();
     let mut applied = 0;
     for step in 0..600 {
@@ -187,20 +197,24 @@ fn pair_list_updates_match_a_fresh_reading() {
             .0
             .clone();
         let centres = sim.bodies().position.clone();
-        let mut fresh = TriangulationBroadPhase::default();
+        let mut fresh = TriangulationBroadPhase::new(skin);
         fresh.restore_state(&kept.save_state()).unwrap();
         let mut again = pairs.clone();
         let flips = kept.counters().flips;
         kept.update(&posed, &centres, &bounding, &mut pairs);
         fresh.update(&posed, &centres, &bounding, &mut again);
-        assert_eq!(pairs, again, "step {step}");
-        assert_eq!(kept.counters().edges, fresh.counters().edges, "step {step}");
+        assert_eq!(pairs, again, "skin {skin}, step {step}");
+        assert_eq!(
+            kept.counters().edges,
+            fresh.counters().edges,
+            "skin {skin}, step {step}"
+        );
         if kept.counters().flips > flips {
             applied += 1;
         }
     }
-    println!("{applied} of 600 steps had flips");
-    assert!(applied > 50, "only {applied} steps with flips");
+    println!("skin {skin}: {applied} of 600 steps had flips");
+    assert!(applied > 50, "skin {skin}: only {applied} steps with flips");
 }
 
 /// A monolayer of balls at rest on a floor: every covering sphere is
@@ -229,7 +243,7 @@ fn coplanar_monolayer_triangulates() {
         let file = SceneFile::parse(Path::new("layer.ron"), &text).unwrap();
         SimulationBuilder::default().build(&file).unwrap()
     };
-    let (mut grid, mut tri) = (layer("Grid()"), layer("Triangulation"));
+    let (mut grid, mut tri) = (layer("Grid()"), layer("Triangulation()"));
     let total = same_contacts(&mut grid, &mut tri, 100);
     assert!(total > 1000, "only {total} contacts");
     let pairs = tri.stats().candidates;

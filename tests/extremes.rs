@@ -211,7 +211,7 @@ fn cubic_lattice_at_rest_with_the_triangulation() {
         )
     };
     let (mut tri, mut grid) = (
-        build(&text("Triangulation")).unwrap(),
+        build(&text("Triangulation()")).unwrap(),
         build(&text("Grid()")).unwrap(),
     );
     tri.step().unwrap();

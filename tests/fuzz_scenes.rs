@@ -102,7 +102,7 @@ const FRAGMENTS: &[&str] = &[
     "\"ball\"",
     "Sphere(radius: 1.0)",
     "Grid()",
-    "Triangulation",
+    "Triangulation()",
     "AllPairs",
     "Critical(2.0)",
     "Steps(0)",

@@ -287,8 +287,15 @@ pub enum BroadPhaseSpec {
     AllPairs,
     /// The paper's regular triangulation of covering spheres (kept for the
     /// run and repaired by flips; candidates are particles joined by an
-    /// edge).
-    Triangulation,
+    /// edge). With a skin (m) the spheres are grown by half of it and a
+    /// particle is moved in the triangulation only once it has gone half
+    /// the skin; `skin: 0.0` triangulates the spheres themselves and
+    /// repairs every step. Default skin as the grid's.
+    Triangulation {
+        /// Skin, m.
+        #[serde(default)]
+        skin: Option<f64>,
+    },
 }
 
 impl Default for BroadPhaseSpec {

@@ -5,39 +5,63 @@
 //! ([`regular`]), and the broad-phase adapter below, which knows the engine
 //! only through [`Posed`].
 //!
-//! The adapter keeps one triangulation for the whole run: each step it
-//! moves the covering spheres and repairs by flips, inserts the spheres of
-//! particles poured since, and builds from scratch only at the start, when
-//! a sphere leaves the enclosing tetrahedron, or when a repair falls back
-//! (all counted). A step whose repair changed nothing keeps its pairs.
+//! The adapter keeps one triangulation for the whole run: it moves the
+//! covering spheres and repairs by flips, inserts the spheres of particles
+//! poured since, and builds from scratch only at the start, when a sphere
+//! leaves the enclosing tetrahedron, or when a repair falls back (all
+//! counted). A step whose repair changed nothing keeps its pairs.
+//!
+//! With a skin s > 0 it triangulates each covering sphere grown by s/2
+//! where it was when its particle was last placed, and places a particle
+//! again (moves its spheres and repairs) only once one of its spheres has
+//! gone s/2 from there. Until then each sphere lies inside its grown one,
+//! so two intersecting particles have grown spheres that intersect, and
+//! the paper's claim for the grown spheres gives the edge. The pairs handed
+//! on are the joined particles with two spheres less than s apart where
+//! they are held; they stand until a particle is placed or an edge
+//! changes. A settled bed then costs a displacement check per step, as a
+//! grid's Verlet list does. With s = 0 the triangulation is of the spheres
+//! themselves, repaired every step, and every joined pair is handed on.
 
 pub mod predicates;
 pub mod regular;
 
 use glam::DVec3;
+use rayon::prelude::*;
 
 use crate::broad::{BroadPhase, BroadPhaseCounters, decode_state, encode_state};
 use crate::components::Posed;
 use predicates::WeightedPoint;
 use regular::{Regular, RepairCounters};
 
+/// Particles per parallel task of the displacement check.
+const MIN_LEN: usize = 1024;
+
 /// The triangulation broad phase: candidate pairs are the particle pairs
-/// joined by an edge between two of their covering spheres.
+/// joined by an edge between two of their covering spheres (grown by half
+/// the skin), less those whose spheres are all a skin apart.
 #[derive(Debug, Default)]
 pub struct TriangulationBroadPhase {
+    skin: f64,
     triangulation: Option<Regular>,
     /// The enclosing tetrahedron's points (ids 0..4 of the triangulation;
     /// covering sphere k is point k + 4), and the ball about its centre
     /// that is safely inside it.
     enclosing: Option<Enclosing>,
     points: Vec<WeightedPoint>,
+    /// The joined particle pairs, when a skin filters them before they are
+    /// handed on (with no skin the caller's list is this one).
+    joined: Vec<(u32, u32)>,
     rebuilds: u64,
     reuses: u64,
+    placed: u64,
     edges: u64,
     spheres: u64,
-    /// Whether the caller's pair list is the one this triangulation gives
-    /// (so that a repair's edge changes can be applied to it).
+    /// Whether the joined pairs are the ones this triangulation gives (so
+    /// that a repair's edge changes can be applied to them).
     synced: bool,
+    /// Whether the caller's list is the filter of the joined pairs.
+    filtered: bool,
     failed: Option<String>,
 }
 
@@ -50,6 +74,15 @@ struct Enclosing {
 }
 
 impl TriangulationBroadPhase {
+    /// A triangulation broad phase with the given skin (m, ≥ 0; 0: the
+    /// triangulation of the spheres themselves, repaired every step).
+    pub fn new(skin: f64) -> TriangulationBroadPhase {
+        TriangulationBroadPhase {
+            skin,
+            ..TriangulationBroadPhase::default()
+        }
+    }
+
     /// Edges of the last triangulation per covering sphere.
     pub fn edges_per_sphere(&self) -> f64 {
         self.edges as f64 / self.spheres.max(1) as f64
@@ -69,34 +102,48 @@ impl TriangulationBroadPhase {
             .unwrap_or_default()
     }
 
-    /// Bring the triangulation to `posed`'s spheres; whether its edges may
-    /// have changed.
-    fn follow(&mut self, posed: &Posed) -> Result<bool, regular::TriangulationError> {
-        let centres = &posed.sphere_centres;
-        let n = centres.len();
+    /// Particles placed again since the start (their spheres moved in the
+    /// triangulation, with a skin; new particles are not counted).
+    pub fn placed(&self) -> u64 {
+        self.placed
+    }
+
+    /// The triangulation's weight of a sphere of radius r.
+    fn weight(&self, r: f64) -> f64 {
+        let grown = r + 0.5 * self.skin;
+        grown * grown
+    }
+
+    /// Bring the triangulation to `posed`'s spheres, a particle's moved only
+    /// once one of them has gone half the skin from where it is held (all
+    /// of them without a skin): whether its edges may have changed, and
+    /// whether any particle was placed (or added).
+    fn follow(&mut self, posed: &Posed) -> Result<(bool, bool), regular::TriangulationError> {
+        if self.skin > 0.0
+            && let Some(moved) = self.follow_held(posed)?
+        {
+            return Ok(moved);
+        }
+        let spheres = &posed.sphere_centres;
+        let n = spheres.len();
         self.points.clear();
         let inside = self.enclosing.is_some_and(|e| {
-            centres
+            spheres
                 .iter()
                 .all(|c| (*c - e.centre).length_squared() < e.safe * e.safe)
         });
         if !inside {
-            self.enclosing = Some(enclosing_tetrahedron(centres));
+            self.enclosing = Some(enclosing_tetrahedron(spheres));
         }
         let e = self.enclosing.expect("set above");
         self.points.extend(
             e.points
                 .map(|(point, weight)| WeightedPoint { point, weight }),
         );
-        self.points.extend(
-            centres
-                .iter()
-                .zip(&posed.sphere_radii)
-                .map(|(c, r)| WeightedPoint {
-                    point: *c,
-                    weight: r * r,
-                }),
-        );
+        for (c, r) in spheres.iter().zip(&posed.sphere_radii) {
+            let weight = self.weight(*r);
+            self.points.push(WeightedPoint { point: *c, weight });
+        }
         let kept = self.triangulation.as_ref().map_or(0, |t| t.points().len());
         if !inside || kept == 0 || kept > n + 4 {
             self.rebuilds += 1;
@@ -104,7 +151,7 @@ impl TriangulationBroadPhase {
                 Some(t) => t.rebuild(&self.points)?,
                 None => self.triangulation = Some(Regular::build(&self.points)?),
             }
-            return Ok(true);
+            return Ok((true, true));
         }
         let t = self.triangulation.as_mut().expect("kept > 0");
         let mut changed = t.move_to(&self.points[..kept])?;
@@ -112,11 +159,126 @@ impl TriangulationBroadPhase {
             let _ = t.add(*p)?;
             changed = true;
         }
-        Ok(changed)
+        Ok((changed, true))
+    }
+
+    /// [`Self::follow`] with a skin, when the kept triangulation holds the
+    /// spheres of the first particles and no other: only the particles with
+    /// a sphere half a skin from where it is held, and the new ones, are
+    /// placed. None when that does not apply (no triangulation yet,
+    /// particles removed, or a placed sphere outside the enclosing
+    /// tetrahedron's safe ball).
+    fn follow_held(
+        &mut self,
+        posed: &Posed,
+    ) -> Result<Option<(bool, bool)>, regular::TriangulationError> {
+        let Some(t) = self.triangulation.as_mut() else {
+            return Ok(None);
+        };
+        let (first, spheres) = (&posed.first, &posed.sphere_centres);
+        let kept = t.points().len();
+        // The particles whose spheres the triangulation holds.
+        let held_particles = first.partition_point(|&f| (f as usize) + 4 < kept);
+        if kept < 4 || held_particles == first.len() || first[held_particles] as usize + 4 != kept {
+            return Ok(None);
+        }
+        let limit = 0.25 * self.skin * self.skin;
+        let held = t.points();
+        let gone = |k: usize| (spheres[k] - held[k + 4].point).length_squared() >= limit;
+        let total = first.len() - 1;
+        if held_particles == total
+            && !(0..kept - 4)
+                .into_par_iter()
+                .with_min_len(MIN_LEN)
+                .any(gone)
+        {
+            return Ok(Some((false, false)));
+        }
+        let e = self.enclosing.expect("a kept triangulation has one");
+        let grown = 0.5 * self.skin;
+        self.points.clear();
+        self.points.extend_from_slice(held);
+        let mut placed = 0;
+        for i in 0..total {
+            let own = first[i] as usize..first[i + 1] as usize;
+            if i < held_particles && !own.clone().any(gone) {
+                continue;
+            }
+            placed += u64::from(i < held_particles);
+            for k in own {
+                if (spheres[k] - e.centre).length_squared() >= e.safe * e.safe {
+                    return Ok(None);
+                }
+                let r = posed.sphere_radii[k] + grown;
+                let p = WeightedPoint {
+                    point: spheres[k],
+                    weight: r * r,
+                };
+                match self.points.get_mut(k + 4) {
+                    Some(q) => *q = p,
+                    None => self.points.push(p),
+                }
+            }
+        }
+        self.placed += placed;
+        let mut changed = t.move_to(&self.points[..kept])?;
+        for p in &self.points[kept..] {
+            let _ = t.add(*p)?;
+            changed = true;
+        }
+        Ok(Some((changed, true)))
     }
 }
 
 impl TriangulationBroadPhase {
+    /// Bring `joined` to the particle pairs the triangulation's edges join,
+    /// from the repair's edge changes when it can; whether it may have
+    /// changed.
+    fn join(&mut self, posed: &Posed, changed: bool, joined: &mut Vec<(u32, u32)>) -> bool {
+        if self.synced && !changed {
+            return false;
+        }
+        if self.synced && self.apply_changes(posed, joined) {
+            return true;
+        }
+        // Changed beyond flips, or the list is not ours (after a failure or
+        // a restore): read the edges afresh.
+        self.synced = true;
+        joined.clear();
+        let t = self.triangulation.as_ref().expect("followed");
+        let owner = &posed.sphere_owner;
+        let mut edges = 0u64;
+        // Edges come in increasing smaller end a, and covering spheres are
+        // numbered particle by particle, so the owner of b is never below
+        // a's: each particle's partners are gathered, sorted and appended,
+        // and the whole list comes out sorted. Ids 0..4 are the enclosing
+        // points: their edges are no pairs.
+        let mut current = u32::MAX;
+        let mut partners: Vec<u32> = Vec::new();
+        let flush = |i: u32, partners: &mut Vec<u32>, joined: &mut Vec<(u32, u32)>| {
+            partners.sort_unstable();
+            partners.dedup();
+            joined.extend(partners.drain(..).map(|j| (i, j)));
+        };
+        t.for_each_edge(|a, b| {
+            if a < 4 {
+                return;
+            }
+            edges += 1;
+            let (i, j) = (owner[a as usize - 4], owner[b as usize - 4]);
+            if i != current {
+                flush(current, &mut partners, joined);
+                current = i;
+            }
+            if j != i {
+                partners.push(j);
+            }
+        });
+        flush(current, &mut partners, joined);
+        self.edges = edges;
+        true
+    }
+
     /// Bring `pairs` up to date from the last repair's edge changes alone
     /// (flips only: the usual case). Each particle pair an added or removed
     /// edge touches is a candidate exactly when some edge of the repaired
@@ -208,72 +370,63 @@ impl BroadPhase for TriangulationBroadPhase {
 
     fn update(&mut self, posed: &Posed, centres: &[DVec3], _: &[f64], pairs: &mut Vec<(u32, u32)>) {
         self.spheres = posed.sphere_centres.len() as u64;
-        match self.follow(posed) {
-            Ok(false) if self.synced => self.reuses += 1,
-            Ok(true) if self.synced && self.apply_changes(posed, pairs) => {}
-            // Changed beyond flips, or the caller's list is not ours (after
-            // a failure or a restore): read the edges afresh.
-            Ok(changed) => {
-                if !changed {
-                    self.reuses += 1;
-                }
-                self.failed = None;
-                self.synced = true;
-                pairs.clear();
-                let t = self.triangulation.as_ref().expect("followed");
-                let owner = &posed.sphere_owner;
-                let mut edges = 0u64;
-                // Edges come in increasing smaller end a, and covering
-                // spheres are numbered particle by particle, so the owner of
-                // b is never below a's: each particle's partners are
-                // gathered, sorted and appended, and the whole list comes
-                // out sorted. Ids 0..4 are the enclosing points: their edges
-                // are no pairs.
-                let mut current = u32::MAX;
-                let mut partners: Vec<u32> = Vec::new();
-                let flush = |i: u32, partners: &mut Vec<u32>, pairs: &mut Vec<(u32, u32)>| {
-                    partners.sort_unstable();
-                    partners.dedup();
-                    pairs.extend(partners.drain(..).map(|j| (i, j)));
-                };
-                t.for_each_edge(|a, b| {
-                    if a < 4 {
-                        return;
-                    }
-                    edges += 1;
-                    let (i, j) = (owner[a as usize - 4], owner[b as usize - 4]);
-                    if i != current {
-                        flush(current, &mut partners, pairs);
-                        current = i;
-                    }
-                    if j != i {
-                        partners.push(j);
-                    }
-                });
-                flush(current, &mut partners, pairs);
-                self.edges = edges;
-            }
+        let (changed, placed) = match self.follow(posed) {
+            Ok(moved) => moved,
             Err(e) => {
                 // A non-finite sphere: every pair this step. The
                 // triangulation stays as it was (a failed build leaves it
                 // empty) and is followed again next step.
                 self.failed = Some(e.to_string());
                 self.synced = false;
+                self.filtered = false;
                 self.edges = 0;
                 pairs.clear();
                 let n = centres.len() as u32;
                 pairs.extend((0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))));
+                return;
             }
+        };
+        self.failed = None;
+        if self.skin == 0.0 {
+            self.join(posed, changed, pairs);
+            if !changed {
+                self.reuses += 1;
+            }
+            return;
         }
+        let mut joined = std::mem::take(&mut self.joined);
+        let rejoined = self.join(posed, changed, &mut joined);
+        if rejoined || placed || !self.filtered {
+            // Some two of their spheres, where they are held, less than a
+            // skin apart: each sphere is within half a skin of there.
+            let t = self.triangulation.as_ref().expect("followed");
+            let (held, skin) = (t.points(), self.skin);
+            let (first, radii) = (&posed.first, &posed.sphere_radii);
+            let own = |i: u32| first[i as usize] as usize..first[i as usize + 1] as usize;
+            pairs.clear();
+            pairs.extend(joined.iter().filter(|&&(i, j)| {
+                own(i).any(|a| {
+                    own(j).any(|b| {
+                        let reach = radii[a] + radii[b] + skin;
+                        (held[a + 4].point - held[b + 4].point).length_squared() < reach * reach
+                    })
+                })
+            }));
+            self.filtered = true;
+        } else {
+            self.reuses += 1;
+        }
+        self.joined = joined;
     }
 
-    /// Counters, the enclosing tetrahedron and the triangulation itself,
-    /// so that a resumed run repairs as this one would (the pairs would be
-    /// the same from a build, the counters would not).
+    /// The skin, counters, the enclosing tetrahedron and the triangulation
+    /// itself (which holds where each sphere was placed), so that a resumed run repairs as this one
+    /// would (the pairs would be the same from a build, the counters would
+    /// not).
     fn save_state(&self) -> Vec<u8> {
         encode_state(&(
-            self.rebuilds,
-            self.reuses,
+            self.skin,
+            (self.rebuilds, self.reuses, self.placed),
             self.edges,
             self.spheres,
             self.enclosing,
@@ -282,17 +435,25 @@ impl BroadPhase for TriangulationBroadPhase {
     }
 
     fn restore_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let skin: f64;
         (
-            self.rebuilds,
-            self.reuses,
+            skin,
+            (self.rebuilds, self.reuses, self.placed),
             self.edges,
             self.spheres,
             self.enclosing,
             self.triangulation,
         ) = decode_state("triangulation", state)?;
+        if skin != self.skin {
+            return Err(format!(
+                "triangulation broad-phase state has skin {skin} m, the scene {} m",
+                self.skin
+            ));
+        }
         // The caller's pair list is not known to be this one's: read it
         // afresh at the next step.
         self.synced = false;
+        self.filtered = false;
         Ok(())
     }
 

@@ -14,7 +14,7 @@
 //! Repair after motion (Edelsbrunner & Shah's flips, run as Lawson's
 //! algorithm): every tetrahedron with a moved vertex must still be
 //! positively oriented and the hull still convex, or the combinatorics no
-//! longer describe a triangulation: the motion is halved, and past six
+//! longer describe a triangulation: the motion is halved, and past sixteen
 //! halvings it is built again (a counted fallback). Then each facet with a
 //! moved point among its five (its tetrahedra's vertices) is tested for
 //! local regularity, and a failing one
@@ -64,7 +64,7 @@ pub struct RepairCounters {
     /// Builds from scratch a repair or a removal fell back to.
     pub rebuilds: u64,
     /// Of those, repairs that found a tetrahedron turned over even after
-    /// the motion was halved six times.
+    /// the motion was halved sixteen times.
     pub inverted: u64,
     /// Of those, repairs left with facets no flip fits.
     pub stuck: u64,
@@ -215,7 +215,7 @@ impl Regular {
     /// Repair from `old` to `new`. A tetrahedron that turns over on the way
     /// went flat between them, past an event the flips would have met had
     /// the motion been followed closer: the motion is halved and each half
-    /// repaired in turn, down to 1/64 of it.
+    /// repaired in turn, down to 2⁻¹⁶ of it.
     fn advance(
         &mut self,
         old: &[WeightedPoint],
@@ -225,7 +225,7 @@ impl Regular {
     ) -> Result<bool, Broken> {
         self.points.copy_from_slice(new);
         match self.repair(moved) {
-            Err(Broken::Inverted) if depth < 6 => {
+            Err(Broken::Inverted) if depth < 16 => {
                 self.repairs.halvings += 1;
                 let mid: Vec<WeightedPoint> = old
                     .iter()
