@@ -13,7 +13,7 @@ use proptest::prelude::*;
 use spherodem::triangulation::predicates::{
     WeightedPoint, orient_slack, orient3d, power_slack, power_test,
 };
-use spherodem::triangulation::regular::{INFINITE, Regular};
+use spherodem::triangulation::regular::{INFINITE, Regular, RepairCounters};
 
 /// A small deterministic generator.
 struct Rng(u64);
@@ -77,12 +77,12 @@ fn assert_regular(t: &Regular) {
 }
 
 /// Move `points` by `step` for `steps` steps, repairing each time and
-/// comparing with a build; returns the repair counters' rebuilds.
+/// comparing with a build; returns the repair counters.
 fn follow(
     mut points: Vec<WeightedPoint>,
     steps: usize,
     mut step: impl FnMut(usize, &mut [WeightedPoint]),
-) -> (u64, u64) {
+) -> RepairCounters {
     let mut t = Regular::build(&points).expect("3D input");
     for s in 0..steps {
         step(s, &mut points);
@@ -97,7 +97,7 @@ fn follow(
     assert_regular(&t);
     let c = t.repair_counters();
     println!("{c:?}");
-    (c.rebuilds, c.flips())
+    c
 }
 
 /// Four far weightless points around the unit cube: a fixed convex hull.
@@ -135,16 +135,16 @@ proptest! {
             .collect();
         let points = if enclose { enclosed(points, offset, 1.0) } else { points };
         let fixed = if enclose { 4 } else { 0 };
-        let (rebuilds, flips) = follow(points, 30, |_, p| {
+        let c = follow(points, 30, |_, p| {
             for q in &mut p[fixed..] {
                 q.point += rng.centred() * 0.04 * spacing;
             }
         });
         if enclose {
             // With the hull fixed, motion this small is repaired by flips.
-            prop_assert!(rebuilds <= 3, "{rebuilds} rebuilds in 30 steps");
+            prop_assert!(c.rebuilds <= 3, "{} rebuilds in 30 steps", c.rebuilds);
         }
-        prop_assert!(flips > 0 || rebuilds > 0);
+        prop_assert!(c.flips() > 0 || c.rebuilds > 0);
     }
 
     /// Rigid clusters of four overlapping spheres (a particle's covering
@@ -170,14 +170,57 @@ proptest! {
         let velocity: Vec<DVec3> = (0..n).map(|_| rng.centred() * 0.004).collect();
         let spin: Vec<DVec3> = (0..n).map(|_| rng.centred() * 0.05).collect();
         let (mut c, mut q) = (centres, turns);
-        let (rebuilds, _) = follow(place(&c, &q), 40, |_, p| {
+        let counters = follow(place(&c, &q), 40, |_, p| {
             for k in 0..n {
                 c[k] += velocity[k];
                 q[k] = DQuat::from_scaled_axis(spin[k]) * q[k];
             }
             p.copy_from_slice(&place(&c, &q));
         });
-        prop_assert!(rebuilds <= 4, "{rebuilds} rebuilds in 40 steps");
+        prop_assert!(counters.rebuilds <= 4, "{} rebuilds in 40 steps", counters.rebuilds);
+    }
+
+    /// A tenth of the points jump by up to a tenth of their spacing at a
+    /// time (as a skin places grains) while the rest stay exactly where
+    /// they are, on a lattice jittered by 1e-9 (nearly cospherical fives
+    /// everywhere, slack near zero) or at random: points that stay are not
+    /// re-tested, whatever their budgets, and every repair is the build.
+    #[test]
+    fn few_points_jump_while_the_rest_stay(
+        seed in 1u64..u64::MAX,
+        side in 3usize..6,
+        lattice in any::<bool>(),
+    ) {
+        let mut rng = Rng(seed);
+        let spacing = 1.0 / side as f64;
+        let mut points = Vec::new();
+        for i in 0..side {
+            for j in 0..side {
+                for k in 0..side {
+                    let at = if lattice {
+                        (DVec3::new(i as f64, j as f64, k as f64) + 0.5) * spacing
+                            - 0.5
+                            + rng.centred() * 1e-9
+                    } else {
+                        rng.centred()
+                    };
+                    points.push(wp(at, 0.04 * spacing * spacing));
+                }
+            }
+        }
+        let mut jumps = 0;
+        let c = follow(enclosed(points, DVec3::ZERO, 1.0), 30, |_, p| {
+            for q in &mut p[4..] {
+                if rng.unit() < 0.1 {
+                    q.point += rng.centred() * 0.1 * spacing;
+                    jumps += 1;
+                }
+            }
+        });
+        // Only points that jumped leave their budgets. Slivers of the
+        // lattice thinner than 2⁻¹⁶ of a jump turn over however far the
+        // move is halved: those repairs are builds.
+        prop_assert!(c.violations <= jumps, "{} violations, {jumps} jumps", c.violations);
     }
 
     /// Weights that grow and shrink: points are hidden (4-1 flips) and
@@ -189,12 +232,12 @@ proptest! {
         let points: Vec<_> = (0..n).map(|k| wp(rng.centred(), base[k].min(1e-2))).collect();
         let points = enclosed(points, DVec3::ZERO, 1.0);
         let phase: Vec<f64> = (0..n).map(|_| rng.unit() * 6.3).collect();
-        let (_, flips) = follow(points, 30, |s, p| {
+        let c = follow(points, 30, |s, p| {
             for k in 0..n {
                 p[k + 4].weight = 0.01 * (1.0 + (phase[k] + 0.3 * s as f64).sin());
             }
         });
-        prop_assert!(flips > 0);
+        prop_assert!(c.flips() > 0);
     }
 }
 
@@ -351,13 +394,17 @@ fn lattice_leaves_degeneracy() {
     }
     let points = enclosed(points, DVec3::splat(2.5), 5.0);
     let velocity: Vec<DVec3> = (0..points.len()).map(|_| rng.centred() * 0.01).collect();
-    let (rebuilds, flips) = follow(points, 20, |_, p| {
+    let c = follow(points, 20, |_, p| {
         for (q, v) in p.iter_mut().zip(&velocity).skip(4) {
             q.point += *v;
         }
     });
-    println!("lattice: {rebuilds} rebuilds, {flips} flips over 20 steps");
-    assert!(flips > 0);
+    println!(
+        "lattice: {} rebuilds, {} flips over 20 steps",
+        c.rebuilds,
+        c.flips()
+    );
+    assert!(c.flips() > 0);
 }
 
 /// Points added one at a time after a build give the build of all.

@@ -244,11 +244,16 @@ impl Regular {
 
     /// The points whose motion to `new` leaves their budget (or whose
     /// weight changed): each is re-based at its new position with an
-    /// unbounded budget, which the tests of its facets then bound.
+    /// unbounded budget, which the tests of its facets then bound. A point
+    /// that has not moved since the last call is never one, whatever its
+    /// budget: at the last call it was within its budget where it is, or
+    /// re-based and its certificates proven there (or built or inserted
+    /// there), and a certificate it shares with points that moved since
+    /// holds unless one of those left its budget and is re-tested.
     fn violators(&mut self, new: &[WeightedPoint]) -> Vec<bool> {
         let mut out = vec![false; new.len()];
         for (i, p) in new.iter().enumerate() {
-            if self.removed[i] {
+            if self.removed[i] || *p == self.points[i] {
                 continue;
             }
             let b = self.budget[i];
