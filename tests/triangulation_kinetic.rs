@@ -79,11 +79,22 @@ fn assert_regular(t: &Regular) {
 /// Move `points` by `step` for `steps` steps, repairing each time and
 /// comparing with a build; returns the repair counters.
 fn follow(
+    points: Vec<WeightedPoint>,
+    steps: usize,
+    step: impl FnMut(usize, &mut [WeightedPoint]),
+) -> RepairCounters {
+    follow_with(points, steps, true, step)
+}
+
+/// [`follow`], with or without budgets.
+fn follow_with(
     mut points: Vec<WeightedPoint>,
     steps: usize,
+    budgets: bool,
     mut step: impl FnMut(usize, &mut [WeightedPoint]),
 ) -> RepairCounters {
     let mut t = Regular::build(&points).expect("3D input");
+    t.keep_budgets(budgets);
     for s in 0..steps {
         step(s, &mut points);
         let _ = t.move_to(&points).expect("finite points");
@@ -119,13 +130,14 @@ proptest! {
 
     /// Random weighted points jiggling by up to 2 % of their spacing per
     /// step, with and without a fixed enclosing hull, near the origin and
-    /// offset by 1e4.
+    /// offset by 1e4, with budgets and without.
     #[test]
     fn random_points_repair_to_the_build(
         seed in 1u64..u64::MAX,
         n in 20usize..160,
         enclose in any::<bool>(),
         far in any::<bool>(),
+        budgets in any::<bool>(),
     ) {
         let mut rng = Rng(seed);
         let offset = if far { DVec3::new(1e4, -1e4, 1e4) } else { DVec3::ZERO };
@@ -135,7 +147,7 @@ proptest! {
             .collect();
         let points = if enclose { enclosed(points, offset, 1.0) } else { points };
         let fixed = if enclose { 4 } else { 0 };
-        let c = follow(points, 30, |_, p| {
+        let c = follow_with(points, 30, budgets, |_, p| {
             for q in &mut p[fixed..] {
                 q.point += rng.centred() * 0.04 * spacing;
             }
@@ -183,13 +195,15 @@ proptest! {
     /// A tenth of the points jump by up to a tenth of their spacing at a
     /// time (as a skin places grains) while the rest stay exactly where
     /// they are, on a lattice jittered by 1e-9 (nearly cospherical fives
-    /// everywhere, slack near zero) or at random: points that stay are not
-    /// re-tested, whatever their budgets, and every repair is the build.
+    /// everywhere, slack near zero) or at random, with budgets and
+    /// without (as a skin repairs): points that stay are not re-tested,
+    /// whatever their budgets, and every repair is the build.
     #[test]
     fn few_points_jump_while_the_rest_stay(
         seed in 1u64..u64::MAX,
         side in 3usize..6,
         lattice in any::<bool>(),
+        budgets in any::<bool>(),
     ) {
         let mut rng = Rng(seed);
         let spacing = 1.0 / side as f64;
@@ -209,7 +223,7 @@ proptest! {
             }
         }
         let mut jumps = 0;
-        let c = follow(enclosed(points, DVec3::ZERO, 1.0), 30, |_, p| {
+        let c = follow_with(enclosed(points, DVec3::ZERO, 1.0), 30, budgets, |_, p| {
             for q in &mut p[4..] {
                 if rng.unit() < 0.1 {
                     q.point += rng.centred() * 0.1 * spacing;

@@ -52,6 +52,9 @@ pub struct TriangulationBroadPhase {
     /// The joined particle pairs, when a skin filters them before they are
     /// handed on (with no skin the caller's list is this one).
     joined: Vec<(u32, u32)>,
+    /// A ball about each particle's first held sphere that holds all of
+    /// them (a buffer of the skin's filter).
+    reach: Vec<(DVec3, f64)>,
     rebuilds: u64,
     reuses: u64,
     placed: u64,
@@ -149,7 +152,13 @@ impl TriangulationBroadPhase {
             self.rebuilds += 1;
             match &mut self.triangulation {
                 Some(t) => t.rebuild(&self.points)?,
-                None => self.triangulation = Some(Regular::build(&self.points)?),
+                None => {
+                    let mut t = Regular::build(&self.points)?;
+                    // With a skin, spheres stay put and then jump by half
+                    // of it, further than any budget of a dense bed.
+                    t.keep_budgets(self.skin == 0.0);
+                    self.triangulation = Some(t);
+                }
             }
             return Ok((true, true));
         }
@@ -398,20 +407,43 @@ impl BroadPhase for TriangulationBroadPhase {
         let rejoined = self.join(posed, changed, &mut joined);
         if rejoined || placed || !self.filtered {
             // Some two of their spheres, where they are held, less than a
-            // skin apart: each sphere is within half a skin of there.
+            // skin apart: each sphere is within half a skin of there. A
+            // ball about each particle's first sphere holding all of them
+            // turns most pairs away with one distance.
             let t = self.triangulation.as_ref().expect("followed");
             let (held, skin) = (t.points(), self.skin);
             let (first, radii) = (&posed.first, &posed.sphere_radii);
-            let own = |i: u32| first[i as usize] as usize..first[i as usize + 1] as usize;
+            let own = |i: usize| first[i] as usize..first[i + 1] as usize;
+            let mut reach = std::mem::take(&mut self.reach);
+            reach.clear();
+            reach.extend((0..first.len() - 1).map(|i| {
+                let c = held[first[i] as usize + 4].point;
+                let r = own(i)
+                    .map(|k| (held[k + 4].point - c).length() + radii[k])
+                    .fold(0.0, f64::max);
+                (c, r)
+            }));
             pairs.clear();
             pairs.extend(joined.iter().filter(|&&(i, j)| {
+                let (i, j) = (i as usize, j as usize);
+                let ((ci, ri), (cj, rj)) = (reach[i], reach[j]);
+                // Widened past the balls' rounding.
+                let apart = (ri + rj + skin) * (1.0 + 1e-12);
+                if (ci - cj).length_squared() >= apart * apart {
+                    return false;
+                }
+                if own(i).len() == 1 && own(j).len() == 1 {
+                    // Each ball is the sphere.
+                    return true;
+                }
                 own(i).any(|a| {
                     own(j).any(|b| {
-                        let reach = radii[a] + radii[b] + skin;
-                        (held[a + 4].point - held[b + 4].point).length_squared() < reach * reach
+                        let apart = radii[a] + radii[b] + skin;
+                        (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
                     })
                 })
             }));
+            self.reach = reach;
             self.filtered = true;
         } else {
             self.reuses += 1;

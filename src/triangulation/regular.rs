@@ -90,6 +90,8 @@ pub struct Regular {
     /// hidden point it takes part in proven unchanged (see `kinetic`).
     reference: Vec<DVec3>,
     budget: Vec<f64>,
+    /// Whether budgets are left at 0 (see [`Regular::keep_budgets`]).
+    no_budgets: bool,
     /// Distance of each point from its reference, during a repair.
     #[serde(skip)]
     used: Vec<f64>,

@@ -33,8 +33,10 @@
 
 use super::{INFINITE, NONE, Regular, TriangulationError};
 use crate::triangulation::predicates::{
-    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test_certified,
+    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test,
+    power_test_certified,
 };
+use glam::DVec3;
 
 /// Counters of the changes since the triangulation was made (builds from
 /// scratch after it are counted here too, not restarted).
@@ -158,6 +160,28 @@ impl Regular {
     /// Counters of the changes made to this triangulation.
     pub fn repair_counters(&self) -> RepairCounters {
         self.repairs
+    }
+
+    /// Whether to keep budgets (the default) or leave them all at 0. A
+    /// caller whose points stay put and then jump, each further than any
+    /// budget of a dense set, gains nothing from them: a point that moved
+    /// is re-tested anyway, one that did not never is. Without budgets the
+    /// repair decides its predicates' signs only, at a fraction of the
+    /// cost of their slack.
+    pub fn keep_budgets(&mut self, keep: bool) {
+        self.no_budgets = !keep;
+        if !keep {
+            self.budget.iter_mut().for_each(|b| *b = 0.0);
+        }
+    }
+
+    /// [`orient_slack`] of a tetrahedron, or 0 without budgets.
+    fn orient_budget(&self, p: [DVec3; 4]) -> f64 {
+        if self.no_budgets {
+            0.0
+        } else {
+            orient_slack(p[0], p[1], p[2], p[3])
+        }
     }
 
     /// Move every point to `points` (same ids; weights may change too) and
@@ -353,7 +377,7 @@ impl Regular {
                     self.touched = touched;
                     return Err(Broken::Inverted);
                 }
-                self.tighten(&t.v, orient_slack(p[0], p[1], p[2], p[3]));
+                self.tighten(&t.v, self.orient_budget(p));
             }
         }
         let mut stack = Vec::with_capacity(4 * touched.len());
@@ -437,7 +461,7 @@ impl Regular {
                     if orient3d(w[0], w[1], w[2], w[3]) >= 0 {
                         return Err(Broken::Hull);
                     }
-                    self.tighten(&ids, orient_slack(w[0], w[1], w[2], w[3]));
+                    self.tighten(&ids, self.orient_budget(w));
                 }
                 return Ok(Facet::Regular);
             }
@@ -445,7 +469,12 @@ impl Regular {
             _ => return Ok(Facet::Regular),
         }
         self.repairs.facets_tested += 1;
-        let (sign, slack) = power_test_certified(t1.v.map(|x| self.weighted(x)), self.weighted(e));
+        let (p, q) = (t1.v.map(|x| self.weighted(x)), self.weighted(e));
+        let (sign, slack) = if self.no_budgets {
+            (power_test(p, q), 0.0)
+        } else {
+            power_test_certified(p, q)
+        };
         if sign < 0 {
             self.tighten(&t1.v, slack);
             self.tighten(&[e], slack);
@@ -511,7 +540,7 @@ impl Regular {
                 stack.extend((0..4).map(|f| (t, f)));
                 let v = self.tets[t as usize].v;
                 let q = v.map(|x| self.points[x as usize].point);
-                self.tighten(&v, orient_slack(q[0], q[1], q[2], q[3]));
+                self.tighten(&v, self.orient_budget(q));
             }
         }
         Ok(Facet::Flipped)
@@ -636,7 +665,7 @@ impl Regular {
         let tet = self.tets[t as usize];
         let mut ids = [i; 5];
         ids[..4].copy_from_slice(&tet.v);
-        if tet.is_infinite() {
+        if tet.is_infinite() || self.no_budgets {
             // On the plane of a hull facet: test again next time.
             self.tighten(&ids, 0.0);
             return;
