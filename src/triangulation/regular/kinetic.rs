@@ -287,15 +287,19 @@ impl Regular {
             if off {
                 out[i] = true;
                 self.reference[i] = p.point;
-                self.budget[i] = f64::INFINITY;
+                self.budget[i] = if self.no_budgets { 0.0 } else { f64::INFINITY };
                 self.repairs.violations += 1;
             }
         }
         out
     }
 
-    /// How far each point is from its reference, for [`Regular::tighten`].
+    /// How far each point is from its reference, for [`Regular::tighten`]
+    /// (nothing without budgets).
     fn measure_use(&mut self) {
+        if self.no_budgets {
+            return;
+        }
         let mut used = std::mem::take(&mut self.used);
         used.clear();
         used.extend(
@@ -311,6 +315,9 @@ impl Regular {
     /// present positions with `slack`: each may go on while it stays within
     /// `slack` of where it is now.
     fn tighten(&mut self, ids: &[u32], slack: f64) {
+        if self.no_budgets {
+            return;
+        }
         for &x in ids {
             if x != INFINITE {
                 let i = x as usize;
