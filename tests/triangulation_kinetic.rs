@@ -233,8 +233,10 @@ proptest! {
         });
         // Only points that jumped leave their budgets. Slivers of the
         // lattice thinner than 2⁻¹⁶ of a jump turn over however far the
-        // move is halved: those repairs are builds.
+        // move is halved: the jumping points are taken out and inserted
+        // again, with no build.
         prop_assert!(c.violations <= jumps, "{} violations, {jumps} jumps", c.violations);
+        prop_assert!(c.rebuilds == 0, "{c:?}");
     }
 
     /// Weights that grow and shrink: points are hidden (4-1 flips) and

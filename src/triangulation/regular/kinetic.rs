@@ -15,7 +15,9 @@
 //! algorithm): every tetrahedron with a moved vertex must still be
 //! positively oriented and the hull still convex, or the combinatorics no
 //! longer describe a triangulation: the motion is halved, and past sixteen
-//! halvings it is built again (a counted fallback). Then each facet with a
+//! halvings a few moved points whose neighbours stayed put are taken out
+//! and inserted again where they go; otherwise it is built again (a
+//! counted fallback). Then each facet with a
 //! moved point among its five (its tetrahedra's vertices) is tested for
 //! local regularity, and a failing one
 //! is flipped by the move its five points allow: 2-3 when the segment
@@ -70,6 +72,10 @@ pub struct RepairCounters {
     pub inverted: u64,
     /// Of those, repairs left with facets no flip fits.
     pub stuck: u64,
+    /// Repairs that moved points by taking them out and inserting them
+    /// again, when a tetrahedron turned over even after the motion was
+    /// halved sixteen times and the other points stayed put.
+    pub relocated: u64,
     /// Predicate calls the floating-point filter could not decide, during
     /// repairs, additions and removals.
     pub filter_failures: u64,
@@ -262,8 +268,62 @@ impl Regular {
                 let first = self.advance(old, &mid, moved, depth + 1)?;
                 Ok(self.advance(&mid, new, moved, depth + 1)? || first)
             }
+            // A few points moved (at most 32, or a sixteenth), the others
+            // stayed put (a skin's placements): move them one by one.
+            Err(Broken::Inverted)
+                if moved.iter().filter(|&&m| m).count() <= 32.max(new.len() / 16)
+                    && (0..new.len()).all(|i| moved[i] || old[i] == new[i]) =>
+            {
+                self.relocate(old, new, moved)
+            }
             done => done,
         }
+    }
+
+    /// Move the points that moved from `old` to `new`, all others staying
+    /// put, by taking each out and inserting it again where it goes: the
+    /// last resort of a repair that turned a tetrahedron over however
+    /// finely its motion was cut (a sliver thinner than 2⁻¹⁶ of it), which
+    /// no tetrahedron can turn over in. The combinatorics hold for `old`.
+    /// Inverted (nothing counted) when a removal had to build afresh.
+    fn relocate(
+        &mut self,
+        old: &[WeightedPoint],
+        new: &[WeightedPoint],
+        moved: &[bool],
+    ) -> Result<bool, Broken> {
+        self.repairs.relocated += 1;
+        self.points.copy_from_slice(old);
+        for i in (0..new.len()).filter(|&i| moved[i] && old[i] != new[i]) {
+            // A vertex of i's star, whose own star outlives the removal.
+            let t = self.incident[i];
+            let near = if t == NONE {
+                None
+            } else {
+                self.tets[t as usize]
+                    .v
+                    .into_iter()
+                    .find(|&x| x != i as u32 && x != INFINITE)
+            };
+            // The caller counts the filter's failures and any build.
+            let (builds, failures) = (self.repairs.rebuilds, self.repairs.filter_failures);
+            let removed = self.remove(i as u32);
+            self.repairs.filter_failures = failures;
+            if removed.is_err() || self.repairs.rebuilds > builds {
+                self.repairs.rebuilds = builds;
+                self.removed[i] = false;
+                return Err(Broken::Inverted);
+            }
+            self.points[i] = new[i];
+            self.reference[i] = new[i].point;
+            self.budget[i] = 0.0;
+            self.removed[i] = false;
+            self.hidden[i] = false;
+            self.incident[i] = NONE;
+            let hint = near.map_or(0, |x| self.incident[x as usize]);
+            let _ = self.insert(i as u32, hint);
+        }
+        Ok(true)
     }
 
     /// The points whose motion to `new` leaves their budget (or whose
