@@ -441,6 +441,7 @@ fn run(
                 "facets_tested": stats.broad.facets_tested,
                 "flips": stats.broad.flips,
                 "filter_failures": stats.broad.filter_failures,
+                "placed": stats.broad.placed,
             },
             "peak_rss_bytes": peak_rss_bytes(),
             "failure": failure,

@@ -25,6 +25,9 @@ pub struct BroadPhaseCounters {
     /// Predicate calls the floating-point filter could not decide since the
     /// start (triangulation repairs).
     pub filter_failures: u64,
+    /// Particles moved in the triangulation again since the start, once
+    /// they had gone half its skin (0 without a skin).
+    pub placed: u64,
 }
 
 /// A broad phase over covering spheres.

@@ -498,6 +498,7 @@ impl BroadPhase for TriangulationBroadPhase {
             facets_tested: r.facets_tested,
             flips: r.flips(),
             filter_failures: r.filter_failures,
+            placed: self.placed,
         }
     }
 }
