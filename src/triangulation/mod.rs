@@ -68,6 +68,13 @@ pub struct TriangulationBroadPhase {
     failed: Option<String>,
 }
 
+/// The triangulation's weight of a sphere of radius r: its square once
+/// grown by half the skin.
+fn grown_weight(r: f64, skin: f64) -> f64 {
+    let grown = r + 0.5 * skin;
+    grown * grown
+}
+
 /// See [`enclosing_tetrahedron`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Enclosing {
@@ -111,12 +118,6 @@ impl TriangulationBroadPhase {
         self.placed
     }
 
-    /// The triangulation's weight of a sphere of radius r.
-    fn weight(&self, r: f64) -> f64 {
-        let grown = r + 0.5 * self.skin;
-        grown * grown
-    }
-
     /// Bring the triangulation to `posed`'s spheres, a particle's moved only
     /// once one of them has gone half the skin from where it is held (all
     /// of them without a skin): whether its edges may have changed, and
@@ -144,7 +145,7 @@ impl TriangulationBroadPhase {
                 .map(|(point, weight)| WeightedPoint { point, weight }),
         );
         for (c, r) in spheres.iter().zip(&posed.sphere_radii) {
-            let weight = self.weight(*r);
+            let weight = grown_weight(*r, self.skin);
             self.points.push(WeightedPoint { point: *c, weight });
         }
         let kept = self.triangulation.as_ref().map_or(0, |t| t.points().len());
@@ -204,7 +205,6 @@ impl TriangulationBroadPhase {
             return Ok(Some((false, false)));
         }
         let e = self.enclosing.expect("a kept triangulation has one");
-        let grown = 0.5 * self.skin;
         self.points.clear();
         self.points.extend_from_slice(held);
         let mut placed = 0;
@@ -218,10 +218,9 @@ impl TriangulationBroadPhase {
                 if (spheres[k] - e.centre).length_squared() >= e.safe * e.safe {
                     return Ok(None);
                 }
-                let r = posed.sphere_radii[k] + grown;
                 let p = WeightedPoint {
                     point: spheres[k],
-                    weight: r * r,
+                    weight: grown_weight(posed.sphere_radii[k], self.skin),
                 };
                 match self.points.get_mut(k + 4) {
                     Some(q) => *q = p,
