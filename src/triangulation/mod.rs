@@ -239,6 +239,47 @@ impl TriangulationBroadPhase {
 }
 
 impl TriangulationBroadPhase {
+    /// The joined pairs with some two spheres, where they are held, less
+    /// than a skin apart: each sphere is within half a skin of there.
+    fn filter(&mut self, posed: &Posed, joined: &[(u32, u32)], pairs: &mut Vec<(u32, u32)>) {
+        // A ball about each particle's first sphere holding all of them
+        // turns most pairs away with one distance.
+        let t = self.triangulation.as_ref().expect("followed");
+        let (held, skin) = (t.points(), self.skin);
+        let (first, radii) = (&posed.first, &posed.sphere_radii);
+        let own = |i: usize| first[i] as usize..first[i + 1] as usize;
+        let mut reach = std::mem::take(&mut self.reach);
+        reach.clear();
+        reach.extend((0..first.len() - 1).map(|i| {
+            let c = held[first[i] as usize + 4].point;
+            let r = own(i)
+                .map(|k| (held[k + 4].point - c).length() + radii[k])
+                .fold(0.0, f64::max);
+            (c, r)
+        }));
+        pairs.clear();
+        pairs.extend(joined.iter().filter(|&&(i, j)| {
+            let (i, j) = (i as usize, j as usize);
+            let ((ci, ri), (cj, rj)) = (reach[i], reach[j]);
+            // Widened past the balls' rounding.
+            let apart = (ri + rj + skin) * (1.0 + 1e-12);
+            if (ci - cj).length_squared() >= apart * apart {
+                return false;
+            }
+            if own(i).len() == 1 && own(j).len() == 1 {
+                // Each ball is the sphere.
+                return true;
+            }
+            own(i).any(|a| {
+                own(j).any(|b| {
+                    let apart = radii[a] + radii[b] + skin;
+                    (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
+                })
+            })
+        }));
+        self.reach = reach;
+    }
+
     /// Bring `joined` to the particle pairs the triangulation's edges join,
     /// from the repair's edge changes when it can; whether it may have
     /// changed.
@@ -405,44 +446,7 @@ impl BroadPhase for TriangulationBroadPhase {
         let mut joined = std::mem::take(&mut self.joined);
         let rejoined = self.join(posed, changed, &mut joined);
         if rejoined || placed || !self.filtered {
-            // Some two of their spheres, where they are held, less than a
-            // skin apart: each sphere is within half a skin of there. A
-            // ball about each particle's first sphere holding all of them
-            // turns most pairs away with one distance.
-            let t = self.triangulation.as_ref().expect("followed");
-            let (held, skin) = (t.points(), self.skin);
-            let (first, radii) = (&posed.first, &posed.sphere_radii);
-            let own = |i: usize| first[i] as usize..first[i + 1] as usize;
-            let mut reach = std::mem::take(&mut self.reach);
-            reach.clear();
-            reach.extend((0..first.len() - 1).map(|i| {
-                let c = held[first[i] as usize + 4].point;
-                let r = own(i)
-                    .map(|k| (held[k + 4].point - c).length() + radii[k])
-                    .fold(0.0, f64::max);
-                (c, r)
-            }));
-            pairs.clear();
-            pairs.extend(joined.iter().filter(|&&(i, j)| {
-                let (i, j) = (i as usize, j as usize);
-                let ((ci, ri), (cj, rj)) = (reach[i], reach[j]);
-                // Widened past the balls' rounding.
-                let apart = (ri + rj + skin) * (1.0 + 1e-12);
-                if (ci - cj).length_squared() >= apart * apart {
-                    return false;
-                }
-                if own(i).len() == 1 && own(j).len() == 1 {
-                    // Each ball is the sphere.
-                    return true;
-                }
-                own(i).any(|a| {
-                    own(j).any(|b| {
-                        let apart = radii[a] + radii[b] + skin;
-                        (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
-                    })
-                })
-            }));
-            self.reach = reach;
+            self.filter(posed, &joined, pairs);
             self.filtered = true;
         } else {
             self.reuses += 1;
@@ -451,9 +455,9 @@ impl BroadPhase for TriangulationBroadPhase {
     }
 
     /// The skin, counters, the enclosing tetrahedron and the triangulation
-    /// itself (which holds where each sphere was placed), so that a resumed run repairs as this one
-    /// would (the pairs would be the same from a build, the counters would
-    /// not).
+    /// itself (which holds where each sphere was placed), so that a resumed
+    /// run repairs as this one would (the pairs would be the same from a
+    /// build, the counters would not).
     fn save_state(&self) -> Vec<u8> {
         encode_state(&(
             self.skin,

@@ -733,7 +733,8 @@ impl Regular {
         let mut ids = [i; 5];
         ids[..4].copy_from_slice(&tet.v);
         if tet.is_infinite() || self.no_budgets {
-            // On the plane of a hull facet: test again next time.
+            // On the plane of a hull facet (or keeping no budgets): test
+            // again next time.
             self.tighten(&ids, 0.0);
             return;
         }
