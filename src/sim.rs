@@ -25,7 +25,7 @@ use crate::scene::{
 use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
 use crate::systems::forces::{PairTable, forces};
 use crate::systems::insert::{SourceState, Sources};
-use crate::systems::narrow_phase::{Escapes, Intersections, pair_geometry, wall_distance};
+use crate::systems::narrow_phase::{PairChecks, WallChecks, pair_geometry, wall_distance};
 use crate::systems::record::Trace;
 use crate::systems::{Needs, Stage, schedule};
 use crate::triangulation::TriangulationBroadPhase;
@@ -749,8 +749,8 @@ impl SimulationBuilder {
         world.insert_resource(Contacts::default());
         world.insert_resource(Stats::default());
         world.insert_resource(Halt::default());
-        world.insert_resource(Intersections::default());
-        world.insert_resource(Escapes::default());
+        world.insert_resource(PairChecks::default());
+        world.insert_resource(WallChecks::default());
         world.insert_resource(Trace {
             ids: sc.output.trace.iter().map(|i| *i as u32).collect(),
             every: sc.output.every,

@@ -11,42 +11,126 @@ use super::MIN_LEN;
 
 use crate::components::{
     Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
-    SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
+    SpeciesData, SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
 };
 use crate::contact::ContactGeometry;
 use crate::geometry::closest::{PARALLEL, closest_vertices_within};
 use crate::geometry::mass::any_perpendicular;
 use crate::scene::OverlapPolicy;
 
-/// Pairs whose skeletons intersected this step (first one kept).
-#[derive(Resource, Debug, Clone, Default)]
-pub struct Intersections(pub Option<(u32, u32)>);
+/// What the narrow phase saw of this step's particle pairs, for the
+/// monitor.
+#[derive(Resource, Debug, Clone, Copy)]
+pub struct PairChecks {
+    /// The first pair (in contact order) whose skeletons intersect.
+    pub intersecting: Option<(u32, u32)>,
+    /// The largest overlap and its pair (the first in contact order among
+    /// equals); (0, `u32::MAX`, `u32::MAX`) without contacts.
+    pub worst: Worst,
+}
 
-/// Particles whose mass centre is beyond a wall this step, as (particle,
-/// wall), by particle.
-#[derive(Resource, Debug, Clone, Default)]
-pub struct Escapes(pub Vec<(u32, u32)>);
+/// A largest overlap and what it is between, (overlap, a, b).
+pub type Worst = (f64, u32, u32);
+
+/// No overlap yet.
+const NO_OVERLAP: Worst = (0.0, u32::MAX, u32::MAX);
+
+impl PairChecks {
+    /// These checks followed by `later`'s (the later contacts in order).
+    fn then(self, later: PairChecks) -> PairChecks {
+        PairChecks {
+            intersecting: self.intersecting.or(later.intersecting),
+            worst: if later.worst.0 > self.worst.0 {
+                later.worst
+            } else {
+                self.worst
+            },
+        }
+    }
+}
+
+impl Default for PairChecks {
+    fn default() -> PairChecks {
+        PairChecks {
+            intersecting: None,
+            worst: NO_OVERLAP,
+        }
+    }
+}
+
+/// What the wall contacts saw this step, for the monitor.
+#[derive(Resource, Debug, Clone)]
+pub struct WallChecks {
+    /// Particles whose mass centre is beyond a wall, as (particle, wall), by
+    /// particle.
+    pub escapes: Vec<(u32, u32)>,
+    /// The largest overlap with a wall, as (overlap, particle, wall), the
+    /// first in contact order among equals.
+    pub worst: Worst,
+}
+
+impl Default for WallChecks {
+    fn default() -> WallChecks {
+        WallChecks {
+            escapes: Vec::new(),
+            worst: NO_OVERLAP,
+        }
+    }
+}
+
+/// What the narrow phase and the wall contacts read of a species, packed
+/// (a species' full data spans several cache lines).
+#[derive(Debug, Clone, Copy)]
+struct Kind {
+    /// Skeleton vertices: 1 for a sphere.
+    vertices: usize,
+    /// The radius r.
+    radius: f64,
+    /// Bounding radius about the mass centre.
+    bounding: f64,
+}
+
+/// The [`Kind`] of every species, by species index.
+fn kinds(table: &[SpeciesData]) -> Vec<Kind> {
+    table
+        .iter()
+        .map(|s| Kind {
+            vertices: s.vertex_count(),
+            radius: s.shape.radius(),
+            bounding: s.bounding_radius,
+        })
+        .collect()
+}
+
+/// Contact geometry of two spheres centred at `a` and `b`, `None` when
+/// apart.
+#[inline]
+fn sphere_pair(a: DVec3, ra: f64, b: DVec3, rb: f64) -> Option<ContactGeometry> {
+    let d2 = (b - a).length_squared();
+    let reach = ra + rb;
+    if d2 >= reach * reach {
+        return None;
+    }
+    if d2 > 0.0 {
+        return Some(ContactGeometry::of_spheres(a, b, d2.sqrt(), ra, rb));
+    }
+    closest_vertices_within(&[a], &[b], reach).map(|c| ContactGeometry::from_closest(&c, ra, rb))
+}
 
 /// Contact geometry of a pair of posed particles, `None` when apart.
 #[inline]
 pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
     if let ([a], [b]) = (va, vb) {
-        let d2 = (*b - *a).length_squared();
-        let reach = ra + rb;
-        if d2 >= reach * reach {
-            return None;
-        }
-        if d2 > 0.0 {
-            return Some(ContactGeometry::of_spheres(*a, *b, d2.sqrt(), ra, rb));
-        }
+        return sphere_pair(*a, ra, *b, rb);
     }
     closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
 }
 
-/// A chunk's contacts, and its first pair of intersecting skeletons.
-type ChunkContacts = (Vec<Contact>, Option<(u32, u32)>);
+/// A chunk's contacts and their checks.
+type ChunkContacts = (Vec<Contact>, PairChecks);
 
-/// Particle–particle contacts of the candidate pairs.
+/// Particle–particle contacts of the candidate pairs, with last step's
+/// tangential histories carried over.
 pub fn narrow_phase(
     candidates: Res<Candidates>,
     posed: Res<Posed>,
@@ -54,76 +138,100 @@ pub fn narrow_phase(
     species: Res<SpeciesTable>,
     settings: Res<Settings>,
     mut contacts: ResMut<Contacts>,
-    mut intersections: ResMut<Intersections>,
+    mut checks: ResMut<PairChecks>,
 ) {
-    let table = &species.0;
-    // The contacts of some candidates, appended to `out`; the first pair of
-    // intersecting skeletons among them.
-    let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
-        let mut bad = None;
-        for &(i, j) in chunk {
-            let (si, sj) = (
-                &table[bodies.species[i as usize] as usize],
-                &table[bodies.species[j as usize] as usize],
-            );
-            // Bounding spheres apart: no contact, whatever the shapes (the
-            // pair came from covering spheres within the broad phase's skin;
-            // two spheres get the same test below).
-            if si.vertex_count() + sj.vertex_count() > 2 {
-                let reach = si.bounding_radius + sj.bounding_radius;
-                let gap = bodies.position[j as usize] - bodies.position[i as usize];
-                if gap.length_squared() >= reach * reach {
-                    continue;
-                }
-            }
-            let va = &posed.vertices[i as usize][..si.vertex_count()];
-            let vb = &posed.vertices[j as usize][..sj.vertex_count()];
-            if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius()) {
-                if g.skeletons_intersect && bad.is_none() {
-                    bad = Some((i, j));
-                }
-                out.push(Contact {
-                    i,
-                    j,
-                    overlap: g.overlap,
-                    normal: g.normal,
-                    point: g.point,
-                    history: DVec3::ZERO,
-                    force: DVec3::ZERO,
-                });
-            }
-        }
-        bad
-    };
+    let kinds = kinds(&species.0);
     let c = &mut *contacts;
     c.carried.clear();
     if settings.history {
         keep_histories(&c.pairs, |x| ((x.i, x.j), x.history), &mut c.carried);
     }
-    // Last step's share of candidates in contact sizes the chunk buffers.
-    let share = c.pairs.len() as f64 / candidates.0.len().max(1) as f64;
-    c.pairs.clear();
     let carried = &c.carried;
-    let key = |x: &Contact| (x.i, x.j);
-    let set = |x: &mut Contact, h| x.history = h;
+    // The contacts of some candidates (a run of the sorted list), appended
+    // to `out`, each given its carried history in the same pass.
+    let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
+        let mut seen = PairChecks::default();
+        let mut k = chunk
+            .first()
+            .map_or(0, |&first| carried.partition_point(|o| o.key < first));
+        for &(i, j) in chunk {
+            let (a, b) = (i as usize, j as usize);
+            let ka = kinds[bodies.species[a] as usize];
+            let kb = kinds[bodies.species[b] as usize];
+            let geometry = if ka.vertices + kb.vertices == 2 {
+                // Two spheres: the skeletons are the mass centres.
+                sphere_pair(bodies.position[a], ka.radius, bodies.position[b], kb.radius)
+            } else {
+                // Bounding spheres apart: no contact, whatever the shapes
+                // (the pair came from covering spheres within the broad
+                // phase's skin).
+                let reach = ka.bounding + kb.bounding;
+                if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
+                    continue;
+                }
+                let va = &posed.vertices[a][..ka.vertices];
+                let vb = &posed.vertices[b][..kb.vertices];
+                pair_geometry(va, ka.radius, vb, kb.radius)
+            };
+            let Some(g) = geometry else { continue };
+            if g.skeletons_intersect && seen.intersecting.is_none() {
+                seen.intersecting = Some((i, j));
+            }
+            if g.overlap > seen.worst.0 {
+                seen.worst = (g.overlap, i, j);
+            }
+            while k < carried.len() && carried[k].key < (i, j) {
+                k += 1;
+            }
+            let history = match carried.get(k) {
+                Some(o) if o.key == (i, j) => o.history,
+                _ => DVec3::ZERO,
+            };
+            out.push(Contact {
+                i,
+                j,
+                overlap: g.overlap,
+                normal: g.normal,
+                point: g.point,
+                history,
+                force: DVec3::ZERO,
+            });
+        }
+        seen
+    };
+    // Last step's share of candidates in contact sizes the buffers (all of
+    // them at the first step).
+    let share = if c.pairs.is_empty() {
+        1.0
+    } else {
+        c.pairs.len() as f64 / candidates.0.len().max(1) as f64
+    };
+    let room = |n: usize| ((1.05 * share * n as f64) as usize + 64).min(n);
+    c.pairs.clear();
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no chunk buffers to copy.
-        intersections.0 = find(&candidates.0, &mut c.pairs);
-        carry(carried, &mut c.pairs, key, set);
+        c.pairs.reserve_exact(room(candidates.0.len()));
+        *checks = find(&candidates.0, &mut c.pairs);
     } else {
         let found: Vec<ChunkContacts> = candidates
             .0
             .par_chunks(MIN_LEN)
             .map(|chunk| {
-                let room = (1.25 * share * chunk.len() as f64) as usize + 64;
-                let mut out = Vec::with_capacity(room.min(chunk.len()));
-                let bad = find(chunk, &mut out);
-                carry(carried, &mut out, key, set);
-                (out, bad)
+                let mut out = Vec::with_capacity(room(chunk.len()));
+                let seen = find(chunk, &mut out);
+                (out, seen)
             })
             .collect();
-        intersections.0 = found.iter().find_map(|f| f.1);
+        *checks = found
+            .iter()
+            .fold(PairChecks::default(), |all, f| all.then(f.1));
         concat(&found, &mut c.pairs);
+    }
+    // Contacts are the largest array of a dense bed: keep no more than a
+    // sixteenth spare once the count has fallen (a pour settling, a first
+    // step sized to every candidate).
+    if c.pairs.capacity() > 2 * c.pairs.len() + 1024 {
+        c.pairs.shrink_to(c.pairs.len() + c.pairs.len() / 16);
     }
 }
 
@@ -133,7 +241,7 @@ pub fn narrow_phase(
 fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
     out.clear();
     let total: usize = found.iter().map(|f| f.0.len()).sum();
-    out.reserve(total);
+    out.reserve_exact(total);
     let mut rest = &mut out.spare_capacity_mut()[..total];
     let mut slots = Vec::with_capacity(found.len());
     for f in found {
@@ -254,6 +362,28 @@ pub fn point_to_wall(wall: &Wall, p: DVec3) -> (f64, DVec3) {
     }
 }
 
+/// Whether point `p` is certainly further than `margin` > 0 from a wall's
+/// surface on its inner side, told without a square root where the wall
+/// allows (`false` when unsure: the caller then measures).
+#[inline]
+fn clear_of(wall: &Wall, p: DVec3, margin: f64) -> bool {
+    match *wall {
+        Wall::Plane { point, normal } => (p - point).dot(normal) > margin,
+        Wall::Cylinder {
+            centre,
+            axis,
+            radius,
+        } => {
+            let rel = p - centre;
+            let radial = rel - axis * rel.dot(axis);
+            // Inside radius − margin by a relative 1e-9, for rounding.
+            let inner = (radius - margin) * (1.0 - 1e-9);
+            inner > 0.0 && radial.length_squared() < inner * inner
+        }
+        Wall::Funnel { .. } => false,
+    }
+}
+
 /// Closest point of a posed skeleton to a wall: (signed distance to the wall
 /// surface, unit normal from the particle towards the wall, the point). The
 /// distance is the closest vertex's (exact for planes and the inside of
@@ -307,41 +437,46 @@ pub fn wall_contacts(
     species: Res<SpeciesTable>,
     settings: Res<Settings>,
     mut contacts: ResMut<Contacts>,
-    mut escapes: ResMut<Escapes>,
+    mut checks: ResMut<WallChecks>,
 ) {
-    let table = &species.0;
-    let found: Vec<ChunkWallContacts> = (0..bodies.len())
+    let kinds = kinds(&species.0);
+    let n = bodies.len();
+    let found: Vec<ChunkWallContacts> = (0..n.div_ceil(MIN_LEN))
         .into_par_iter()
-        .chunks(MIN_LEN)
         .map(|chunk| {
             let mut out = Vec::new();
             let mut gone = Vec::new();
-            for i in chunk {
-                let s = &table[bodies.species[i] as usize];
-                let v = &posed.vertices[i][..s.vertex_count()];
-                let r = s.shape.radius();
+            for i in chunk * MIN_LEN..((chunk + 1) * MIN_LEN).min(n) {
+                let k = kinds[bodies.species[i] as usize];
+                let x = bodies.position[i];
                 // Beyond this from a wall, the mass centre keeps every
                 // vertex further than r from it (a distance to a surface
                 // changes no faster than the point moves), with room for
                 // rounding.
-                let clear = (1.0 + 1e-9) * s.bounding_radius;
+                let clear = (1.0 + 1e-9) * k.bounding;
                 for (w, wall) in walls.0.iter().enumerate() {
-                    if v.len() > 1 && point_to_wall(wall, bodies.position[i]).0 > clear {
+                    if clear_of(wall, x, clear) {
                         continue;
                     }
-                    let (d, normal, x) = wall_distance(wall, v);
-                    if d < 0.0
-                        && wall_distance(wall, std::slice::from_ref(&bodies.position[i])).0 < 0.0
-                    {
+                    let (centre, centre_normal) = point_to_wall(wall, x);
+                    let (d, normal, p) = if k.vertices == 1 {
+                        // A sphere's skeleton is its mass centre.
+                        (centre, centre_normal, x)
+                    } else if centre > clear {
+                        continue;
+                    } else {
+                        wall_distance(wall, &posed.vertices[i][..k.vertices])
+                    };
+                    if d < 0.0 && centre < 0.0 {
                         gone.push((i as u32, w as u32));
                     }
-                    if d < r {
+                    if d < k.radius {
                         out.push(WallContact {
                             i: i as u32,
                             wall: w as u32,
-                            overlap: r - d,
+                            overlap: k.radius - d,
                             normal,
-                            point: x + normal * d,
+                            point: p + normal * d,
                             history: DVec3::ZERO,
                             force: DVec3::ZERO,
                         });
@@ -361,10 +496,16 @@ pub fn wall_contacts(
         );
     }
     c.walls.clear();
-    escapes.0.clear();
+    checks.escapes.clear();
+    checks.worst = NO_OVERLAP;
     for (f, gone) in found {
+        for x in &f {
+            if x.overlap > checks.worst.0 {
+                checks.worst = (x.overlap, x.i, x.wall);
+            }
+        }
         c.walls.extend(f);
-        escapes.0.extend(gone);
+        checks.escapes.extend(gone);
     }
     carry(
         &c.carried_walls,
@@ -380,36 +521,30 @@ pub fn monitor(
     contacts: Res<Contacts>,
     settings: Res<Settings>,
     clock: Res<Clock>,
-    intersections: Res<Intersections>,
-    escapes: Res<Escapes>,
+    pairs: Res<PairChecks>,
+    walls: Res<WallChecks>,
     mut stats: ResMut<Stats>,
     mut halt: ResMut<Halt>,
 ) {
-    let mut worst = (0.0f64, u32::MAX, u32::MAX);
-    for c in &contacts.pairs {
-        if c.overlap > worst.0 {
-            worst = (c.overlap, c.i, c.j);
-        }
+    let mut worst = pairs.worst;
+    if walls.worst.0 > worst.0 {
+        worst = (walls.worst.0, walls.worst.1, u32::MAX - walls.worst.2);
     }
-    for c in &contacts.walls {
-        if c.overlap > worst.0 {
-            worst = (c.overlap, c.i, u32::MAX - c.wall);
-        }
-    }
+    let escapes = &walls.escapes;
     stats.max_overlap = worst;
     stats.max_overlap_run = stats.max_overlap_run.max(worst.0);
     stats.contacts_total += (contacts.pairs.len() + contacts.walls.len()) as u64;
     let step = clock.step;
-    if let Some(&(_, wall)) = escapes.0.first()
+    if let Some(&(_, wall)) = escapes.first()
         && halt.0.is_none()
     {
         halt.0 = Some(Failure::Escaped {
             step,
-            ids: escapes.0.iter().map(|e| e.0).take(16).collect(),
+            ids: escapes.iter().map(|e| e.0).take(16).collect(),
             wall,
         });
     }
-    if let Some((i, j)) = intersections.0
+    if let Some((i, j)) = pairs.intersecting
         && settings.on_overlap == OverlapPolicy::Stop
         && halt.0.is_none()
     {

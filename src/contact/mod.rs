@@ -123,8 +123,11 @@ impl ContactGeometry {
     /// intersection circle, at (d² + r_P² − r_Q²) / 2d from x_P.
     #[inline]
     pub fn of_spheres(x_p: DVec3, x_q: DVec3, d: f64, r_p: f64, r_q: f64) -> ContactGeometry {
-        let normal = (x_q - x_p) / d;
-        let along = (d * d + r_p * r_p - r_q * r_q) / (2.0 * d);
+        // One division (the narrow phase's costliest instruction after the
+        // square root that gave d).
+        let inv = 1.0 / d;
+        let normal = (x_q - x_p) * inv;
+        let along = (d * d + r_p * r_p - r_q * r_q) * (0.5 * inv);
         ContactGeometry {
             overlap: r_p + r_q - d,
             normal,
