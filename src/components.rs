@@ -16,9 +16,10 @@ use crate::scene::OverlapPolicy;
 #[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ParticleId(pub u32);
 
-/// The skeleton s, in the body frame (mass centre at the origin, principal axes).
-#[derive(Component, Debug, Clone, Copy, PartialEq)]
-pub struct Skeleton(pub geometry::Skeleton);
+/// The skeleton s, in the body frame (mass centre at the origin, principal
+/// axes), shared by the particles of a species.
+#[derive(Component, Debug, Clone, PartialEq)]
+pub struct Skeleton(pub Arc<geometry::Skeleton>);
 
 /// The radius r.
 #[derive(Component, Debug, Clone, Copy, PartialEq)]
@@ -52,6 +53,8 @@ pub struct SpeciesData {
     pub name: String,
     /// Shape in the body frame.
     pub shape: Spherosimplex,
+    /// Its skeleton, for the particles' [`Skeleton`] components.
+    pub skeleton: Arc<geometry::Skeleton>,
     /// Mass, kg.
     pub mass: f64,
     /// Principal moments of inertia, kg m².
@@ -219,9 +222,11 @@ pub struct Candidates(pub Vec<(u32, u32)>);
 /// Skeletons and covering spheres posed in the world for this step.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct Posed {
-    /// World vertices of each particle's skeleton (the first
-    /// `vertex_count` of four).
-    pub vertices: Vec<[DVec3; 4]>,
+    /// World vertices of every skeleton, particle by particle (a sphere's
+    /// one vertex is its mass centre).
+    pub vertices: Vec<DVec3>,
+    /// Particle i's vertices are `vertex_first[i]..vertex_first[i + 1]`.
+    pub vertex_first: Vec<u32>,
     /// World centres of all covering spheres, particle by particle.
     pub sphere_centres: Vec<DVec3>,
     /// Their radii.
@@ -230,6 +235,14 @@ pub struct Posed {
     pub sphere_owner: Vec<u32>,
     /// Particle i's spheres are `first[i]..first[i + 1]`.
     pub first: Vec<u32>,
+}
+
+impl Posed {
+    /// The world vertices of particle i's skeleton.
+    #[inline]
+    pub fn skeleton(&self, i: usize) -> &[DVec3] {
+        &self.vertices[self.vertex_first[i] as usize..self.vertex_first[i + 1] as usize]
+    }
 }
 
 /// A wall, as the narrow phase sees it (at the current time, for a moving

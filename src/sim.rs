@@ -196,7 +196,7 @@ pub fn particle_bundle(table: &[SpeciesData], kind: u16, id: u32) -> impl Bundle
     let s = &table[kind as usize];
     (
         ParticleId(id),
-        Skeleton(*s.shape.skeleton()),
+        Skeleton(s.skeleton.clone()),
         Radius(s.shape.radius()),
         CoveringSpheres(s.covering.clone()),
         RigidBody {
@@ -434,6 +434,7 @@ impl SimulationBuilder {
                 bounding_radius: shape.bounding_radius(),
                 covering: Arc::from(cover),
                 material: material as u16,
+                skeleton: Arc::new(*shape.skeleton()),
                 shape,
             });
         }
@@ -874,8 +875,8 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
             &table[bodies.species[i as usize] as usize],
             &table[bodies.species[j as usize] as usize],
         );
-        let va = &posed.vertices[i as usize][..si.vertex_count()];
-        let vb = &posed.vertices[j as usize][..sj.vertex_count()];
+        let va = posed.skeleton(i as usize);
+        let vb = posed.skeleton(j as usize);
         if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())
             && g.overlap > limit
         {
@@ -891,7 +892,7 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
     for (w, wall) in world.resource::<Walls>().0.iter().enumerate() {
         for i in 0..bodies.len() {
             let s = &table[bodies.species[i] as usize];
-            let (d, _, _) = wall_distance(wall, &posed.vertices[i][..s.vertex_count()]);
+            let (d, _, _) = wall_distance(wall, posed.skeleton(i));
             if s.shape.radius() - d > limit {
                 return Err(file.error(
                     format!("particles[{i}]"),

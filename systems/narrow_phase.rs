@@ -143,6 +143,7 @@ pub fn narrow_phase(
     let kinds = kinds(&species.0);
     let c = &mut *contacts;
     c.carried.clear();
+    c.carried.reserve_exact(c.pairs.len());
     if settings.history {
         keep_histories(&c.pairs, |x| ((x.i, x.j), x.history), &mut c.carried);
     }
@@ -169,9 +170,7 @@ pub fn narrow_phase(
                 if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
                     continue;
                 }
-                let va = &posed.vertices[a][..ka.vertices];
-                let vb = &posed.vertices[b][..kb.vertices];
-                pair_geometry(va, ka.radius, vb, kb.radius)
+                pair_geometry(posed.skeleton(a), ka.radius, posed.skeleton(b), kb.radius)
             };
             let Some(g) = geometry else { continue };
             if g.skeletons_intersect && seen.intersecting.is_none() {
@@ -200,17 +199,23 @@ pub fn narrow_phase(
         seen
     };
     // Last step's share of candidates in contact sizes the buffers (all of
-    // them at the first step).
+    // them at the first step): contacts are the largest array of a dense
+    // bed, so it holds a twentieth spare, no doubling, and shrinks when the
+    // count falls (a pour settling, a first step sized to every candidate).
     let share = if c.pairs.is_empty() {
         1.0
     } else {
         c.pairs.len() as f64 / candidates.0.len().max(1) as f64
     };
     let room = |n: usize| ((1.05 * share * n as f64) as usize + 64).min(n);
+    let want = room(candidates.0.len());
     c.pairs.clear();
+    if c.pairs.capacity() > want + want / 4 {
+        c.pairs.shrink_to(want);
+    }
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no chunk buffers to copy.
-        c.pairs.reserve_exact(room(candidates.0.len()));
+        c.pairs.reserve_exact(want);
         *checks = find(&candidates.0, &mut c.pairs);
     } else {
         let found: Vec<ChunkContacts> = candidates
@@ -226,12 +231,6 @@ pub fn narrow_phase(
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
         concat(&found, &mut c.pairs);
-    }
-    // Contacts are the largest array of a dense bed: keep no more than a
-    // sixteenth spare once the count has fallen (a pour settling, a first
-    // step sized to every candidate).
-    if c.pairs.capacity() > 2 * c.pairs.len() + 1024 {
-        c.pairs.shrink_to(c.pairs.len() + c.pairs.len() / 16);
     }
 }
 
@@ -465,7 +464,7 @@ pub fn wall_contacts(
                     } else if centre > clear {
                         continue;
                     } else {
-                        wall_distance(wall, &posed.vertices[i][..k.vertices])
+                        wall_distance(wall, posed.skeleton(i))
                     };
                     if d < 0.0 && centre < 0.0 {
                         gone.push((i as u32, w as u32));

@@ -264,6 +264,7 @@ impl Grid {
                 out
             })
             .collect();
+        pairs.reserve_exact(found.iter().map(Vec::len).sum());
         for f in found {
             pairs.extend(f);
         }
