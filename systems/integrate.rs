@@ -169,17 +169,25 @@ pub fn rotate(
     let table = &species.0;
     let orient = settings.orient;
     let (torque, kind) = (&b.torque, &b.species);
-    b.angular_momentum
+    // The update reports whether all it wrote is finite: the scan for the
+    // culprits runs only when something is wrong.
+    let sound = b
+        .angular_momentum
         .par_iter_mut()
         .zip(b.orientation.par_iter_mut())
         .with_min_len(MIN_LEN)
         .enumerate()
-        .for_each(|(i, (l, q))| {
+        .map(|(i, (l, q))| {
             *l += torque[i] * dt;
             if orient {
                 *q = free_rotation(*q, *l, table[kind[i] as usize].inertia, dt);
             }
-        });
+            l.is_finite()
+        })
+        .reduce(|| true, |a, b| a & b);
+    if sound {
+        return;
+    }
     let ids = non_finite(&b.angular_momentum);
     if !ids.is_empty() && halt.0.is_none() {
         halt.0 = Some(Failure::NonFinite {
