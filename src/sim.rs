@@ -875,8 +875,8 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
             &table[bodies.species[i as usize] as usize],
             &table[bodies.species[j as usize] as usize],
         );
-        let va = posed.skeleton(i as usize);
-        let vb = posed.skeleton(j as usize);
+        let va = posed.skeleton(i as usize, si.vertex_count());
+        let vb = posed.skeleton(j as usize, sj.vertex_count());
         if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())
             && g.overlap > limit
         {
@@ -892,7 +892,7 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
     for (w, wall) in world.resource::<Walls>().0.iter().enumerate() {
         for i in 0..bodies.len() {
             let s = &table[bodies.species[i] as usize];
-            let (d, _, _) = wall_distance(wall, posed.skeleton(i));
+            let (d, _, _) = wall_distance(wall, posed.skeleton(i, s.vertex_count()));
             if s.shape.radius() - d > limit {
                 return Err(file.error(
                     format!("particles[{i}]"),

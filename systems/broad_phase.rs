@@ -30,13 +30,42 @@ pub fn pose(
     let n = bodies.len();
     let b = &mut *bodies;
     let table = &species.0;
-    // Skeleton vertices and covering spheres, particle by particle (prefix
-    // sums keep them dense), laid out again when particles were added.
+    if posed.stride == 0 {
+        posed.stride = if table.iter().all(|s| s.is_sphere()) {
+            1
+        } else {
+            4
+        };
+    }
+    let stride = posed.stride;
+    posed.vertices.resize(n * stride, DVec3::ZERO);
+    b.angular_velocity.resize(n, DVec3::ZERO);
+    posed
+        .vertices
+        .par_chunks_mut(stride)
+        .zip(b.angular_velocity.par_iter_mut())
+        .with_min_len(MIN_LEN)
+        .enumerate()
+        .for_each(|(i, (v, w))| {
+            let s = &table[b.species[i] as usize];
+            let (x, q) = (b.position[i], b.orientation[i]);
+            if s.is_sphere() {
+                // The skeleton is the mass centre and the inertia isotropic:
+                // no rotation to apply.
+                v[0] = x;
+                *w = b.angular_momentum[i] / s.inertia.x;
+                return;
+            }
+            for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
+                *p = x + q * *local;
+            }
+            let body_l = q.inverse() * b.angular_momentum[i];
+            *w = q * (body_l / s.inertia);
+        });
+    // Covering spheres, particle by particle (a prefix sum keeps them dense).
     if posed.first.len() != n + 1 {
         posed.first.clear();
         posed.first.push(0);
-        posed.vertex_first.clear();
-        posed.vertex_first.push(0);
         posed.sphere_owner.clear();
         posed.sphere_radii.clear();
         for i in 0..n {
@@ -47,54 +76,11 @@ pub fn pose(
             }
             let last = *posed.first.last().expect("first holds 0");
             posed.first.push(last + s.covering.len() as u32);
-            let last = *posed.vertex_first.last().expect("vertex_first holds 0");
-            posed.vertex_first.push(last + s.vertex_count() as u32);
         }
         bounding.0 = (0..n)
             .map(|i| table[b.species[i] as usize].bounding_radius)
             .collect();
     }
-    b.angular_velocity.resize(n, DVec3::ZERO);
-    let Posed {
-        vertices,
-        vertex_first,
-        ..
-    } = &mut *posed;
-    vertices.resize(vertex_first[n] as usize, DVec3::ZERO);
-    // The vertices of each run of MIN_LEN particles.
-    let mut runs = Vec::with_capacity(n.div_ceil(MIN_LEN));
-    let mut rest = &mut vertices[..];
-    for c in 0..n.div_ceil(MIN_LEN) {
-        let (lo, hi) = (c * MIN_LEN, ((c + 1) * MIN_LEN).min(n));
-        let (run, after) = rest.split_at_mut((vertex_first[hi] - vertex_first[lo]) as usize);
-        runs.push(run);
-        rest = after;
-    }
-    runs.into_par_iter()
-        .zip(b.angular_velocity.par_chunks_mut(MIN_LEN))
-        .enumerate()
-        .for_each(|(c, (run, ws))| {
-            let base = vertex_first[c * MIN_LEN];
-            for (k, w) in ws.iter_mut().enumerate() {
-                let i = c * MIN_LEN + k;
-                let s = &table[b.species[i] as usize];
-                let v = &mut run
-                    [(vertex_first[i] - base) as usize..(vertex_first[i + 1] - base) as usize];
-                let (x, q) = (b.position[i], b.orientation[i]);
-                if s.is_sphere() {
-                    // The skeleton is the mass centre and the inertia
-                    // isotropic: no rotation to apply.
-                    v[0] = x;
-                    *w = b.angular_momentum[i] / s.inertia.x;
-                    continue;
-                }
-                for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
-                    *p = x + q * *local;
-                }
-                let body_l = q.inverse() * b.angular_momentum[i];
-                *w = q * (body_l / s.inertia);
-            }
-        });
     let total = posed.sphere_owner.len();
     posed.sphere_centres.resize(total, DVec3::ZERO);
     let Posed {

@@ -170,7 +170,12 @@ pub fn narrow_phase(
                 if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
                     continue;
                 }
-                pair_geometry(posed.skeleton(a), ka.radius, posed.skeleton(b), kb.radius)
+                pair_geometry(
+                    posed.skeleton(a, ka.vertices),
+                    ka.radius,
+                    posed.skeleton(b, kb.vertices),
+                    kb.radius,
+                )
             };
             let Some(g) = geometry else { continue };
             if g.skeletons_intersect && seen.intersecting.is_none() {
@@ -464,7 +469,7 @@ pub fn wall_contacts(
                     } else if centre > clear {
                         continue;
                     } else {
-                        wall_distance(wall, posed.skeleton(i))
+                        wall_distance(wall, posed.skeleton(i, k.vertices))
                     };
                     if d < 0.0 && centre < 0.0 {
                         gone.push((i as u32, w as u32));
