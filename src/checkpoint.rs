@@ -93,8 +93,8 @@ impl Simulation {
                 .iter()
                 .map(|s| (s.inserted, s.rng.clone()))
                 .collect(),
-            // The last step's contacts are left out: the next narrow phase
-            // replaces them unread.
+            // The carried histories are left out: a restore reads them
+            // again from the contacts.
             contacts: {
                 let c = w.resource::<Contacts>();
                 Contacts {
@@ -331,11 +331,13 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         s.inserted = inserted;
         s.rng = rng;
     }
-    world.insert_resource(Contacts {
+    let mut contacts = Contacts {
         pairs: state.contacts.pairs,
         walls: state.contacts.walls,
         ..Contacts::default()
-    });
+    };
+    contacts.keep_histories();
+    world.insert_resource(contacts);
     world.insert_resource(Candidates(state.candidates));
     world.insert_resource(state.stats);
     Ok(())

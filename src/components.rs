@@ -200,19 +200,40 @@ pub struct Carried {
     pub history: DVec3,
 }
 
-/// This step's contacts, and the histories of the last step's (the narrow
-/// phase's scratch: only nonzero ones, 32 bytes each against a contact's
-/// 112).
+/// This step's contacts, and their histories as the forces stage left them
+/// for the next step's narrow phase (only nonzero ones, 32 bytes each
+/// against a contact's 112; written in the force sums' pass, which reads
+/// every contact anyway).
 #[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Contacts {
     /// Particle pairs, sorted by (i, j).
     pub pairs: Vec<Contact>,
-    /// Last step's pair histories, sorted by key.
+    /// The pairs' nonzero histories, sorted by key.
     pub carried: Vec<Carried>,
     /// Wall contacts, sorted by (i, wall).
     pub walls: Vec<WallContact>,
-    /// Last step's wall histories, sorted by key.
+    /// The wall contacts' nonzero histories, sorted by key.
     pub carried_walls: Vec<Carried>,
+}
+
+impl Contacts {
+    /// `carried` and `carried_walls` from the contacts' histories (as after
+    /// the forces stage; a restored checkpoint holds only the contacts).
+    pub fn keep_histories(&mut self) {
+        let kept = |key, history| (history != DVec3::ZERO).then_some(Carried { key, history });
+        self.carried.clear();
+        self.carried.extend(
+            self.pairs
+                .iter()
+                .filter_map(|c| kept((c.i, c.j), c.history)),
+        );
+        self.carried_walls.clear();
+        self.carried_walls.extend(
+            self.walls
+                .iter()
+                .filter_map(|c| kept((c.i, c.wall), c.history)),
+        );
+    }
 }
 
 /// Candidate particle pairs from the broad phase, sorted, each once.

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use super::MIN_LEN;
 
-use crate::components::{Bodies, Clock, Contacts, Settings, WallMotion};
+use crate::components::{Bodies, Carried, Clock, Contacts, Settings, WallMotion};
 use crate::contact::{ContactContext, ForceLaw, rotate_history};
 
 /// A law's coefficients for every pair of species, and for every species
@@ -91,28 +91,39 @@ pub fn forces<L: ForceLaw>(
     let b = &mut *bodies;
     b.force.clear();
     b.force.resize(b.position.len(), DVec3::ZERO);
+    // The nonzero histories for the next step's narrow phase, gathered in
+    // the sums' pass, which reads every contact anyway.
+    c.carried.clear();
+    c.carried.reserve_exact(c.pairs.len());
+    c.carried_walls.clear();
+    c.carried_walls.reserve_exact(c.walls.len());
+    let kept = |key, history| (history != DVec3::ZERO).then_some(Carried { key, history });
     if settings.spin {
         b.torque.clear();
         b.torque.resize(b.position.len(), DVec3::ZERO);
-        for c in &c.pairs {
-            let (i, j) = (c.i as usize, c.j as usize);
-            b.force[j] += c.force;
-            b.force[i] -= c.force;
-            b.torque[j] += (c.point - b.position[j]).cross(c.force);
-            b.torque[i] -= (c.point - b.position[i]).cross(c.force);
+        for x in &c.pairs {
+            let (i, j) = (x.i as usize, x.j as usize);
+            b.force[j] += x.force;
+            b.force[i] -= x.force;
+            b.torque[j] += (x.point - b.position[j]).cross(x.force);
+            b.torque[i] -= (x.point - b.position[i]).cross(x.force);
+            c.carried.extend(kept((x.i, x.j), x.history));
         }
-        for c in &c.walls {
-            let i = c.i as usize;
-            b.force[i] -= c.force;
-            b.torque[i] -= (c.point - b.position[i]).cross(c.force);
+        for x in &c.walls {
+            let i = x.i as usize;
+            b.force[i] -= x.force;
+            b.torque[i] -= (x.point - b.position[i]).cross(x.force);
+            c.carried_walls.extend(kept((x.i, x.wall), x.history));
         }
     } else {
-        for c in &c.pairs {
-            b.force[c.j as usize] += c.force;
-            b.force[c.i as usize] -= c.force;
+        for x in &c.pairs {
+            b.force[x.j as usize] += x.force;
+            b.force[x.i as usize] -= x.force;
+            c.carried.extend(kept((x.i, x.j), x.history));
         }
-        for c in &c.walls {
-            b.force[c.i as usize] -= c.force;
+        for x in &c.walls {
+            b.force[x.i as usize] -= x.force;
+            c.carried_walls.extend(kept((x.i, x.wall), x.history));
         }
     }
 }

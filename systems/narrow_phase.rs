@@ -136,17 +136,11 @@ pub fn narrow_phase(
     posed: Res<Posed>,
     bodies: Res<Bodies>,
     species: Res<SpeciesTable>,
-    settings: Res<Settings>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<PairChecks>,
 ) {
     let kinds = kinds(&species.0);
     let c = &mut *contacts;
-    c.carried.clear();
-    c.carried.reserve_exact(c.pairs.len());
-    if settings.history {
-        keep_histories(&c.pairs, |x| ((x.i, x.j), x.history), &mut c.carried);
-    }
     let carried = &c.carried;
     // The contacts of some candidates (a run of the sorted list), appended
     // to `out`, each given its carried history in the same pass.
@@ -264,19 +258,6 @@ fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
     // SAFETY: the slots tile the first `total` spare places and each was
     // written above, one contact per place.
     unsafe { out.set_len(total) };
-}
-
-/// The nonzero histories of `contacts` (sorted by key), appended to `out`.
-fn keep_histories<T>(
-    contacts: &[T],
-    history: impl Fn(&T) -> ((u32, u32), DVec3),
-    out: &mut Vec<Carried>,
-) {
-    let kept = |x: &T| {
-        let (key, history) = history(x);
-        (history != DVec3::ZERO).then_some(Carried { key, history })
-    };
-    out.extend(contacts.iter().filter_map(kept));
 }
 
 /// Give each of `new` the carried history of its key; both sorted by key,
@@ -439,7 +420,6 @@ pub fn wall_contacts(
     posed: Res<Posed>,
     bodies: Res<Bodies>,
     species: Res<SpeciesTable>,
-    settings: Res<Settings>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<WallChecks>,
 ) {
@@ -491,14 +471,6 @@ pub fn wall_contacts(
         })
         .collect();
     let c = &mut *contacts;
-    c.carried_walls.clear();
-    if settings.history {
-        keep_histories(
-            &c.walls,
-            |x| ((x.i, x.wall), x.history),
-            &mut c.carried_walls,
-        );
-    }
     c.walls.clear();
     checks.escapes.clear();
     checks.worst = NO_OVERLAP;
