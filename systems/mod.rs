@@ -37,8 +37,10 @@ pub enum Stage {
     /// [`narrow_phase::narrow_phase`], [`narrow_phase::wall_contacts`],
     /// [`narrow_phase::monitor`].
     NarrowPhase,
-    /// Reads `Contacts` and `Bodies`; writes contact forces and the force and
-    /// torque of every body. System: [`forces::forces`] for the scene's law.
+    /// Reads `Contacts` and `Bodies`; writes contact forces, the force and
+    /// torque of every body, and the nonzero histories the next step's
+    /// narrow phase carries over. System: [`forces::forces`] for the
+    /// scene's law.
     Forces,
     /// Reads forces; writes velocities, positions, angular momenta and
     /// orientations, and advances the clock. Systems:
