@@ -200,6 +200,14 @@ pub struct Carried {
     pub history: DVec3,
 }
 
+impl Carried {
+    /// The entry for a contact's history, none for a zero one.
+    #[inline]
+    pub fn of(key: (u32, u32), history: DVec3) -> Option<Carried> {
+        (history != DVec3::ZERO).then_some(Carried { key, history })
+    }
+}
+
 /// This step's contacts, and their histories as the forces stage left them
 /// for the next step's narrow phase (only nonzero ones, 32 bytes each
 /// against a contact's 112; written in the force sums' pass, which reads
@@ -220,18 +228,17 @@ impl Contacts {
     /// `carried` and `carried_walls` from the contacts' histories (as after
     /// the forces stage; a restored checkpoint holds only the contacts).
     pub fn keep_histories(&mut self) {
-        let kept = |key, history| (history != DVec3::ZERO).then_some(Carried { key, history });
         self.carried.clear();
         self.carried.extend(
             self.pairs
                 .iter()
-                .filter_map(|c| kept((c.i, c.j), c.history)),
+                .filter_map(|c| Carried::of((c.i, c.j), c.history)),
         );
         self.carried_walls.clear();
         self.carried_walls.extend(
             self.walls
                 .iter()
-                .filter_map(|c| kept((c.i, c.wall), c.history)),
+                .filter_map(|c| Carried::of((c.i, c.wall), c.history)),
         );
     }
 }

@@ -97,7 +97,6 @@ pub fn forces<L: ForceLaw>(
     c.carried.reserve_exact(c.pairs.len());
     c.carried_walls.clear();
     c.carried_walls.reserve_exact(c.walls.len());
-    let kept = |key, history| (history != DVec3::ZERO).then_some(Carried { key, history });
     if settings.spin {
         b.torque.clear();
         b.torque.resize(b.position.len(), DVec3::ZERO);
@@ -107,23 +106,25 @@ pub fn forces<L: ForceLaw>(
             b.force[i] -= x.force;
             b.torque[j] += (x.point - b.position[j]).cross(x.force);
             b.torque[i] -= (x.point - b.position[i]).cross(x.force);
-            c.carried.extend(kept((x.i, x.j), x.history));
+            c.carried.extend(Carried::of((x.i, x.j), x.history));
         }
         for x in &c.walls {
             let i = x.i as usize;
             b.force[i] -= x.force;
             b.torque[i] -= (x.point - b.position[i]).cross(x.force);
-            c.carried_walls.extend(kept((x.i, x.wall), x.history));
+            c.carried_walls
+                .extend(Carried::of((x.i, x.wall), x.history));
         }
     } else {
         for x in &c.pairs {
             b.force[x.j as usize] += x.force;
             b.force[x.i as usize] -= x.force;
-            c.carried.extend(kept((x.i, x.j), x.history));
+            c.carried.extend(Carried::of((x.i, x.j), x.history));
         }
         for x in &c.walls {
             b.force[x.i as usize] -= x.force;
-            c.carried_walls.extend(kept((x.i, x.wall), x.history));
+            c.carried_walls
+                .extend(Carried::of((x.i, x.wall), x.history));
         }
     }
 }
