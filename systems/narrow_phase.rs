@@ -146,9 +146,7 @@ pub fn narrow_phase(
     // to `out`, each given its carried history in the same pass.
     let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
         let mut seen = PairChecks::default();
-        let mut k = chunk
-            .first()
-            .map_or(0, |&first| carried.partition_point(|o| o.key < first));
+        let mut histories = Histories::from(carried, chunk.first().copied());
         for &(i, j) in chunk {
             let (a, b) = (i as usize, j as usize);
             let ka = kinds[bodies.species[a] as usize];
@@ -178,13 +176,7 @@ pub fn narrow_phase(
             if g.overlap > seen.worst.0 {
                 seen.worst = (g.overlap, i, j);
             }
-            while k < carried.len() && carried[k].key < (i, j) {
-                k += 1;
-            }
-            let history = match carried.get(k) {
-                Some(o) if o.key == (i, j) => o.history,
-                _ => DVec3::ZERO,
-            };
+            let history = histories.of((i, j));
             out.push(Contact {
                 i,
                 j,
@@ -260,6 +252,33 @@ fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
     unsafe { out.set_len(total) };
 }
 
+/// A walk through last step's histories (sorted by key), asked for this
+/// step's keys in increasing order.
+struct Histories<'a> {
+    old: &'a [Carried],
+    k: usize,
+}
+
+impl<'a> Histories<'a> {
+    /// A walk that starts at key `first` (the start when `None`).
+    fn from(old: &'a [Carried], first: Option<(u32, u32)>) -> Histories<'a> {
+        let k = first.map_or(0, |first| old.partition_point(|o| o.key < first));
+        Histories { old, k }
+    }
+
+    /// The history carried for `key`, zero when none is.
+    #[inline]
+    fn of(&mut self, key: (u32, u32)) -> DVec3 {
+        while self.k < self.old.len() && self.old[self.k].key < key {
+            self.k += 1;
+        }
+        match self.old.get(self.k) {
+            Some(o) if o.key == key => o.history,
+            _ => DVec3::ZERO,
+        }
+    }
+}
+
 /// Give each of `new` the carried history of its key; both sorted by key,
 /// `new` any run of this step's contacts.
 fn carry<T>(
@@ -269,19 +288,13 @@ fn carry<T>(
     set: impl Fn(&mut T, DVec3),
 ) {
     // Nothing carried (no friction, or no contact last step): no pass.
-    let Some(first) = new.first().filter(|_| !old.is_empty()) else {
+    if old.is_empty() {
         return;
-    };
-    let start = key(first);
-    let mut k = old.partition_point(|o| o.key < start);
+    }
+    let mut histories = Histories::from(old, new.first().map(&key));
     for c in new.iter_mut() {
-        let want = key(c);
-        while k < old.len() && old[k].key < want {
-            k += 1;
-        }
-        if k < old.len() && old[k].key == want {
-            set(c, old[k].history);
-        }
+        let h = histories.of(key(c));
+        set(c, h);
     }
 }
 
