@@ -445,6 +445,34 @@ fn additions_give_the_build_of_all() {
     assert_eq!(canonical(&t), canonical(&Regular::build(&all).unwrap()));
 }
 
+/// A heavy point added among many light ones hides a ball of them: one
+/// cavity of well over a thousand facets (past the edge table an insertion
+/// keeps), and the result is still the build of all.
+#[test]
+fn a_heavy_addition_hides_a_crowd() {
+    let mut rng = Rng(5);
+    let mut points: Vec<_> = (0..5000)
+        .map(|_| wp(rng.centred(), 1e-6 * rng.unit()))
+        .collect();
+    let mut t = Regular::build(&points).unwrap();
+    let before = t.counters().created;
+    let heavy = wp(DVec3::new(0.01, -0.02, 0.015), 0.45 * 0.45);
+    let i = t.add(heavy).unwrap();
+    points.push(heavy);
+    let made = t.counters().created - before;
+    assert!(made > 1100, "{made} tetrahedra made");
+    let hidden = (0..points.len()).filter(|&k| t.is_hidden(k)).count();
+    assert!(!t.is_hidden(i as usize) && hidden > 1000, "{hidden} hidden");
+    assert_eq!(canonical(&t), canonical(&Regular::build(&points).unwrap()));
+    // Light points added after it, inside its ball and outside.
+    for _ in 0..200 {
+        let p = wp(rng.centred(), 1e-6 * rng.unit());
+        let _ = t.add(p).unwrap();
+        points.push(p);
+    }
+    assert_eq!(canonical(&t), canonical(&Regular::build(&points).unwrap()));
+}
+
 /// Removing points (vertices and hidden ones, interior and on the hull)
 /// gives the build of the rest; points they hid come back.
 #[test]

@@ -218,6 +218,11 @@ fn det3(m: [[&Expansion; 3]; 3]) -> Expansion {
 /// Sign of the volume of (a, b, c, d): +1 when d lies on the side of plane
 /// (a, b, c) that (b − a) × (c − a) points to, −1 on the other, 0 if
 /// coplanar. Exact.
+///
+/// Two filters come before the exact sign. Each of the six products of the
+/// permanent P is at most m_x m_y m_z, m the largest difference on each
+/// axis, so 6 m_x m_y m_z bounds P at the cost of three maxima; only when
+/// that coarse bound cannot decide is P itself computed.
 #[inline]
 pub fn orient3d(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
     let (ad, bd, cd) = (a - d, b - d, c - d);
@@ -225,6 +230,23 @@ pub fn orient3d(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
     let m2 = bd.z * cd.x - bd.x * cd.z;
     let m3 = bd.x * cd.y - bd.y * cd.x;
     let det = ad.x * m1 + ad.y * m2 + ad.z * m3;
+    let m = ad.abs().max(bd.abs()).max(cd.abs());
+    let coarse = 48.0 * EPS * (1.0 + 16.0 * EPS) * (m.x * m.y * m.z);
+    if det > coarse {
+        return -1;
+    }
+    if det < -coarse {
+        return 1;
+    }
+    orient3d_close(a, b, c, d, det)
+}
+
+/// [`orient3d`] once the coarse bound could not decide: the permanent's
+/// bound, then the exact sign.
+#[cold]
+#[inline(never)]
+fn orient3d_close(a: DVec3, b: DVec3, c: DVec3, d: DVec3, det: f64) -> i32 {
+    let (ad, bd, cd) = (a - d, b - d, c - d);
     let perm = ad.x.abs() * ((bd.y * cd.z).abs() + (bd.z * cd.y).abs())
         + ad.y.abs() * ((bd.z * cd.x).abs() + (bd.x * cd.z).abs())
         + ad.z.abs() * ((bd.x * cd.y).abs() + (bd.y * cd.x).abs());
@@ -274,11 +296,19 @@ pub struct WeightedPoint {
 /// −1 when farther, never 0 — ties are broken by perturbing each weight
 /// symbolically, by an amount that decreases with its point's `rank` (lower
 /// ranks perturbed more), so that every input gives one consistent answer.
+#[inline]
 pub fn power_test(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> i32 {
     let s = power_sign(&p, &t);
     if s != 0 {
         return s;
     }
+    power_tie(&p, &t)
+}
+
+/// The sign of a power test whose determinant is exactly zero.
+#[cold]
+#[inline(never)]
+fn power_tie(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
     // D(w + δ) with δ_k ≫ δ_l for rank k < rank l: the sign is that of the
     // first nonzero partial derivative ∂D/∂w_k in rank order.
     let mut order: Vec<usize> = (0..5).collect();
@@ -288,31 +318,102 @@ pub fn power_test(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> i32 
     // so the loop always ends.
     order
         .into_iter()
-        .map(|k| perturbed_sign(&p, &t, k))
+        .map(|k| perturbed_sign(p, t, k))
         .find(|&d| d != 0)
         .expect("power_test needs a positively oriented tetrahedron")
 }
 
-/// Rows of the power-test matrix relative to t, in floating point.
-#[inline]
+/// Rows of the power-test matrix relative to t, in floating point. As for
+/// [`orient3d`], a coarse bound on the permanent comes first: each of its
+/// 24 products is at most m_x m_y m_z m_l, the largest magnitude in each
+/// column.
+#[inline(always)]
 fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
-    let tp = t.0.point;
-    let mut rows = [[0.0f64; 4]; 4];
-    let mut abs_rows = [[0.0f64; 4]; 4];
-    for k in 0..4 {
-        let d = p[k].0.point - tp;
-        let lift = d.length_squared() - (p[k].0.weight - t.0.weight);
-        rows[k] = [d.x, d.y, d.z, lift];
-        let alift = d.length_squared() + p[k].0.weight.abs() + t.0.weight.abs();
-        abs_rows[k] = [d.x.abs(), d.y.abs(), d.z.abs(), alift];
-    }
-    let det = det4(&rows);
-    let perm = det4_abs(&abs_rows);
-    let bound = 16.0 * EPS * perm * (1.0 + 16.0 * EPS);
+    let (tp, tw) = (t.0.point, t.0.weight);
+    let (pa, pb, pc, pd) = (&p[0].0, &p[1].0, &p[2].0, &p[3].0);
+    let (ax, ay, az) = (pa.point.x - tp.x, pa.point.y - tp.y, pa.point.z - tp.z);
+    let (bx, by, bz) = (pb.point.x - tp.x, pb.point.y - tp.y, pb.point.z - tp.z);
+    let (cx, cy, cz) = (pc.point.x - tp.x, pc.point.y - tp.y, pc.point.z - tp.z);
+    let (dx, dy, dz) = (pd.point.x - tp.x, pd.point.y - tp.y, pd.point.z - tp.z);
+    let a2 = ax * ax + ay * ay + az * az;
+    let b2 = bx * bx + by * by + bz * bz;
+    let c2 = cx * cx + cy * cy + cz * cz;
+    let d2 = dx * dx + dy * dy + dz * dz;
+    let (al, bl, cl, dl) = (
+        a2 - (pa.weight - tw),
+        b2 - (pb.weight - tw),
+        c2 - (pc.weight - tw),
+        d2 - (pd.weight - tw),
+    );
+    let ab = ax * by - bx * ay;
+    let bc = bx * cy - cx * by;
+    let cd = cx * dy - dx * cy;
+    let da = dx * ay - ax * dy;
+    let ac = ax * cy - cx * ay;
+    let bd = bx * dy - dx * by;
+    let abc = az * bc - bz * ac + cz * ab;
+    let bcd = bz * cd - cz * bd + dz * bc;
+    let cda = cz * da + dz * ac + az * cd;
+    let dab = dz * ab + az * bd + bz * da;
+    let det = (dl * abc - cl * dab) + (bl * cda - al * bcd);
+    let big =
+        |a: f64, b: f64, c: f64, d: f64| larger(larger(a.abs(), b.abs()), larger(c.abs(), d.abs()));
+    let ml = larger(
+        larger(a2 + pa.weight.abs(), b2 + pb.weight.abs()),
+        larger(c2 + pc.weight.abs(), d2 + pd.weight.abs()),
+    ) + tw.abs();
+    let coarse = 384.0
+        * EPS
+        * (1.0 + 16.0 * EPS)
+        * (big(ax, bx, cx, dx) * big(ay, by, cy, dy) * big(az, bz, cz, dz) * ml);
     // For a positively oriented tetrahedron D < 0 exactly when t is closer
     // than orthogonal (Shewchuk's insphere with the opposite orientation
     // convention, lifted by the weights); the tests check it against the
     // orthosphere.
+    if det > coarse {
+        return -1;
+    }
+    if det < -coarse {
+        return 1;
+    }
+    let rows = [
+        [ax, ay, az, al],
+        [bx, by, bz, bl],
+        [cx, cy, cz, cl],
+        [dx, dy, dz, dl],
+    ];
+    power_close(p, t, &rows, det)
+}
+
+/// The larger of two numbers that are not NaN (one comparison, where
+/// `f64::max` also tests for NaN).
+#[inline]
+fn larger(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
+/// [`power_sign`] once the coarse bound could not decide: the permanent's
+/// bound, then the exact sign.
+#[cold]
+#[inline(never)]
+fn power_close(
+    p: &[(WeightedPoint, u64); 4],
+    t: &(WeightedPoint, u64),
+    rows: &[[f64; 4]; 4],
+    det: f64,
+) -> i32 {
+    let abs_rows = [0, 1, 2, 3].map(|k| {
+        let r = rows[k];
+        let d2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+        [
+            r[0].abs(),
+            r[1].abs(),
+            r[2].abs(),
+            d2 + p[k].0.weight.abs() + t.0.weight.abs(),
+        ]
+    });
+    let perm = det4_abs(&abs_rows);
+    let bound = 16.0 * EPS * perm * (1.0 + 16.0 * EPS);
     if det > bound {
         return -1;
     }
@@ -534,11 +635,24 @@ fn minor(m: &[[f64; 4]; 4], skip: usize, abs: bool) -> f64 {
     }
 }
 
-/// Cofactor expansion along the last column.
+/// The determinant, expanded along the last column with the six 2×2
+/// minors of the first two columns shared by the four 3×3 ones (as in
+/// Shewchuk's insphere). Its evaluation trees are at most 9 deep, within
+/// the power test's bound of 10.
 #[inline]
 fn det4(m: &[[f64; 4]; 4]) -> f64 {
-    -m[0][3] * minor(m, 0, false) + m[1][3] * minor(m, 1, false) - m[2][3] * minor(m, 2, false)
-        + m[3][3] * minor(m, 3, false)
+    let [a, b, c, d] = m;
+    let ab = a[0] * b[1] - b[0] * a[1];
+    let bc = b[0] * c[1] - c[0] * b[1];
+    let cd = c[0] * d[1] - d[0] * c[1];
+    let da = d[0] * a[1] - a[0] * d[1];
+    let ac = a[0] * c[1] - c[0] * a[1];
+    let bd = b[0] * d[1] - d[0] * b[1];
+    let abc = a[2] * bc - b[2] * ac + c[2] * ab;
+    let bcd = b[2] * cd - c[2] * bd + d[2] * bc;
+    let cda = c[2] * da + d[2] * ac + a[2] * cd;
+    let dab = d[2] * ab + a[2] * bd + b[2] * da;
+    (d[3] * abc - c[3] * dab) + (b[3] * cda - a[3] * bcd)
 }
 
 #[inline]

@@ -110,9 +110,15 @@ pub struct Regular {
     #[serde(skip)]
     conflict: Vec<u32>,
     #[serde(skip)]
-    boundary: Vec<(u32, usize)>,
+    boundary: Vec<Facet>,
     #[serde(skip)]
-    edges: HashMap<(u32, u32), (u32, usize), EdgeHash>,
+    slots: Vec<u32>,
+    /// Per point: the insertion that last saw it on its cavity.
+    #[serde(skip)]
+    seen: Vec<u32>,
+    /// An insertion's table of the edges of its cavity's boundary.
+    #[serde(skip)]
+    glue: Vec<Glue>,
     mark: Vec<u32>,
     // Reused buffers of a flip: outer faces (sorted vertices, neighbour,
     // its slot back) and the new tetrahedra.
@@ -123,35 +129,31 @@ pub struct Regular {
     stamp: u32,
 }
 
-/// A multiplicative hash of an edge's two vertex ids: the cavity's edge
-/// table is hot and needs no protection against adversarial keys.
-#[derive(Debug, Clone, Copy, Default)]
-struct EdgeHash;
-
-impl std::hash::BuildHasher for EdgeHash {
-    type Hasher = EdgeHasher;
-    fn build_hasher(&self) -> EdgeHasher {
-        EdgeHasher(0)
-    }
+/// A facet of a cavity's boundary, as an insertion records it: the new
+/// tetrahedron's vertices (the new point at `f`), the outside neighbour and
+/// the slot of the cavity's tetrahedron among its neighbours.
+#[derive(Debug, Clone, Copy)]
+struct Facet {
+    v: [u32; 4],
+    f: u8,
+    back: u8,
+    outside: u32,
 }
 
-/// See [`EdgeHash`].
+/// An entry of an insertion's edge table: an edge of the cavity's boundary
+/// (its two vertex ids, smaller first), the insertion that wrote it, and
+/// the new tetrahedron and face (4t + g) through it waiting for their
+/// neighbour.
 #[derive(Debug, Clone, Copy, Default)]
-struct EdgeHasher(u64);
-
-impl std::hash::Hasher for EdgeHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
-        }
-    }
-    fn write_u32(&mut self, x: u32) {
-        self.0 = (self.0.rotate_left(29) ^ x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    }
+struct Glue {
+    key: u64,
+    stamp: u32,
+    face: u32,
 }
+
+/// Entries of the edge table kept between insertions (larger tables are
+/// freed after use).
+const GLUE_KEPT: usize = 1 << 12;
 
 /// For distinct positions f and g of a tetrahedron, the two other positions.
 const EDGE_OPPOSITE: [[(usize, usize); 4]; 4] = [
@@ -363,33 +365,40 @@ impl Regular {
     }
 
     /// Whether tetrahedron `k` conflicts with point `i`.
+    #[inline]
     fn conflicts(&mut self, k: u32, i: u32) -> bool {
         self.counters.conflict_tests += 1;
         let tet = self.tets[k as usize];
-        let p = self.points[i as usize].point;
         if let Some(j) = tet.v.iter().position(|&x| x == INFINITE) {
-            let w = tet.v.map(|x| {
-                if x == INFINITE {
-                    p
-                } else {
-                    self.points[x as usize].point
-                }
-            });
-            return match orient3d(w[0], w[1], w[2], w[3]) {
-                1 => true,
-                -1 => false,
-                _ => {
-                    let behind = tet.n[j];
-                    self.conflicts(behind, i)
-                }
-            };
+            return self.hull_conflicts(k, j, i);
         }
         let v = tet.v.map(|x| self.weighted(x));
         power_test(v, self.weighted(i)) > 0
     }
 
+    /// Whether infinite tetrahedron `k` (infinite vertex at `j`) conflicts
+    /// with point `i`: whether `i` is beyond its hull facet, or on the
+    /// facet's plane and in conflict with the finite tetrahedron behind.
+    fn hull_conflicts(&mut self, k: u32, j: usize, i: u32) -> bool {
+        let tet = self.tets[k as usize];
+        let p = self.points[i as usize].point;
+        let w = tet.v.map(|x| {
+            if x == INFINITE {
+                p
+            } else {
+                self.points[x as usize].point
+            }
+        });
+        match orient3d(w[0], w[1], w[2], w[3]) {
+            1 => true,
+            -1 => false,
+            _ => self.conflicts(tet.n[j], i),
+        }
+    }
+
     /// A tetrahedron containing point `p` (or an infinite one whose hull
-    /// facet sees it), by a visibility walk from `start`.
+    /// facet sees it), by a visibility walk from `start`. The face a step
+    /// came through is not tested again: `p` is on this side of it.
     fn locate(&mut self, p: DVec3, start: u32) -> u32 {
         let mut k = if (start as usize) < self.tets.len() && self.alive[start as usize] {
             start
@@ -404,6 +413,7 @@ impl Regular {
             k = self.tets[k as usize].n[j];
         }
         let mut rot = 0usize;
+        let mut from = NONE;
         'walk: loop {
             self.counters.walk_steps += 1;
             let tet = self.tets[k as usize];
@@ -411,13 +421,18 @@ impl Regular {
                 return k;
             }
             rot = (rot + 1) & 3;
+            let w = tet.v.map(|x| self.points[x as usize].point);
             for f in 0..4 {
                 let face = (f + rot) & 3;
-                let mut w = tet.v.map(|x| self.points[x as usize].point);
+                if tet.n[face] == from {
+                    continue;
+                }
+                let mut w = w;
                 w[face] = p;
                 // p beyond face `face` when replacing its opposite vertex by p
                 // turns the tetrahedron negative.
                 if orient3d(w[0], w[1], w[2], w[3]) < 0 {
+                    from = k;
                     k = tet.n[face];
                     continue 'walk;
                 }
@@ -427,6 +442,13 @@ impl Regular {
     }
 
     /// Insert point `i`; returns a tetrahedron near it (the next walk's start).
+    ///
+    /// The cavity's tetrahedra are found breadth first; each boundary facet
+    /// is recorded with its outside neighbour before anything is written,
+    /// so that the new tetrahedra can take the cavity's slots. The new
+    /// tetrahedra meet across the faces through `i`, one per edge of the
+    /// cavity's boundary: those are matched in a table indexed by the
+    /// edge's two boundary vertices, numbered locally.
     fn insert(&mut self, i: u32, hint: u32) -> u32 {
         self.logged = false;
         let p = self.points[i as usize].point;
@@ -454,14 +476,15 @@ impl Regular {
         }
         self.stamp += 1;
         let stamp = self.stamp;
-        self.conflict.clear();
-        self.conflict.push(start);
+        let mut conflict = std::mem::take(&mut self.conflict);
+        let mut boundary = std::mem::take(&mut self.boundary);
+        conflict.clear();
+        boundary.clear();
+        conflict.push(start);
         self.mark[start as usize] = stamp;
         let mut head = 0;
-        let mut boundary = std::mem::take(&mut self.boundary);
-        boundary.clear();
-        while head < self.conflict.len() {
-            let k = self.conflict[head];
+        while head < conflict.len() {
+            let k = conflict[head];
             head += 1;
             for f in 0..4 {
                 let m = self.tets[k as usize].n[f];
@@ -470,77 +493,119 @@ impl Regular {
                 }
                 if self.conflicts(m, i) {
                     self.mark[m as usize] = stamp;
-                    self.conflict.push(m);
+                    conflict.push(m);
                 } else {
-                    boundary.push((k, f));
+                    let back = self.tets[m as usize]
+                        .n
+                        .iter()
+                        .position(|&x| x == k)
+                        .expect("neighbours are mutual");
+                    let mut v = self.tets[k as usize].v;
+                    v[f] = i;
+                    boundary.push(Facet {
+                        v,
+                        f: f as u8,
+                        back: back as u8,
+                        outside: m,
+                    });
                 }
             }
         }
-        let mut edges = std::mem::take(&mut self.edges);
-        edges.clear();
-        let mut last = start;
-        for &(k, f) in &boundary {
-            let old = self.tets[k as usize];
-            let mut v = old.v;
-            v[f] = i;
-            let outside = old.n[f];
-            let new = self.new_tet(v);
-            last = new;
-            self.tets[new as usize].n[f] = outside;
-            let back = self.tets[outside as usize]
-                .n
-                .iter()
-                .position(|&x| x == k)
-                .expect("neighbours are mutual");
-            self.tets[outside as usize].n[back] = new;
-            // The three faces through i: opposite each other vertex.
-            for (g, &(a, b)) in EDGE_OPPOSITE[f].iter().enumerate() {
-                if g == f {
-                    continue;
-                }
-                // The face opposite v[g] holds i and the edge of the two
-                // remaining vertices, v[a] and v[b].
-                let key = (v[a].min(v[b]), v[a].max(v[b]));
-                match edges.remove(&key) {
-                    Some((other, h)) => {
-                        self.tets[new as usize].n[g] = other;
-                        self.tets[other as usize].n[h] = new;
-                    }
-                    None => {
-                        let _ = edges.insert(key, (new, g));
-                    }
-                }
-            }
-            for &x in &v {
-                if x != INFINITE {
-                    self.incident[x as usize] = new;
-                    // The new facets are not certified: test them next time.
+        // Slots for the new tetrahedra: the cavity's own first.
+        let mut slots = std::mem::take(&mut self.slots);
+        slots.clear();
+        slots.extend_from_slice(&conflict[..conflict.len().min(boundary.len())]);
+        while slots.len() < boundary.len() {
+            let k = self.new_tet([NONE; 4]);
+            self.counters.created -= 1;
+            slots.push(k);
+        }
+        for &k in &conflict[slots.len().min(conflict.len())..] {
+            self.alive[k as usize] = false;
+            self.free.push(k);
+        }
+        self.counters.created += boundary.len() as u64;
+        // The boundary's vertices keep a new tetrahedron as their incident
+        // one, and their facets' certificates are void.
+        if self.seen.len() < self.points.len() {
+            self.seen.resize(self.points.len(), 0);
+        }
+        for (b, facet) in boundary.iter().enumerate() {
+            for &x in &facet.v {
+                if x != INFINITE && self.seen[x as usize] != stamp {
+                    self.seen[x as usize] = stamp;
+                    self.incident[x as usize] = slots[b];
                     self.budget[x as usize] = 0.0;
                 }
             }
         }
-        // Delete the region; its vertices left on no new tetrahedron are
-        // hidden by i now.
-        let region = std::mem::take(&mut self.conflict);
-        for &k in &region {
-            self.alive[k as usize] = false;
-            self.free.push(k);
-        }
-        for &k in &region {
+        // The cavity's other vertices are on no new tetrahedron: hidden by
+        // i now.
+        let last = *slots.last().expect("a cavity has a boundary");
+        for &k in &conflict {
             for x in self.tets[k as usize].v {
-                if x != INFINITE
-                    && x != i
-                    && self.incident[x as usize] != NONE
-                    && !self.alive[self.incident[x as usize] as usize]
-                {
+                if x != INFINITE && self.seen[x as usize] != stamp {
+                    self.seen[x as usize] = stamp;
                     self.hidden[x as usize] = true;
                     self.incident[x as usize] = last;
                 }
             }
         }
-        self.conflict = region;
+        // The edge table: open addressing over at least four slots per
+        // facet (each facet brings three edges, each edge comes twice), its
+        // entries live only when they carry this insertion's stamp.
+        let bits = (4 * boundary.len()).next_power_of_two().trailing_zeros();
+        let size = 1usize << bits;
+        if self.glue.len() < size {
+            self.glue.resize(size, Glue::default());
+        }
+        let glue = &mut self.glue[..size];
+        for (b, facet) in boundary.iter().enumerate() {
+            let new = slots[b];
+            let f = facet.f as usize;
+            let mut n = [NONE; 4];
+            n[f] = facet.outside;
+            self.tets[facet.outside as usize].n[facet.back as usize] = new;
+            // The three faces through i: opposite each other vertex, each
+            // holding i and the edge of the two remaining vertices.
+            for (g, &(a, c)) in EDGE_OPPOSITE[f].iter().enumerate() {
+                if g == f {
+                    continue;
+                }
+                let (x, y) = (facet.v[a], facet.v[c]);
+                let key = (x.min(y) as u64) << 32 | x.max(y) as u64;
+                let mut at = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - bits)) as usize;
+                loop {
+                    let cell = &mut glue[at];
+                    if cell.stamp != stamp {
+                        *cell = Glue {
+                            key,
+                            stamp,
+                            face: new << 2 | g as u32,
+                        };
+                        break;
+                    }
+                    if cell.key == key {
+                        let (other, h) = (cell.face >> 2, cell.face & 3);
+                        n[g] = other;
+                        self.tets[other as usize].n[h as usize] = new;
+                        break;
+                    }
+                    at = (at + 1) & (size - 1);
+                }
+            }
+            self.tets[new as usize] = Tet { v: facet.v, n };
+        }
+        self.incident[i as usize] = last;
+        self.budget[i as usize] = 0.0;
+        if self.glue.len() > GLUE_KEPT {
+            // A huge cavity (a heavy point hiding many): do not keep its
+            // table.
+            self.glue = Vec::new();
+        }
+        self.conflict = conflict;
         self.boundary = boundary;
-        self.edges = edges;
+        self.slots = slots;
         last
     }
 
