@@ -20,7 +20,9 @@ pub struct ActiveBroadPhase(pub Box<dyn BroadPhase>);
 #[derive(Resource, Debug, Clone, Default)]
 pub struct Bounding(pub Vec<f64>);
 
-/// World vertices, covering spheres and angular velocities of every particle.
+/// World vertices, covering spheres and angular velocities of every
+/// particle, in one pass over the particles (blocks of them in parallel,
+/// each writing its own runs of the outputs).
 pub fn pose(
     mut bodies: ResMut<Bodies>,
     species: Res<SpeciesTable>,
@@ -37,31 +39,6 @@ pub fn pose(
             4
         };
     }
-    let stride = posed.stride;
-    posed.vertices.resize(n * stride, DVec3::ZERO);
-    b.angular_velocity.resize(n, DVec3::ZERO);
-    posed
-        .vertices
-        .par_chunks_mut(stride)
-        .zip(b.angular_velocity.par_iter_mut())
-        .with_min_len(MIN_LEN)
-        .enumerate()
-        .for_each(|(i, (v, w))| {
-            let s = &table[b.species[i] as usize];
-            let (x, q) = (b.position[i], b.orientation[i]);
-            if s.is_sphere() {
-                // The skeleton is the mass centre and the inertia isotropic:
-                // no rotation to apply.
-                v[0] = x;
-                *w = b.angular_momentum[i] / s.inertia.x;
-                return;
-            }
-            for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
-                *p = x + q * *local;
-            }
-            let body_l = q.inverse() * b.angular_momentum[i];
-            *w = q * (body_l / s.inertia);
-        });
     // Covering spheres, particle by particle (a prefix sum keeps them dense).
     if posed.first.len() != n + 1 {
         posed.first.clear();
@@ -81,27 +58,64 @@ pub fn pose(
             .map(|i| table[b.species[i] as usize].bounding_radius)
             .collect();
     }
+    let stride = posed.stride;
     let total = posed.sphere_owner.len();
+    posed.vertices.resize(n * stride, DVec3::ZERO);
     posed.sphere_centres.resize(total, DVec3::ZERO);
+    b.angular_velocity.resize(n, DVec3::ZERO);
     let Posed {
+        vertices,
         sphere_centres,
-        sphere_owner,
         first,
         ..
     } = &mut *posed;
-    sphere_centres
-        .par_iter_mut()
-        .with_min_len(MIN_LEN)
-        .enumerate()
-        .for_each(|(k, c)| {
-            let i = sphere_owner[k] as usize;
-            let s = &table[b.species[i] as usize];
-            *c = if s.is_sphere() {
-                b.position[i]
-            } else {
-                b.position[i] + b.orientation[i] * s.covering[k - first[i] as usize].centre
-            };
-        });
+    // Blocks of particles, each with its own run of every output.
+    let mut blocks = Vec::with_capacity(n.div_ceil(MIN_LEN));
+    let (mut vertices, mut centres, mut omega) = (
+        &mut vertices[..],
+        &mut sphere_centres[..],
+        &mut b.angular_velocity[..],
+    );
+    for start in (0..n).step_by(MIN_LEN) {
+        let end = (start + MIN_LEN).min(n);
+        let (v, v_rest) = std::mem::take(&mut vertices).split_at_mut((end - start) * stride);
+        let spheres = (first[end] - first[start]) as usize;
+        let (c, c_rest) = std::mem::take(&mut centres).split_at_mut(spheres);
+        let (w, w_rest) = std::mem::take(&mut omega).split_at_mut(end - start);
+        blocks.push((start, v, c, w));
+        (vertices, centres, omega) = (v_rest, c_rest, w_rest);
+    }
+    let (position, orientation, momentum, kinds) =
+        (&b.position, &b.orientation, &b.angular_momentum, &b.species);
+    blocks.into_par_iter().for_each(|(start, v, c, w)| {
+        let mut spheres = c.iter_mut();
+        for (k, (v, w)) in v.chunks_mut(stride).zip(w).enumerate() {
+            let i = start + k;
+            let s = &table[kinds[i] as usize];
+            let x = position[i];
+            if s.is_sphere() {
+                // The skeleton is the mass centre and the inertia isotropic:
+                // no rotation to apply.
+                v[0] = x;
+                *w = momentum[i] / s.inertia.x;
+                for c in spheres.by_ref().take(s.covering.len()) {
+                    *c = x;
+                }
+                continue;
+            }
+            let q = orientation[i];
+            for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
+                *p = x + q * *local;
+            }
+            // The species' spheres first: a zip takes from its first
+            // iterator before it finds the second one done.
+            for (local, c) in s.covering.iter().zip(spheres.by_ref()) {
+                *c = x + q * local.centre;
+            }
+            let body_l = q.inverse() * momentum[i];
+            *w = q * (body_l / s.inertia);
+        }
+    });
 }
 
 /// Candidate pairs from the scene's broad phase.
