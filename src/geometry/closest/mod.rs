@@ -144,18 +144,18 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 
 /// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
 /// others (a narrow phase's question, with `reach` the sum of the radii).
-/// Pairs whose shadows on a separating axis ([`across_gap`] for two
+/// Pairs whose shadows on a separating axis ([`across_apart`] for two
 /// segments, [`centroid_gap`] otherwise) are further apart get no closest
 /// points at all, and pairs that turn out apart skip the barycenter rule.
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
     let tol = tolerance(a, b);
-    let gap = match (a, b) {
-        ([_], [_]) => f64::NEG_INFINITY,
-        ([a0, a1], [b0, b1]) => across_gap(*a0, *a1, *b0, *b1, tol),
-        _ => centroid_gap(a, b, tol),
+    let apart = match (a, b) {
+        ([_], [_]) => false,
+        ([a0, a1], [b0, b1]) => across_apart(*a0, *a1, *b0, *b1, tol, reach),
+        _ => centroid_gap(a, b, tol) > reach,
     };
-    if gap > reach {
+    if apart {
         return None;
     }
     let c = dispatch(a, b, tol, reach);
@@ -187,28 +187,33 @@ fn centroid_gap(a: &[DVec3], b: &[DVec3], tol: f64) -> f64 {
     bottom - top - 1e-9 * (len + extent) - tol
 }
 
-/// A lower bound on the distance of segments [a0, a1] and [b0, b1], less a
-/// margin for rounding (as [`centroid_gap`]'s): the gap between their shadows on the direction
-/// across `a` towards `b`'s midpoint (a separating axis, so never more than
-/// the distance). Cheap, and it settles rods lying side by side, a bed's
-/// most common pair that does not touch.
+/// Whether segments [a0, a1] and [b0, b1] are provably further apart than
+/// `reach`: the gap between their shadows on the direction across `a`
+/// towards `b`'s midpoint (a separating axis, so never more than the
+/// distance), less a margin for rounding (`tol` and a relative 1e-9, as
+/// [`centroid_gap`]'s), is above `reach`. Cheap, and it settles rods lying
+/// side by side, a bed's most common pair that does not touch.
+///
+/// With d_a = a1 − a0, w from a's midpoint to b's and λ = |d_a|², the axis
+/// is A = λ w − (w·d_a) d_a, so the gap is G / |A| with
+/// G = w·A − (|d_a·A| + |d_b·A|) / 2. Compared as G > 0 and
+/// G² > R² |A|², it needs no division and no square root, which were the
+/// latency of a rod bed's narrow phase; the margin takes 1-norms, which
+/// bound the lengths it stands for from above.
 #[inline]
-fn across_gap(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3, tol: f64) -> f64 {
+fn across_apart(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3, tol: f64, reach: f64) -> bool {
     let (da, db) = (a1 - a0, b1 - b0);
     let w = (b0 - a0) + 0.5 * (db - da);
-    let len2 = da.length_squared();
-    let across = if len2 > 0.0 {
-        w - da * (w.dot(da) / len2)
+    let lambda = da.length_squared();
+    let axis = if lambda > 0.0 {
+        w * lambda - da * w.dot(da)
     } else {
         w
     };
-    let len = across.length();
-    if len == 0.0 || !len.is_finite() {
-        return f64::NEG_INFINITY;
-    }
-    let n = across / len;
-    let gap = w.dot(n) - 0.5 * (da.dot(n).abs() + db.dot(n).abs());
-    gap - 1e-9 * (len + da.length() + db.length()) - tol
+    let g = w.dot(axis) - 0.5 * (da.dot(axis).abs() + db.dot(axis).abs());
+    let l1 = |v: DVec3| v.abs().element_sum();
+    let r = reach + tol + 1e-9 * (l1(w) + l1(da) + l1(db));
+    g > 0.0 && g * g > r * r * axis.length_squared()
 }
 
 /// The fast path where it applies, else the general one. With the distance
@@ -716,11 +721,12 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(4000))]
 
-        /// The shadow gap never exceeds the distance: rods side by side,
-        /// tilted, crossing, end to end, at scales 1e-6..1e3 and offsets to
-        /// 1e4.
+        /// Segments found apart by their shadows are further apart than
+        /// the reach, at reaches below, at and just below the distance:
+        /// rods side by side, tilted, crossing, end to end, at scales
+        /// 1e-6..1e3 and offsets to 1e4.
         #[test]
-        fn the_across_gap_is_a_lower_bound(
+        fn across_apart_never_parts_segments_within_reach(
             d in unit(),
             e in unit(),
             tilt_exp in -14i32..0,
@@ -743,13 +749,30 @@ mod tests {
             let a = [o, o + d * s * lengths.0];
             let start = o + (d * shift + across * gap) * s;
             let b = [start, start + dir * s * lengths.1];
-            let bound = across_gap(a[0], a[1], b[0], b[1], tolerance(&a, &b));
             let distance = closest_vertices(&a, &b).distance();
-            prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
-            for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
+            for reach in [0.25, 0.5, 1.0, 2.0].map(|f| f * s).into_iter().chain([distance, 0.999_999 * distance]) {
+                let apart = across_apart(a[0], a[1], b[0], b[1], tolerance(&a, &b), reach);
+                prop_assert!(!apart || distance > reach, "apart by more than {reach}, distance {distance}");
                 let within = closest_vertices_within(&a, &b, reach);
                 prop_assert_eq!(within.is_some(), distance < reach);
             }
+        }
+    }
+
+    /// Rods side by side, or one across the other's middle, further apart
+    /// than the reach are settled by their shadows; touching ones are not.
+    #[test]
+    fn across_apart_settles_rods_side_by_side() {
+        let a = [DVec3::ZERO, DVec3::new(3.0, 0.0, 0.0)];
+        let beside = [DVec3::new(0.5, 0.0, 2.5), DVec3::new(3.5, 0.0, 2.5)];
+        let above = [DVec3::new(1.5, -1.5, 2.5), DVec3::new(1.5, 1.5, 2.5)];
+        for b in [beside, above] {
+            let tol = tolerance(&a, &b);
+            // Tight: the shadows' gap is the distance, 2.5.
+            assert!(across_apart(a[0], a[1], b[0], b[1], tol, 2.4999));
+            assert!(across_apart(a[0], a[1], b[0], b[1], tol, 2.0));
+            assert!(!across_apart(a[0], a[1], b[0], b[1], tol, 2.5));
+            assert!(!across_apart(a[0], a[1], b[0], b[1], tol, 3.0));
         }
     }
 
@@ -793,16 +816,6 @@ mod tests {
                 prop_assert_eq!(within.is_some(), distance < reach);
             }
         }
-    }
-
-    /// Rods side by side are settled by the shadow gap alone.
-    #[test]
-    fn the_across_gap_settles_rods_side_by_side() {
-        let a = [DVec3::ZERO, DVec3::X];
-        let b = [DVec3::new(0.3, 0.5, 0.0), DVec3::new(1.3, 0.5, 0.0)];
-        let bound = across_gap(a[0], a[1], b[0], b[1], tolerance(&a, &b));
-        assert!((bound - 0.5).abs() < 1e-8, "{bound}");
-        assert_eq!(closest_vertices_within(&a, &b, 0.4), None);
     }
 
     /// On random segments apart the fast path answers nearly always, so it
