@@ -145,7 +145,7 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
 /// others (a narrow phase's question, with `reach` the sum of the radii).
 /// Pairs whose shadows on a separating axis ([`across_apart`] for two
-/// segments, [`centroid_gap`] otherwise) are further apart get no closest
+/// segments, [`centroid_apart`] otherwise) are further apart get no closest
 /// points at all, and pairs that turn out apart skip the barycenter rule.
 #[inline]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
@@ -153,7 +153,7 @@ pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<C
     let apart = match (a, b) {
         ([_], [_]) => false,
         ([a0, a1], [b0, b1]) => across_apart(*a0, *a1, *b0, *b1, tol, reach),
-        _ => centroid_gap(a, b, tol) > reach,
+        _ => centroid_apart(a, b, tol, reach),
     };
     if apart {
         return None;
@@ -162,36 +162,36 @@ pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<C
     (c.distance() < reach).then_some(c)
 }
 
-/// A lower bound on the distance of two skeletons, less a margin for
-/// rounding (`tol`, [`tolerance`] of the pair, and a relative 1e-9): the gap between their shadows on the line through their
-/// centroids (a separating axis). Cheaper than the closest points, and it
-/// settles most neighbours that do not touch.
+/// Whether skeletons `a` and `b` are provably further apart than `reach`:
+/// the gap between their shadows on the line through their centroids (a
+/// separating axis), less a margin for rounding (`tol`, [`tolerance`] of
+/// the pair, and a relative 1e-9), is above `reach`. Cheaper than the
+/// closest points, and it settles most neighbours that do not touch.
+///
+/// The axis is taken as w = n_a Σb − n_b Σa (n the vertex counts), the
+/// centroids' difference times n_a n_b, so the gap is G / |w| with G the
+/// gap between the shadows on w; compared as G > 0 and G² > R² |w|², as
+/// [`across_apart`] does, with no division and no square root. The margin
+/// takes 1-norms, which bound the lengths it stands for from above.
 #[inline]
-fn centroid_gap(a: &[DVec3], b: &[DVec3], tol: f64) -> f64 {
+fn centroid_apart(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> bool {
     let o = a[0];
-    let ca = centroid(a) - o;
-    let cb = centroid(b) - o;
-    let w = cb - ca;
-    let len = w.length();
-    if len == 0.0 || !len.is_finite() {
-        return f64::NEG_INFINITY;
-    }
-    let n = w / len;
-    let top = interval(a, o, n).1;
-    let bottom = interval(b, o, n).0;
-    let extent = a
-        .iter()
-        .chain(b)
-        .map(|p| (*p - o).length())
-        .fold(0.0, f64::max);
-    bottom - top - 1e-9 * (len + extent) - tol
+    let sum = |v: &[DVec3]| v.iter().map(|p| *p - o).sum::<DVec3>();
+    let w = sum(b) * a.len() as f64 - sum(a) * b.len() as f64;
+    let top = interval(a, o, w).1;
+    let bottom = interval(b, o, w).0;
+    let g = bottom - top;
+    let l1 = |v: DVec3| v.abs().element_sum();
+    let extent = a.iter().chain(b).map(|p| l1(*p - o)).fold(0.0, f64::max);
+    let r = reach + tol + 1e-9 * (l1(w) + extent);
+    g > 0.0 && g * g > r * r * w.length_squared()
 }
 
 /// Whether segments [a0, a1] and [b0, b1] are provably further apart than
 /// `reach`: the gap between their shadows on the direction across `a`
 /// towards `b`'s midpoint (a separating axis, so never more than the
 /// distance), less a margin for rounding (`tol` and a relative 1e-9, as
-/// [`centroid_gap`]'s), is above `reach`. Cheap, and it settles rods lying
+/// [`centroid_apart`]'s), is above `reach`. Cheap, and it settles rods lying
 /// side by side, a bed's most common pair that does not touch.
 ///
 /// With d_a = a1 − a0, w from a's midpoint to b's and λ = |d_a|², the axis
@@ -786,11 +786,12 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(4000))]
 
-        /// The centroid shadow gap never exceeds the distance, for every
-        /// pair of skeleton kinds, nearly flat ones included, at scales
-        /// 1e-6..1e3 and offsets to 1e4.
+        /// Skeletons found apart by their centroid shadows are further
+        /// apart than the reach (below, at and just below the distance),
+        /// for every pair of skeleton kinds, nearly flat ones included, at
+        /// scales 1e-6..1e3 and offsets to 1e4.
         #[test]
-        fn the_centroid_gap_is_a_lower_bound(
+        fn centroid_apart_never_parts_skeletons_within_reach(
             (a, b) in (1usize..5, 1usize..5).prop_flat_map(|(n, m)| (simplex(n), simplex(m))),
             flatten in prop::sample::select(vec![1.0, 1e-2, 1e-4]),
             shift in (-3.0..3.0f64, -3.0..3.0f64, -3.0..3.0f64),
@@ -808,14 +809,36 @@ mod tests {
             // Skeletons as scenes can have them (degenerate ones are refused).
             let valid = |v: &[DVec3]| Skeleton::from_vertices(v).validate().is_ok();
             prop_assume!(valid(&a) && valid(&b));
-            let bound = centroid_gap(&a, &b, tolerance(&a, &b));
             let distance = closest_vertices(&a, &b).distance();
-            prop_assert!(bound <= distance, "bound {bound} above distance {distance}");
-            for reach in [0.5, 1.0, 2.0].map(|f| f * s) {
+            for reach in [0.25, 0.5, 1.0, 2.0].map(|f| f * s).into_iter().chain([distance, 0.999_999 * distance]) {
+                let apart = centroid_apart(&a, &b, tolerance(&a, &b), reach);
+                prop_assert!(!apart || distance > reach, "apart by more than {reach}, distance {distance}");
                 let within = closest_vertices_within(&a, &b, reach);
                 prop_assert_eq!(within.is_some(), distance < reach);
             }
         }
+    }
+
+    /// Stacked triangles and a tetrahedron above a point: the centroid
+    /// shadows settle them up to their distance, not beyond.
+    #[test]
+    fn centroid_apart_is_tight_along_the_centroids() {
+        let t = |z: f64| {
+            [
+                DVec3::new(0.0, 0.0, z),
+                DVec3::new(1.0, 0.0, z),
+                DVec3::new(0.0, 1.0, z),
+            ]
+        };
+        let (low, high) = (t(0.0), t(2.0));
+        let tol = tolerance(&low, &high);
+        assert!(centroid_apart(&low, &high, tol, 1.9999));
+        assert!(!centroid_apart(&low, &high, tol, 2.0));
+        let point = [DVec3::new(0.25, 0.25, -1.0)];
+        let tet = [t(0.0)[0], t(0.0)[1], t(0.0)[2], DVec3::new(0.25, 0.25, 1.0)];
+        let tol = tolerance(&point, &tet);
+        assert!(!centroid_apart(&point, &tet, tol, 1.0));
+        assert!(centroid_apart(&point, &tet, tol, 0.5));
     }
 
     /// On random segments apart the fast path answers nearly always, so it
