@@ -307,13 +307,22 @@ impl Regular {
 
     fn new_tet(&mut self, v: [u32; 4]) -> u32 {
         self.counters.created += 1;
-        let tet = Tet { v, n: [NONE; 4] };
+        let k = self.slot();
+        self.tets[k as usize] = Tet { v, n: [NONE; 4] };
+        k
+    }
+
+    /// A live slot for a tetrahedron (from the free list when it has one),
+    /// its contents left for the caller to write.
+    fn slot(&mut self) -> u32 {
         if let Some(k) = self.free.pop() {
-            self.tets[k as usize] = tet;
             self.alive[k as usize] = true;
             k
         } else {
-            self.tets.push(tet);
+            self.tets.push(Tet {
+                v: [NONE; 4],
+                n: [NONE; 4],
+            });
             self.alive.push(true);
             self.mark.push(0);
             (self.tets.len() - 1) as u32
@@ -447,8 +456,8 @@ impl Regular {
     /// is recorded with its outside neighbour before anything is written,
     /// so that the new tetrahedra can take the cavity's slots. The new
     /// tetrahedra meet across the faces through `i`, one per edge of the
-    /// cavity's boundary: those are matched in a table indexed by the
-    /// edge's two boundary vertices, numbered locally.
+    /// cavity's boundary: those are matched in a small hash table of the
+    /// edges, keyed by their two vertex ids.
     fn insert(&mut self, i: u32, hint: u32) -> u32 {
         self.logged = false;
         let p = self.points[i as usize].point;
@@ -516,9 +525,7 @@ impl Regular {
         slots.clear();
         slots.extend_from_slice(&conflict[..conflict.len().min(boundary.len())]);
         while slots.len() < boundary.len() {
-            let k = self.new_tet([NONE; 4]);
-            self.counters.created -= 1;
-            slots.push(k);
+            slots.push(self.slot());
         }
         for &k in &conflict[slots.len().min(conflict.len())..] {
             self.alive[k as usize] = false;
