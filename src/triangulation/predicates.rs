@@ -345,17 +345,13 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
         c2 - (pc.weight - tw),
         d2 - (pd.weight - tw),
     );
-    let ab = ax * by - bx * ay;
-    let bc = bx * cy - cx * by;
-    let cd = cx * dy - dx * cy;
-    let da = dx * ay - ax * dy;
-    let ac = ax * cy - cx * ay;
-    let bd = bx * dy - dx * by;
-    let abc = az * bc - bz * ac + cz * ab;
-    let bcd = bz * cd - cz * bd + dz * bc;
-    let cda = cz * da + dz * ac + az * cd;
-    let dab = dz * ab + az * bd + bz * da;
-    let det = (dl * abc - cl * dab) + (bl * cda - al * bcd);
+    let rows = [
+        [ax, ay, az, al],
+        [bx, by, bz, bl],
+        [cx, cy, cz, cl],
+        [dx, dy, dz, dl],
+    ];
+    let det = det4(&rows);
     let big =
         |a: f64, b: f64, c: f64, d: f64| larger(larger(a.abs(), b.abs()), larger(c.abs(), d.abs()));
     let ml = larger(
@@ -376,12 +372,6 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
     if det < -coarse {
         return 1;
     }
-    let rows = [
-        [ax, ay, az, al],
-        [bx, by, bz, bl],
-        [cx, cy, cz, cl],
-        [dx, dy, dz, dl],
-    ];
     power_close(p, t, &rows, det)
 }
 
@@ -639,7 +629,7 @@ fn minor(m: &[[f64; 4]; 4], skip: usize, abs: bool) -> f64 {
 /// minors of the first two columns shared by the four 3×3 ones (as in
 /// Shewchuk's insphere). Its evaluation trees are at most 9 deep, within
 /// the power test's bound of 10.
-#[inline]
+#[inline(always)]
 fn det4(m: &[[f64; 4]; 4]) -> f64 {
     let [a, b, c, d] = m;
     let ab = a[0] * b[1] - b[0] * a[1];
