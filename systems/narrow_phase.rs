@@ -111,10 +111,17 @@ fn sphere_pair(a: DVec3, ra: f64, b: DVec3, rb: f64) -> Option<ContactGeometry> 
     if d2 >= reach * reach {
         return None;
     }
+    spheres_within(a, ra, b, rb, d2)
+}
+
+/// Contact geometry of two spheres whose centres are `d2` apart squared,
+/// that value already known to be below the square of their reach (or NaN).
+#[inline]
+fn spheres_within(a: DVec3, ra: f64, b: DVec3, rb: f64, d2: f64) -> Option<ContactGeometry> {
     if d2 > 0.0 {
         return Some(ContactGeometry::of_spheres(a, b, d2.sqrt(), ra, rb));
     }
-    closest_vertices_within(&[a], &[b], reach).map(|c| ContactGeometry::from_closest(&c, ra, rb))
+    closest_vertices_within(&[a], &[b], ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
 }
 
 /// Contact geometry of a pair of posed particles, `None` when apart.
@@ -125,6 +132,9 @@ pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<Con
     }
     closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
 }
+
+/// Candidates sifted at a time (a stack buffer of kept indices).
+const SIFT: usize = 256;
 
 /// A chunk's contacts and their checks.
 type ChunkContacts = (Vec<Contact>, PairChecks);
@@ -144,48 +154,86 @@ pub fn narrow_phase(
     let carried = &c.carried;
     // The contacts of some candidates (a run of the sorted list), appended
     // to `out`, each given its carried history in the same pass.
+    let only_spheres = kinds.iter().all(|k| k.vertices == 1);
     let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
         let mut seen = PairChecks::default();
         let mut histories = Histories::from(carried, chunk.first().copied());
-        for &(i, j) in chunk {
-            let (a, b) = (i as usize, j as usize);
-            let ka = kinds[bodies.species[a] as usize];
-            let kb = kinds[bodies.species[b] as usize];
-            let geometry = if ka.vertices + kb.vertices == 2 {
-                // Two spheres: the skeletons are the mass centres.
-                sphere_pair(bodies.position[a], ka.radius, bodies.position[b], kb.radius)
-            } else {
-                // Bounding spheres apart: no contact, whatever the shapes
-                // (the pair came from covering spheres within the broad
-                // phase's skin).
-                let reach = ka.bounding + kb.bounding;
-                if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
-                    continue;
-                }
-                pair_geometry(
-                    posed.skeleton(a, ka.vertices),
-                    ka.radius,
-                    posed.skeleton(b, kb.vertices),
-                    kb.radius,
-                )
-            };
-            let Some(g) = geometry else { continue };
+        let mut found = |i: u32, j: u32, g: ContactGeometry| {
             if g.skeletons_intersect && seen.intersecting.is_none() {
                 seen.intersecting = Some((i, j));
             }
             if g.overlap > seen.worst.0 {
                 seen.worst = (g.overlap, i, j);
             }
-            let history = histories.of((i, j));
             out.push(Contact {
                 i,
                 j,
                 overlap: g.overlap,
                 normal: g.normal,
                 point: g.point,
-                history,
+                history: histories.of((i, j)),
                 force: DVec3::ZERO,
             });
+        };
+        if only_spheres {
+            let mut kept = [(0u32, 0.0f64); SIFT];
+            for block in chunk.chunks(SIFT) {
+                // Sift: the pairs apart leave here, each pair written and
+                // the kept ones counted without a branch, so that the square
+                // roots and divisions of the kept ones overlap in a loop with
+                // no mispredicted branch between them (a third of a sphere
+                // bed's candidates part): 0.053 -> 0.044 us per particle-step.
+                let mut n = 0;
+                for (k, &(i, j)) in block.iter().enumerate() {
+                    let (a, b) = (i as usize, j as usize);
+                    let reach = kinds[bodies.species[a] as usize].radius
+                        + kinds[bodies.species[b] as usize].radius;
+                    let d2 = (bodies.position[b] - bodies.position[a]).length_squared();
+                    kept[n] = (k as u32, d2);
+                    n += usize::from(!(d2 >= reach * reach));
+                }
+                for &(k, d2) in &kept[..n] {
+                    let (i, j) = block[k as usize];
+                    let (a, b) = (i as usize, j as usize);
+                    let g = spheres_within(
+                        bodies.position[a],
+                        kinds[bodies.species[a] as usize].radius,
+                        bodies.position[b],
+                        kinds[bodies.species[b] as usize].radius,
+                        d2,
+                    );
+                    if let Some(g) = g {
+                        found(i, j, g);
+                    }
+                }
+            }
+        } else {
+            for &(i, j) in chunk {
+                let (a, b) = (i as usize, j as usize);
+                let ka = kinds[bodies.species[a] as usize];
+                let kb = kinds[bodies.species[b] as usize];
+                let geometry = if ka.vertices + kb.vertices == 2 {
+                    // Two spheres: the skeletons are the mass centres.
+                    sphere_pair(bodies.position[a], ka.radius, bodies.position[b], kb.radius)
+                } else {
+                    // Bounding spheres apart: no contact, whatever the shapes
+                    // (the pair came from covering spheres within the broad
+                    // phase's skin).
+                    let reach = ka.bounding + kb.bounding;
+                    if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
+                        continue;
+                    }
+                    pair_geometry(
+                        posed.skeleton(a, ka.vertices),
+                        ka.radius,
+                        posed.skeleton(b, kb.vertices),
+                        kb.radius,
+                    )
+                };
+                if let Some(g) = geometry {
+                    found(i, j, g);
+                }
+            }
         }
         seen
     };
