@@ -190,7 +190,8 @@ pub fn narrow_phase(
                         + kinds[bodies.species[b] as usize].radius;
                     let d2 = (bodies.position[b] - bodies.position[a]).length_squared();
                     kept[n] = (k as u32, d2);
-                    n += usize::from(!(d2 >= reach * reach));
+                    // NaN kept, as in the loop for other shapes.
+                    n += usize::from((d2 < reach * reach) | d2.is_nan());
                 }
                 for &(k, d2) in &kept[..n] {
                     let (i, j) = block[k as usize];
