@@ -20,7 +20,7 @@ use crate::contact::linear::Linear;
 use crate::contact::{ForceLaw, PairContext};
 use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_species};
 use crate::scene::{
-    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
+    BroadPhaseSpec, End, MaterialSpec, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
 };
 use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
 use crate::systems::forces::{PairTable, forces};
@@ -352,6 +352,12 @@ impl SimulationBuilder {
         let mut material_index = BTreeMap::new();
         for (k, m) in sc.materials.iter().enumerate() {
             positive(file, &format!("materials[{k}].density"), m.density)?;
+            if !(m.rolling_friction.is_finite() && m.rolling_friction >= 0.0) {
+                return Err(file.error(
+                    format!("materials[{k}].rolling_friction"),
+                    format!("must be finite and >= 0, got {}", m.rolling_friction),
+                ));
+            }
             if material_index.insert(m.name.as_str(), k).is_some() {
                 return Err(file.error(
                     format!("materials[{k}].name"),
@@ -582,7 +588,11 @@ impl SimulationBuilder {
             trace: !sc.output.trace.is_empty(),
         };
         let report = law.install(file, &setup, &mut world)?;
-        needs.spin = report.history || any_shape;
+        let rolling = rolling(&sc.materials, &table, wall_material);
+        needs.spin = report.history || any_shape || rolling.is_some();
+        if let Some(r) = rolling {
+            world.insert_resource(r);
+        }
         let dt = match sc.time_step {
             TimeStep::Seconds(s) => {
                 if s > report.critical_dt {
@@ -934,6 +944,36 @@ pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
         let out = work();
         done.store(true, Ordering::Release);
         out
+    })
+}
+
+/// The rolling friction table, `None` when no material has any.
+fn rolling(
+    materials: &[MaterialSpec],
+    table: &[SpeciesData],
+    wall_material: Option<usize>,
+) -> Option<Rolling> {
+    if materials.iter().all(|m| m.rolling_friction == 0.0) {
+        return None;
+    }
+    let mu = |a: usize, b: usize| {
+        materials[a]
+            .rolling_friction
+            .min(materials[b].rolling_friction)
+    };
+    let of = |s: &SpeciesData| s.material as usize;
+    Some(Rolling {
+        species: table.len(),
+        pairs: table
+            .iter()
+            .flat_map(|a| table.iter().map(move |b| (a, b)))
+            .map(|(a, b)| mu(of(a), of(b)))
+            .collect(),
+        walls: table
+            .iter()
+            .map(|a| mu(of(a), wall_material.unwrap_or(of(a))))
+            .collect(),
+        inertia: table.iter().map(|s| s.inertia.min_element()).collect(),
     })
 }
 

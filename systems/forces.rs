@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use super::MIN_LEN;
 
-use crate::components::{Bodies, Carried, Clock, Contacts, Settings, WallMotion};
+use crate::components::{Bodies, Carried, Clock, Contacts, Rolling, Settings, WallMotion};
 use crate::contact::{ContactContext, ForceLaw, rotate_history};
 
 /// A law's coefficients for every pair of species, and for every species
@@ -59,6 +59,7 @@ pub fn forces<L: ForceLaw>(
     clock: Res<Clock>,
     settings: Res<Settings>,
     motion: Option<Res<WallMotion>>,
+    rolling: Option<Res<Rolling>>,
     mut contacts: ResMut<Contacts>,
     mut bodies: ResMut<Bodies>,
 ) {
@@ -115,6 +116,9 @@ pub fn forces<L: ForceLaw>(
             c.carried_walls
                 .extend(Carried::of((x.i, x.wall), x.history));
         }
+        if let Some(r) = rolling.as_deref() {
+            roll(r, c, b, motion, dt);
+        }
     } else {
         for x in &c.pairs {
             b.force[x.j as usize] += x.force;
@@ -126,5 +130,67 @@ pub fn forces<L: ForceLaw>(
             c.carried_walls
                 .extend(Carried::of((x.i, x.wall), x.history));
         }
+    }
+}
+
+/// The viscous part of rolling friction stops a contact's relative rotation
+/// over this many steps at the least: with fewer than twice as many contacts
+/// on a body, the explicit update neither overshoots nor grows.
+const ROLLING_STEPS: f64 = 16.0;
+
+/// Rolling friction torques, added after the contacts' own (the same order
+/// on any number of threads). At a contact of P and Q pressed by f_n > 0,
+/// the torque on P is −min(μ_r f_n R, I ω / (16 dt)) ω̂, with ω = ω_P − ω_Q
+/// their relative rotation (rolling and twisting both: a grain turning about
+/// its contact normals is what keeps a settled bed moving without it),
+/// R = a_P a_Q / (a_P + a_Q) from the lever arms a = |x_C − x|, and
+/// I = I_P I_Q / (I_P + I_Q) from each species' smallest principal moment;
+/// Q gets the opposite torque. Above the creep speed μ_r f_n R 16 dt / I this
+/// is the constant directional torque of LIGGGHTS' `cdt` model; below it the
+/// torque is viscous, so that bodies come to rest instead of chattering.
+/// Against a wall, a_Q is infinite (R = a_P), I = I_P and ω_Q the wall's.
+fn roll(r: &Rolling, c: &Contacts, b: &mut Bodies, motion: Option<&WallMotion>, dt: f64) {
+    let torque = |mu: f64, fn_: f64, arm: f64, inertia: f64, w: DVec3| {
+        let wl = w.length();
+        if mu == 0.0 || fn_ <= 0.0 || wl == 0.0 {
+            return DVec3::ZERO;
+        }
+        let m = (mu * fn_ * arm).min(inertia * wl / (ROLLING_STEPS * dt));
+        w * (m / wl)
+    };
+    for x in &c.pairs {
+        let (i, j) = (x.i as usize, x.j as usize);
+        let (si, sj) = (b.species[i] as usize, b.species[j] as usize);
+        let a_p = (x.point - b.position[i]).length();
+        let a_q = (x.point - b.position[j]).length();
+        let arm = if a_p + a_q > 0.0 {
+            a_p * a_q / (a_p + a_q)
+        } else {
+            0.0
+        };
+        let (ip, iq) = (r.inertia[si], r.inertia[sj]);
+        let t = torque(
+            r.pairs[si * r.species + sj],
+            x.force.dot(x.normal),
+            arm,
+            ip * iq / (ip + iq),
+            b.angular_velocity[i] - b.angular_velocity[j],
+        );
+        b.torque[i] -= t;
+        b.torque[j] += t;
+    }
+    for x in &c.walls {
+        let i = x.i as usize;
+        let s = b.species[i] as usize;
+        let spin = motion.map_or(DVec3::ZERO, |m| m.velocity[x.wall as usize].1);
+        // The wall's force on the particle is −force, along −normal.
+        let t = torque(
+            r.walls[s],
+            x.force.dot(x.normal),
+            (x.point - b.position[i]).length(),
+            r.inertia[s],
+            b.angular_velocity[i] - spin,
+        );
+        b.torque[i] -= t;
     }
 }

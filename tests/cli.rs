@@ -145,6 +145,17 @@ fn wrong_sizes() {
         "materials[0].density",
         "> 0",
     );
+    let t = mutate(
+        "density: 2500.0,",
+        "density: 2500.0, rolling_friction: -0.1,",
+    );
+    refused(
+        "rolling",
+        &t,
+        line_of(&t, "rolling_friction"),
+        "materials[0].rolling_friction",
+        ">= 0",
+    );
     let t = mutate("kn: 5000.0", "kn: -5.0");
     refused(
         "stiffness",

@@ -159,6 +159,103 @@ fn vanishing_spherosegment_moves_as_the_sphere() {
     assert!(ball.bodies().position[0].x > 2.0 * R);
 }
 
+/// A vector as RON writes it.
+fn ron_vec(v: DVec3) -> String {
+    format!("({:e}, {:e}, {:e})", v.x, v.y, v.z)
+}
+
+/// A sphere resting on the floor with rolling friction μ_r, set moving at
+/// `v0` and `w0` (friction 0.5, restitution 0.3), after `seconds`.
+fn rolling_on_the_floor(mu_r: f64, v0: DVec3, w0: DVec3, seconds: f64) -> Simulation {
+    let rest = sphere_mass() * 9.81 / KN;
+    let mut sim = build(&format!(
+        "(time_step: Seconds(2e-6), end: Time({seconds}), max_overlap: 1e-4, gravity: (0.0, 0.0, -9.81),
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: {RHO}, rolling_friction: {mu_r},
+                       law: (kn: {KN}, restitution: 0.3, friction: 0.5))],
+          species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          particles: [(species: \"s\", position: (0.0, 0.0, {z}), velocity: {v},
+                       angular_velocity: {w})])",
+        z = R - rest,
+        v = ron_vec(v0),
+        w = ron_vec(w0),
+    ));
+    sim.run(None).unwrap();
+    sim
+}
+
+/// Spin about the contact normal meets no tangential force; rolling
+/// friction stops it at the constant rate μ_r m g R / I = 2.5 μ_r g / R, and
+/// then holds it at rest (the viscous part: no chattering).
+#[test]
+fn rolling_friction_stops_a_twisting_sphere_at_the_closed_form_rate() {
+    let (mu_r, w0) = (0.05, 20.0);
+    let rate = 2.5 * mu_r * 9.81 / R;
+    let half = rolling_on_the_floor(mu_r, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.008);
+    let w = half.bodies().angular_velocity[0].z;
+    let expect = w0 - rate * 0.008;
+    assert!((w - expect).abs() < 1e-3 * expect, "ω {w} vs {expect}");
+    let late = rolling_on_the_floor(mu_r, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.03);
+    let w = late.bodies().angular_velocity[0];
+    assert!(w.length() < 1e-6, "still turning at {w} rad/s");
+    // Without rolling friction the spin is kept.
+    let free = rolling_on_the_floor(0.0, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.03);
+    let w = free.bodies().angular_velocity[0].z;
+    assert!((w - w0).abs() < 1e-9 * w0, "ω {w} without rolling friction");
+}
+
+/// A sphere spinning about the vertical on top of another, which rests on
+/// the floor: the pair's rolling friction μ_r m g R/2 (lever arms R and R)
+/// slows the top one at 1.25 μ_r g / R, and the floor's, twice as strong a
+/// cap under twice the weight, holds the bottom one.
+#[test]
+fn rolling_friction_between_two_spheres_slows_the_top_one() {
+    let (mu_r, w0, t) = (0.05, 20.0, 0.008);
+    let rest = sphere_mass() * 9.81 / KN;
+    let mut sim = build(&format!(
+        "(time_step: Seconds(2e-6), end: Time({t}), max_overlap: 1e-4, gravity: (0.0, 0.0, -9.81),
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: {RHO}, rolling_friction: {mu_r},
+                       law: (kn: {KN}, restitution: 0.3, friction: 0.5))],
+          species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          particles: [(species: \"s\", position: (0.0, 0.0, {z0})),
+                      (species: \"s\", position: (0.0, 0.0, {z1}), angular_velocity: (0.0, 0.0, {w0}))])",
+        z0 = R - 2.0 * rest,
+        z1 = 3.0 * R - 3.0 * rest,
+    ));
+    sim.run(None).unwrap();
+    let w = sim.bodies().angular_velocity[1].z;
+    let expect = w0 - 1.25 * mu_r * 9.81 / R * t;
+    assert!((w - expect).abs() < 1e-3 * expect, "top ω {w} vs {expect}");
+    // Held by the viscous part: it creeps at 16 dt (μ_r m g R/2) / I, 0.02 rad/s.
+    let below = sim.bodies().angular_velocity[0].z;
+    let creep = 16.0 * 2e-6 * 1.25 * mu_r * 9.81 / R;
+    assert!(
+        below.abs() < 1.1 * creep,
+        "bottom ω {below} vs creep {creep}"
+    );
+}
+
+/// A sphere rolling without slipping on a plane under a rolling torque
+/// μ_r m g R decelerates at μ_r g m R² / (I + m R²) = (5/7) μ_r g.
+#[test]
+fn rolling_friction_slows_a_rolling_sphere_at_five_sevenths_mu_r_g() {
+    let (mu_r, v0, t) = (0.05, 0.1, 0.1);
+    let w0 = DVec3::new(0.0, v0 / R, 0.0);
+    let sim = rolling_on_the_floor(mu_r, DVec3::new(v0, 0.0, 0.0), w0, t);
+    let v = sim.bodies().velocity[0].x;
+    let expect = v0 - 5.0 / 7.0 * mu_r * 9.81 * t;
+    assert!((v - expect).abs() < 1e-3 * expect, "v {v} vs {expect}");
+    // Still rolling, not sliding: the contact point is at rest.
+    let w = sim.bodies().angular_velocity[0].y;
+    assert!((w * R - v).abs() < 1e-3 * v, "ωR {} vs v {v}", w * R);
+    let free = rolling_on_the_floor(0.0, DVec3::new(v0, 0.0, 0.0), w0, t);
+    let v = free.bodies().velocity[0].x;
+    assert!((v - v0).abs() < 1e-6 * v0, "v {v} without rolling friction");
+}
+
 #[test]
 fn oblique_impact_in_gross_sliding() {
     // Stiff enough that the overlap (3e-6 m) leaves the lever arm R to 0.3 %.

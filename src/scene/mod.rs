@@ -70,6 +70,13 @@ pub struct MaterialSpec {
     pub name: String,
     /// Density, kg/m³.
     pub density: f64,
+    /// Rolling friction coefficient μ_r (dimensionless, default 0: none, as
+    /// in the paper): each contact resists the bodies' relative rotation,
+    /// rolling and twisting alike, with a torque of at most μ_r f_n R (R the
+    /// contact's effective lever arm), whatever the force law. Two
+    /// materials in contact take the smaller μ_r.
+    #[serde(default)]
+    pub rolling_friction: f64,
     /// The scene's force law's parameters for this material, as that law
     /// defines them (e.g. `(kn: 5000.0, restitution: 0.7, friction: 0.5)`).
     pub law: ron::Value,
