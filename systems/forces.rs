@@ -32,7 +32,7 @@ fn velocity_at(bodies: &Bodies, i: usize, x: DVec3) -> DVec3 {
 
 /// The law's view of a contact of body `i` (P) with Q, whose material moves
 /// at `vq` at the contact point.
-#[inline]
+#[inline(always)]
 fn context(
     bodies: &Bodies,
     i: usize,
@@ -53,6 +53,9 @@ fn context(
     }
 }
 
+/// Contacts whose histories are turned at a time.
+const TURN: usize = 64;
+
 /// Contact forces with law `L`, then per-body sums.
 pub fn forces<L: ForceLaw>(
     table: Res<PairTable<L>>,
@@ -69,15 +72,22 @@ pub fn forces<L: ForceLaw>(
     let b = &*bodies;
     let n = table.species;
     let c = &mut *contacts;
-    c.pairs.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
-        let vq = velocity_at(b, j, c.point);
-        let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
+    // Blocks of contacts: first every history turned into its new tangent
+    // plane (a division and a square root each, which overlap in a loop of
+    // nothing else), then the law on each.
+    c.pairs.par_chunks_mut(TURN).for_each(|block| {
         if history {
-            c.history = rotate_history(c.history, c.normal);
+            for c in block.iter_mut() {
+                c.history = rotate_history(c.history, c.normal);
+            }
         }
-        c.force = L::force(pair, &ctx, &mut c.history);
+        for c in block {
+            let (i, j) = (c.i as usize, c.j as usize);
+            let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
+            let vq = velocity_at(b, j, c.point);
+            let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
+            c.force = L::force(pair, &ctx, &mut c.history);
+        }
     });
     c.walls.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
         let i = c.i as usize;
