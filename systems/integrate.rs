@@ -44,19 +44,25 @@ pub fn translate(
     // The update reports whether all it wrote is finite and no particle
     // moved its own radius in one step (contacts could then be crossed
     // unseen): the scan for the culprits runs only when something is wrong.
+    // Runs of MIN_LEN particles, each one loop (a closure per particle
+    // costs a call each).
     let sound = b
         .velocity
-        .par_iter_mut()
-        .zip(b.position.par_iter_mut())
-        .with_min_len(MIN_LEN)
+        .par_chunks_mut(MIN_LEN)
+        .zip(b.position.par_chunks_mut(MIN_LEN))
         .enumerate()
-        .map(|(i, (v, x))| {
-            let s = &table[kind[i] as usize];
-            *v += (force[i] / s.mass + g) * dt;
-            let step = *v * dt;
-            *x += step;
-            let r = s.shape.radius();
-            v.is_finite() & x.is_finite() & (step.length_squared() < r * r)
+        .map(|(run, (vs, xs))| {
+            let mut sound = true;
+            for (k, (v, x)) in vs.iter_mut().zip(xs).enumerate() {
+                let i = run * MIN_LEN + k;
+                let s = &table[kind[i] as usize];
+                *v += (force[i] / s.mass + g) * dt;
+                let step = *v * dt;
+                *x += step;
+                let r = s.shape.radius();
+                sound &= v.is_finite() & x.is_finite() & (step.length_squared() < r * r);
+            }
+            sound
         })
         .reduce(|| true, |a, b| a & b);
     clock.step += 1;
@@ -173,16 +179,20 @@ pub fn rotate(
     // culprits runs only when something is wrong.
     let sound = b
         .angular_momentum
-        .par_iter_mut()
-        .zip(b.orientation.par_iter_mut())
-        .with_min_len(MIN_LEN)
+        .par_chunks_mut(MIN_LEN)
+        .zip(b.orientation.par_chunks_mut(MIN_LEN))
         .enumerate()
-        .map(|(i, (l, q))| {
-            *l += torque[i] * dt;
-            if orient {
-                *q = free_rotation(*q, *l, table[kind[i] as usize].inertia, dt);
+        .map(|(run, (ls, qs))| {
+            let mut sound = true;
+            for (k, (l, q)) in ls.iter_mut().zip(qs).enumerate() {
+                let i = run * MIN_LEN + k;
+                *l += torque[i] * dt;
+                if orient {
+                    *q = free_rotation(*q, *l, table[kind[i] as usize].inertia, dt);
+                }
+                sound &= l.is_finite();
             }
-            l.is_finite()
+            sound
         })
         .reduce(|| true, |a, b| a & b);
     if sound {
