@@ -7,9 +7,11 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::MIN_LEN;
+use super::{MIN_LEN, concat};
 
-use crate::components::{Bodies, Carried, Clock, Contacts, Rolling, Settings, WallMotion};
+use crate::components::{
+    Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
+};
 use crate::contact::{ContactContext, ForceLaw, rotate_history};
 
 /// A law's coefficients for every pair of species, and for every species
@@ -100,45 +102,157 @@ pub fn forces<L: ForceLaw>(
         c.force = L::force(pair, &ctx, &mut c.history);
     });
     let b = &mut *bodies;
-    b.force.clear();
-    b.force.resize(b.position.len(), DVec3::ZERO);
-    // The nonzero histories for the next step's narrow phase, gathered in
-    // the sums' pass, which reads every contact anyway.
-    c.carried.clear();
-    c.carried.reserve_exact(c.pairs.len());
-    c.carried_walls.clear();
-    c.carried_walls.reserve_exact(c.walls.len());
     if settings.spin {
-        b.torque.clear();
-        b.torque.resize(b.position.len(), DVec3::ZERO);
-        for x in &c.pairs {
-            let (i, j) = (x.i as usize, x.j as usize);
-            b.force[j] += x.force;
-            b.force[i] -= x.force;
-            b.torque[j] += (x.point - b.position[j]).cross(x.force);
-            b.torque[i] -= (x.point - b.position[i]).cross(x.force);
-            c.carried.extend(Carried::of((x.i, x.j), x.history));
-        }
-        for x in &c.walls {
-            let i = x.i as usize;
-            b.force[i] -= x.force;
-            b.torque[i] -= (x.point - b.position[i]).cross(x.force);
-            c.carried_walls
-                .extend(Carried::of((x.i, x.wall), x.history));
-        }
+        sums::<true>(c, b);
         if let Some(r) = rolling.as_deref() {
             roll(r, c, b, motion, dt);
         }
     } else {
-        for x in &c.pairs {
-            b.force[x.j as usize] += x.force;
-            b.force[x.i as usize] -= x.force;
-            c.carried.extend(Carried::of((x.i, x.j), x.history));
+        sums::<false>(c, b);
+    }
+}
+
+/// Per-body sums of the contact forces (and torques with `SPIN`), and the
+/// nonzero histories for the next step's narrow phase, gathered in the same
+/// pass, which reads every contact anyway.
+///
+/// Each body's sum takes its contacts in contact order on any number of
+/// threads. On several, the bodies are cut into one range per thread, and
+/// the contacts, sorted by (i, j) with j > i, into the runs whose i lies in
+/// each range. A range's body gets its contributions first from contacts of
+/// earlier runs (those whose j lies beyond their own range, listed by a
+/// first pass), in order, then from its own run, in order: the order of the
+/// serial loop.
+fn sums<const SPIN: bool>(c: &mut Contacts, b: &mut Bodies) {
+    let n = b.position.len();
+    b.force.clear();
+    b.force.resize(n, DVec3::ZERO);
+    if SPIN {
+        b.torque.clear();
+        b.torque.resize(n, DVec3::ZERO);
+    }
+    let parts = rayon::current_num_threads().min(n / MIN_LEN).max(1);
+    let (pairs, walls) = (&c.pairs[..], &c.walls[..]);
+    if parts == 1 {
+        c.carried.clear();
+        c.carried.reserve_exact(pairs.len());
+        c.carried_walls.clear();
+        c.carried_walls.reserve_exact(walls.len());
+        let whole = Part {
+            bodies: 0..n,
+            pairs,
+            walls,
+        };
+        let (force, torque) = (&mut b.force[..], &mut b.torque[..]);
+        let out = (&mut c.carried, &mut c.carried_walls);
+        whole.sum::<SPIN>(&[], force, torque, &b.position, out);
+        return;
+    }
+    let lo: Vec<usize> = (0..=parts).map(|t| t * n / parts).collect();
+    let cut = |at: &dyn Fn(usize) -> usize| lo.iter().map(|&l| at(l)).collect::<Vec<usize>>();
+    let pair_at = cut(&|l| pairs.partition_point(|x| (x.i as usize) < l));
+    let wall_at = cut(&|l| walls.partition_point(|x| (x.i as usize) < l));
+    let part = |t: usize| Part {
+        bodies: lo[t]..lo[t + 1],
+        pairs: &pairs[pair_at[t]..pair_at[t + 1]],
+        walls: &walls[wall_at[t]..wall_at[t + 1]],
+    };
+    let crossing: Vec<Vec<&Contact>> = (0..parts)
+        .into_par_iter()
+        .map(|t| {
+            let end = lo[t + 1] as u32;
+            part(t).pairs.iter().filter(|x| x.j >= end).collect()
+        })
+        .collect();
+    let mut force_parts = Vec::with_capacity(parts);
+    let mut torque_parts = Vec::with_capacity(parts);
+    let (mut force, mut torque) = (&mut b.force[..], &mut b.torque[..]);
+    for t in 0..parts {
+        let len = lo[t + 1] - lo[t];
+        let (f, rest) = force.split_at_mut(len);
+        force_parts.push(f);
+        force = rest;
+        let (q, rest) = torque.split_at_mut(if SPIN { len } else { 0 });
+        torque_parts.push(q);
+        torque = rest;
+    }
+    let position = &b.position;
+    let found: Vec<(Vec<Carried>, Vec<Carried>)> = force_parts
+        .into_par_iter()
+        .zip(torque_parts)
+        .enumerate()
+        .map(|(t, (force, torque))| {
+            let p = part(t);
+            let mut out = (
+                Vec::with_capacity(p.pairs.len()),
+                Vec::with_capacity(p.walls.len()),
+            );
+            p.sum::<SPIN>(
+                &crossing[..t],
+                force,
+                torque,
+                position,
+                (&mut out.0, &mut out.1),
+            );
+            out
+        })
+        .collect();
+    concat(found.iter().map(|f| &f.0[..]), &mut c.carried);
+    concat(found.iter().map(|f| &f.1[..]), &mut c.carried_walls);
+}
+
+/// A range of bodies and the contacts whose i lies in it.
+struct Part<'a> {
+    bodies: std::ops::Range<usize>,
+    pairs: &'a [Contact],
+    walls: &'a [WallContact],
+}
+
+impl Part<'_> {
+    /// This range's sums into `force` and `torque` (the range's own places;
+    /// `torque` empty without `SPIN`): first the contacts of earlier ranges
+    /// with j here (`earlier`, each range's list in order), then this
+    /// range's own contacts and wall contacts, whose nonzero histories go to
+    /// `out`.
+    fn sum<const SPIN: bool>(
+        &self,
+        earlier: &[Vec<&Contact>],
+        force: &mut [DVec3],
+        torque: &mut [DVec3],
+        position: &[DVec3],
+        out: (&mut Vec<Carried>, &mut Vec<Carried>),
+    ) {
+        let (base, end) = (self.bodies.start, self.bodies.end);
+        for x in earlier.iter().flatten() {
+            let j = x.j as usize;
+            if (base..end).contains(&j) {
+                force[j - base] += x.force;
+                if SPIN {
+                    torque[j - base] += (x.point - position[j]).cross(x.force);
+                }
+            }
         }
-        for x in &c.walls {
-            b.force[x.i as usize] -= x.force;
-            c.carried_walls
-                .extend(Carried::of((x.i, x.wall), x.history));
+        for x in self.pairs {
+            let (i, j) = (x.i as usize, x.j as usize);
+            if j < end {
+                force[j - base] += x.force;
+            }
+            force[i - base] -= x.force;
+            if SPIN {
+                if j < end {
+                    torque[j - base] += (x.point - position[j]).cross(x.force);
+                }
+                torque[i - base] -= (x.point - position[i]).cross(x.force);
+            }
+            out.0.extend(Carried::of((x.i, x.j), x.history));
+        }
+        for x in self.walls {
+            let i = x.i as usize;
+            force[i - base] -= x.force;
+            if SPIN {
+                torque[i - base] -= (x.point - position[i]).cross(x.force);
+            }
+            out.1.extend(Carried::of((x.i, x.wall), x.history));
         }
     }
 }

@@ -13,10 +13,39 @@ pub mod record;
 
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::SingleThreadedExecutor;
+use rayon::prelude::*;
 
 /// Items per rayon task in the per-particle and per-contact loops: below this
 /// a loop runs on one thread, where splitting would cost more than it saves.
 pub const MIN_LEN: usize = 1024;
+
+/// Runs of items, in order, into `out` (emptied first), copied in parallel:
+/// a serial copy of a big bed's contacts costs as much as half the narrow
+/// phase on two threads.
+pub(crate) fn concat<'a, T: Copy + Send + Sync + 'a>(
+    runs: impl Iterator<Item = &'a [T]>,
+    out: &mut Vec<T>,
+) {
+    let runs: Vec<&[T]> = runs.collect();
+    out.clear();
+    let total: usize = runs.iter().map(|r| r.len()).sum();
+    out.reserve_exact(total);
+    let mut rest = &mut out.spare_capacity_mut()[..total];
+    let mut slots = Vec::with_capacity(runs.len());
+    for r in &runs {
+        let (here, after) = rest.split_at_mut(r.len());
+        slots.push(here);
+        rest = after;
+    }
+    slots.into_par_iter().zip(runs).for_each(|(slot, run)| {
+        for (s, x) in slot.iter_mut().zip(run) {
+            let _ = s.write(*x);
+        }
+    });
+    // SAFETY: the slots tile the first `total` spare places and each was
+    // written above, one item per place.
+    unsafe { out.set_len(total) };
+}
 
 /// The stages of a step, run in this order.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]

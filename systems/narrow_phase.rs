@@ -7,7 +7,7 @@ use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::MIN_LEN;
+use super::{MIN_LEN, concat};
 
 use crate::components::{
     Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
@@ -270,35 +270,8 @@ pub fn narrow_phase(
         *checks = found
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
-        concat(&found, &mut c.pairs);
+        concat(found.iter().map(|f| &f.0[..]), &mut c.pairs);
     }
-}
-
-/// The chunks' contacts, in order, into `out` (emptied first), copied in
-/// parallel: a serial copy of a big bed's contacts costs as much as half the
-/// narrow phase on two threads.
-fn concat(found: &[ChunkContacts], out: &mut Vec<Contact>) {
-    out.clear();
-    let total: usize = found.iter().map(|f| f.0.len()).sum();
-    out.reserve_exact(total);
-    let mut rest = &mut out.spare_capacity_mut()[..total];
-    let mut slots = Vec::with_capacity(found.len());
-    for f in found {
-        let (here, after) = rest.split_at_mut(f.0.len());
-        slots.push(here);
-        rest = after;
-    }
-    slots
-        .into_par_iter()
-        .zip(found)
-        .for_each(|(slot, (chunk, _))| {
-            for (s, c) in slot.iter_mut().zip(chunk) {
-                let _ = s.write(*c);
-            }
-        });
-    // SAFETY: the slots tile the first `total` spare places and each was
-    // written above, one contact per place.
-    unsafe { out.set_len(total) };
 }
 
 /// A walk through last step's histories (sorted by key), asked for this

@@ -64,7 +64,8 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let mut sim = pour("Grid()", 3000);
+            // Enough particles for four ranges of MIN_LEN in the force sums.
+            let mut sim = pour("Grid()", 4200);
             for _ in 0..300 {
                 sim.step().unwrap();
             }
@@ -81,6 +82,7 @@ fn results_do_not_depend_on_the_thread_count() {
     let two = run(2);
     assert!(one == two, "trajectories differ between 1 and 2 threads");
     assert_eq!(one, run(2), "two runs on 2 threads differ");
+    assert!(one == run(4), "trajectories differ between 1 and 4 threads");
 }
 
 /// The triangulation broad phase yields exactly the grid's contact set at
