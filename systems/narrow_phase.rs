@@ -151,92 +151,12 @@ pub fn narrow_phase(
 ) {
     let kinds = kinds(&species.0);
     let c = &mut *contacts;
-    let carried = &c.carried;
-    // The contacts of some candidates (a run of the sorted list), appended
-    // to `out`, each given its carried history in the same pass.
     let only_spheres = kinds.iter().all(|k| k.vertices == 1);
-    let find = |chunk: &[(u32, u32)], out: &mut Vec<Contact>| {
-        let mut seen = PairChecks::default();
-        let mut histories = Histories::from(carried, chunk.first().copied());
-        let mut found = |i: u32, j: u32, g: ContactGeometry| {
-            if g.skeletons_intersect && seen.intersecting.is_none() {
-                seen.intersecting = Some((i, j));
-            }
-            if g.overlap > seen.worst.0 {
-                seen.worst = (g.overlap, i, j);
-            }
-            out.push(Contact {
-                i,
-                j,
-                overlap: g.overlap,
-                normal: g.normal,
-                point: g.point,
-                history: histories.of((i, j)),
-                force: DVec3::ZERO,
-            });
-        };
-        if only_spheres {
-            let mut kept = [(0u32, 0.0f64); SIFT];
-            for block in chunk.chunks(SIFT) {
-                // Sift: the pairs apart leave here, each pair written and
-                // the kept ones counted without a branch, so that the square
-                // roots and divisions of the kept ones overlap in a loop with
-                // no mispredicted branch between them (a third of a sphere
-                // bed's candidates part): 0.053 -> 0.044 us per particle-step.
-                let mut n = 0;
-                for (k, &(i, j)) in block.iter().enumerate() {
-                    let (a, b) = (i as usize, j as usize);
-                    let reach = kinds[bodies.species[a] as usize].radius
-                        + kinds[bodies.species[b] as usize].radius;
-                    let d2 = (bodies.position[b] - bodies.position[a]).length_squared();
-                    kept[n] = (k as u32, d2);
-                    // NaN kept, as in the loop for other shapes.
-                    n += usize::from((d2 < reach * reach) | d2.is_nan());
-                }
-                for &(k, d2) in &kept[..n] {
-                    let (i, j) = block[k as usize];
-                    let (a, b) = (i as usize, j as usize);
-                    let g = spheres_within(
-                        bodies.position[a],
-                        kinds[bodies.species[a] as usize].radius,
-                        bodies.position[b],
-                        kinds[bodies.species[b] as usize].radius,
-                        d2,
-                    );
-                    if let Some(g) = g {
-                        found(i, j, g);
-                    }
-                }
-            }
-        } else {
-            for &(i, j) in chunk {
-                let (a, b) = (i as usize, j as usize);
-                let ka = kinds[bodies.species[a] as usize];
-                let kb = kinds[bodies.species[b] as usize];
-                let geometry = if ka.vertices + kb.vertices == 2 {
-                    // Two spheres: the skeletons are the mass centres.
-                    sphere_pair(bodies.position[a], ka.radius, bodies.position[b], kb.radius)
-                } else {
-                    // Bounding spheres apart: no contact, whatever the shapes
-                    // (the pair came from covering spheres within the broad
-                    // phase's skin).
-                    let reach = ka.bounding + kb.bounding;
-                    if (bodies.position[b] - bodies.position[a]).length_squared() >= reach * reach {
-                        continue;
-                    }
-                    pair_geometry(
-                        posed.skeleton(a, ka.vertices),
-                        ka.radius,
-                        posed.skeleton(b, kb.vertices),
-                        kb.radius,
-                    )
-                };
-                if let Some(g) = geometry {
-                    found(i, j, g);
-                }
-            }
-        }
-        seen
+    let finder = Finder {
+        kinds: &kinds,
+        bodies: &bodies,
+        posed: &posed,
+        carried: &c.carried,
     };
     // Last step's share of candidates in contact sizes the buffers (all of
     // them at the first step): contacts are the largest array of a dense
@@ -249,28 +169,236 @@ pub fn narrow_phase(
     };
     let room = |n: usize| ((1.05 * share * n as f64) as usize + 64).min(n);
     let want = room(candidates.0.len());
-    c.pairs.clear();
-    if c.pairs.capacity() > want + want / 4 {
-        c.pairs.shrink_to(want);
+    let mut pairs = std::mem::take(&mut c.pairs);
+    pairs.clear();
+    if pairs.capacity() > want + want / 4 {
+        pairs.shrink_to(want);
     }
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no chunk buffers to copy.
-        c.pairs.reserve_exact(want);
-        *checks = find(&candidates.0, &mut c.pairs);
+        pairs.reserve_exact(want);
+        *checks = if only_spheres {
+            finder.spheres(&candidates.0, |x| pairs.push(x))
+        } else {
+            finder.shapes(&candidates.0, |x| pairs.push(x))
+        };
+    } else if only_spheres && let Some(kept) = finder.sift_chunks(&candidates.0) {
+        // Spheres on several threads: each chunk's kept pairs are exactly
+        // its contacts, so each chunk writes them in place, where chunk
+        // buffers would cost a copy of every contact (a quarter of the
+        // narrow phase on two threads).
+        let total: usize = kept.iter().map(Vec::len).sum();
+        pairs.reserve_exact(total);
+        let mut rest = &mut pairs.spare_capacity_mut()[..total];
+        let mut slots = Vec::with_capacity(kept.len());
+        for k in &kept {
+            let (here, after) = rest.split_at_mut(k.len());
+            slots.push(here);
+            rest = after;
+        }
+        let seen: Vec<PairChecks> = slots
+            .into_par_iter()
+            .zip(candidates.0.par_chunks(MIN_LEN))
+            .zip(kept)
+            .map(|((slot, chunk), kept)| {
+                let mut places = slot.iter_mut();
+                let mut out = Out::new(finder.carried, chunk.first().copied(), |x| {
+                    let _ = places
+                        .next()
+                        .expect("a kept sphere pair has one contact")
+                        .write(x);
+                });
+                finder.kept_spheres(chunk, &kept, &mut out);
+                let seen = out.seen;
+                assert!(
+                    places.next().is_none(),
+                    "a kept sphere pair gave no contact"
+                );
+                seen
+            })
+            .collect();
+        *checks = seen
+            .into_iter()
+            .fold(PairChecks::default(), PairChecks::then);
+        // SAFETY: the slots tile the first `total` spare places, and each
+        // chunk wrote every place of its slot (checked above).
+        unsafe { pairs.set_len(total) };
     } else {
         let found: Vec<ChunkContacts> = candidates
             .0
             .par_chunks(MIN_LEN)
             .map(|chunk| {
                 let mut out = Vec::with_capacity(room(chunk.len()));
-                let seen = find(chunk, &mut out);
+                let seen = if only_spheres {
+                    finder.spheres(chunk, |x| out.push(x))
+                } else {
+                    finder.shapes(chunk, |x| out.push(x))
+                };
                 (out, seen)
             })
             .collect();
         *checks = found
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
-        concat(found.iter().map(|f| &f.0[..]), &mut c.pairs);
+        concat(found.iter().map(|f| &f.0[..]), &mut pairs);
+    }
+    c.pairs = pairs;
+}
+
+/// What finding a run of candidates' contacts reads.
+struct Finder<'a> {
+    kinds: &'a [Kind],
+    bodies: &'a Bodies,
+    posed: &'a Posed,
+    carried: &'a [Carried],
+}
+
+/// A sifted candidate: its place in its run and the squared distance of
+/// its centres.
+type Kept = (u32, f64);
+
+impl Finder<'_> {
+    /// Sift a run of sphere pairs: the pairs apart leave, each pair written
+    /// into `kept` and the kept ones counted without a branch; returns how
+    /// many were kept and whether a distance was NaN.
+    #[inline]
+    fn sift(&self, run: &[(u32, u32)], kept: &mut [Kept]) -> (usize, bool) {
+        let (kinds, species) = (self.kinds, &self.bodies.species[..]);
+        let position = &self.bodies.position[..];
+        let (mut n, mut nan) = (0, false);
+        for (k, &(i, j)) in run.iter().enumerate() {
+            let (a, b) = (i as usize, j as usize);
+            let reach = kinds[species[a] as usize].radius + kinds[species[b] as usize].radius;
+            let d2 = (position[b] - position[a]).length_squared();
+            kept[n] = (k as u32, d2);
+            // NaN kept, as in the loop for other shapes.
+            nan |= d2.is_nan();
+            n += usize::from((d2 < reach * reach) | d2.is_nan());
+        }
+        (n, nan)
+    }
+
+    /// Each chunk of MIN_LEN candidates sifted, `None` if a distance was
+    /// NaN.
+    fn sift_chunks(&self, candidates: &[(u32, u32)]) -> Option<Vec<Vec<Kept>>> {
+        candidates
+            .par_chunks(MIN_LEN)
+            .map(|chunk| {
+                let mut kept = vec![(0, 0.0); chunk.len()];
+                let (n, nan) = self.sift(chunk, &mut kept);
+                kept.truncate(n);
+                (!nan).then_some(kept)
+            })
+            .collect()
+    }
+
+    /// The contacts of sphere pairs `run`, given its sifted pairs `kept`,
+    /// to `out`.
+    #[inline]
+    fn kept_spheres<P: FnMut(Contact)>(&self, run: &[(u32, u32)], kept: &[Kept], out: &mut Out<P>) {
+        let (kinds, species) = (self.kinds, &self.bodies.species[..]);
+        let position = &self.bodies.position[..];
+        for &(k, d2) in kept {
+            let (i, j) = run[k as usize];
+            let (a, b) = (i as usize, j as usize);
+            let g = spheres_within(
+                position[a],
+                kinds[species[a] as usize].radius,
+                position[b],
+                kinds[species[b] as usize].radius,
+                d2,
+            );
+            if let Some(g) = g {
+                out.found(i, j, g);
+            }
+        }
+    }
+
+    /// The contacts of a run of sphere pairs, each given its carried
+    /// history, in order to `push`; sifted a block at a time, so that the
+    /// square roots and divisions of the kept ones overlap in a loop with no
+    /// mispredicted branch between them (a third of a sphere bed's
+    /// candidates part): 0.053 -> 0.044 us per particle-step.
+    #[inline]
+    fn spheres(&self, run: &[(u32, u32)], push: impl FnMut(Contact)) -> PairChecks {
+        let mut kept = [(0u32, 0.0f64); SIFT];
+        let mut out = Out::new(self.carried, run.first().copied(), push);
+        for block in run.chunks(SIFT) {
+            let (n, _) = self.sift(block, &mut kept);
+            self.kept_spheres(block, &kept[..n], &mut out);
+        }
+        out.seen
+    }
+
+    /// The contacts of candidates `run` of any shapes, each given its
+    /// carried history, in order to `push`.
+    fn shapes(&self, run: &[(u32, u32)], push: impl FnMut(Contact)) -> PairChecks {
+        let mut out = Out::new(self.carried, run.first().copied(), push);
+        for &(i, j) in run {
+            let (a, b) = (i as usize, j as usize);
+            let ka = self.kinds[self.bodies.species[a] as usize];
+            let kb = self.kinds[self.bodies.species[b] as usize];
+            let position = &self.bodies.position;
+            let geometry = if ka.vertices + kb.vertices == 2 {
+                // Two spheres: the skeletons are the mass centres.
+                sphere_pair(position[a], ka.radius, position[b], kb.radius)
+            } else {
+                // Bounding spheres apart: no contact, whatever the shapes
+                // (the pair came from covering spheres within the broad
+                // phase's skin).
+                let reach = ka.bounding + kb.bounding;
+                if (position[b] - position[a]).length_squared() >= reach * reach {
+                    continue;
+                }
+                pair_geometry(
+                    self.posed.skeleton(a, ka.vertices),
+                    ka.radius,
+                    self.posed.skeleton(b, kb.vertices),
+                    kb.radius,
+                )
+            };
+            if let Some(g) = geometry {
+                out.found(i, j, g);
+            }
+        }
+        out.seen
+    }
+}
+
+/// Where found contacts go: their carried histories looked up in order,
+/// the checks the monitor reads, and the contact handed on.
+struct Out<'a, P: FnMut(Contact)> {
+    histories: Histories<'a>,
+    seen: PairChecks,
+    push: P,
+}
+
+impl<'a, P: FnMut(Contact)> Out<'a, P> {
+    fn new(carried: &'a [Carried], first: Option<(u32, u32)>, push: P) -> Self {
+        Out {
+            histories: Histories::from(carried, first),
+            seen: PairChecks::default(),
+            push,
+        }
+    }
+
+    #[inline]
+    fn found(&mut self, i: u32, j: u32, g: ContactGeometry) {
+        if g.skeletons_intersect && self.seen.intersecting.is_none() {
+            self.seen.intersecting = Some((i, j));
+        }
+        if g.overlap > self.seen.worst.0 {
+            self.seen.worst = (g.overlap, i, j);
+        }
+        (self.push)(Contact {
+            i,
+            j,
+            overlap: g.overlap,
+            normal: g.normal,
+            point: g.point,
+            history: self.histories.of((i, j)),
+            force: DVec3::ZERO,
+        });
     }
 }
 
