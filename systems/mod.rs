@@ -14,10 +14,25 @@ pub mod record;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::SingleThreadedExecutor;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Items per rayon task in the per-particle and per-contact loops: below this
 /// a loop runs on one thread, where splitting would cost more than it saves.
 pub const MIN_LEN: usize = 1024;
+
+/// `places` cut into consecutive slots of the given lengths.
+pub(crate) fn tile<T>(
+    mut places: &mut [MaybeUninit<T>],
+    lens: impl Iterator<Item = usize>,
+) -> Vec<&mut [MaybeUninit<T>]> {
+    let mut slots = Vec::new();
+    for len in lens {
+        let (here, after) = places.split_at_mut(len);
+        slots.push(here);
+        places = after;
+    }
+    slots
+}
 
 /// Runs of items, in order, into `out` (emptied first), copied in parallel:
 /// a serial copy of a big bed's contacts costs as much as half the narrow
@@ -30,13 +45,10 @@ pub(crate) fn concat<'a, T: Copy + Send + Sync + 'a>(
     out.clear();
     let total: usize = runs.iter().map(|r| r.len()).sum();
     out.reserve_exact(total);
-    let mut rest = &mut out.spare_capacity_mut()[..total];
-    let mut slots = Vec::with_capacity(runs.len());
-    for r in &runs {
-        let (here, after) = rest.split_at_mut(r.len());
-        slots.push(here);
-        rest = after;
-    }
+    let slots = tile(
+        &mut out.spare_capacity_mut()[..total],
+        runs.iter().map(|r| r.len()),
+    );
     slots.into_par_iter().zip(runs).for_each(|(slot, run)| {
         for (s, x) in slot.iter_mut().zip(run) {
             let _ = s.write(*x);

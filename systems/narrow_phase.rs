@@ -7,7 +7,7 @@ use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::{MIN_LEN, concat};
+use super::{MIN_LEN, concat, tile};
 
 use crate::components::{
     Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
@@ -189,13 +189,10 @@ pub fn narrow_phase(
         // narrow phase on two threads).
         let total: usize = kept.iter().map(Vec::len).sum();
         pairs.reserve_exact(total);
-        let mut rest = &mut pairs.spare_capacity_mut()[..total];
-        let mut slots = Vec::with_capacity(kept.len());
-        for k in &kept {
-            let (here, after) = rest.split_at_mut(k.len());
-            slots.push(here);
-            rest = after;
-        }
+        let slots = tile(
+            &mut pairs.spare_capacity_mut()[..total],
+            kept.iter().map(Vec::len),
+        );
         let seen: Vec<PairChecks> = slots
             .into_par_iter()
             .zip(candidates.0.par_chunks(MIN_LEN))
