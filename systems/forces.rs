@@ -76,31 +76,38 @@ pub fn forces<L: ForceLaw>(
     let c = &mut *contacts;
     // Blocks of contacts: first every history turned into its new tangent
     // plane (a division and a square root each, which overlap in a loop of
-    // nothing else), then the law on each.
-    c.pairs.par_chunks_mut(TURN).for_each(|block| {
-        if history {
-            for c in block.iter_mut() {
+    // nothing else), then the law on each. The wall contacts, fewer than a
+    // task's worth in a bed, go alongside rather than after.
+    let (pairs, walls) = (&mut c.pairs, &mut c.walls);
+    let pair_forces = || {
+        pairs.par_chunks_mut(TURN).for_each(|block| {
+            if history {
+                for c in block.iter_mut() {
+                    c.history = rotate_history(c.history, c.normal);
+                }
+            }
+            for c in block {
+                let (i, j) = (c.i as usize, c.j as usize);
+                let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
+                let vq = velocity_at(b, j, c.point);
+                let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
+                c.force = L::force(pair, &ctx, &mut c.history);
+            }
+        })
+    };
+    let wall_forces = || {
+        walls.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
+            let i = c.i as usize;
+            let pair = &table.walls[b.species[i] as usize];
+            let vq = motion.map_or(DVec3::ZERO, |m| m.velocity_at(c.wall as usize, c.point));
+            let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
+            if history {
                 c.history = rotate_history(c.history, c.normal);
             }
-        }
-        for c in block {
-            let (i, j) = (c.i as usize, c.j as usize);
-            let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
-            let vq = velocity_at(b, j, c.point);
-            let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
             c.force = L::force(pair, &ctx, &mut c.history);
-        }
-    });
-    c.walls.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
-        let i = c.i as usize;
-        let pair = &table.walls[b.species[i] as usize];
-        let vq = motion.map_or(DVec3::ZERO, |m| m.velocity_at(c.wall as usize, c.point));
-        let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
-        if history {
-            c.history = rotate_history(c.history, c.normal);
-        }
-        c.force = L::force(pair, &ctx, &mut c.history);
-    });
+        })
+    };
+    rayon::join(wall_forces, pair_forces);
     let b = &mut *bodies;
     if settings.spin {
         sums::<true>(c, b);
