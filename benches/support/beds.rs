@@ -38,6 +38,11 @@ pub fn sphere_bed(positions: &Path, steps: u64) -> String {
 /// sphere) lying along x, side by side, each layer shifted by half a rod
 /// over the one below, in a box that fits them: a crystal bed that settles
 /// in a few hundred steps. `per_side` rods along y, `per_row` along x.
+/// The broad phase keeps the engine's default skin, a tenth of the
+/// smallest covering sphere. The sphere beds take LAMMPS's 0.2 mm, which is
+/// 35 % of a rod's radius: with it the rods' narrow phase had 2.6 times the
+/// candidates (58 178 against 22 420) and cost 0.26 against 0.17 µs per
+/// particle-step, the same contacts and the same state bit for bit.
 pub fn rod_bed(per_row: usize, per_side: usize, layers: usize, steps: u64) -> String {
     let r = 0.000_566_516_334_942_704_7;
     let l = 3.0 * r;
@@ -56,6 +61,6 @@ pub fn rod_bed(per_row: usize, per_side: usize, layers: usize, steps: u64) -> St
     }
     let (x1, y1) = ((per_row as f64 + 0.5) * dx, per_side as f64 * dy);
     format!(
-        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"rod\", material: \"glass\", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002))],\n    particles: [\n{particles}    ],\n    walls: [Box(min: (0.0, 0.0, 0.0), max: ({x1}, {y1}, 1.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"rod\", material: \"glass\", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.002))],\n    particles: [\n{particles}    ],\n    walls: [Box(min: (0.0, 0.0, 0.0), max: ({x1}, {y1}, 1.0))],\n    broad_phase: Grid(),\n)\n"
     )
 }
