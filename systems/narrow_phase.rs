@@ -507,13 +507,20 @@ pub fn point_to_wall(wall: &Wall, p: DVec3) -> (f64, DVec3) {
     }
 }
 
-/// Whether point `p` is certainly further than `margin` > 0 from a wall's
-/// surface on its inner side, told without a square root where the wall
-/// allows (`false` when unsure: the caller then measures).
+/// How far point `p` may move and stay certainly further than `margin` > 0
+/// from a wall's surface on its inner side, `None` when it is not certainly
+/// that far now (the caller then measures). Told without a square root when
+/// `None`. The room is less a relative 1e-9 of the lengths involved, far
+/// above the rounding of the test, so that a point within it of `p` would
+/// pass the same test.
 #[inline]
-fn clear_of(wall: &Wall, p: DVec3, margin: f64) -> bool {
+fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
+    let l1 = |v: DVec3| v.abs().element_sum();
     match *wall {
-        Wall::Plane { point, normal } => (p - point).dot(normal) > margin,
+        Wall::Plane { point, normal } => {
+            let gap = (p - point).dot(normal) - margin;
+            (gap > 0.0).then(|| gap - 1e-9 * (l1(p) + l1(point) + margin))
+        }
         Wall::Cylinder {
             centre,
             axis,
@@ -523,10 +530,22 @@ fn clear_of(wall: &Wall, p: DVec3, margin: f64) -> bool {
             let radial = rel - axis * rel.dot(axis);
             // Inside radius − margin by a relative 1e-9, for rounding.
             let inner = (radius - margin) * (1.0 - 1e-9);
-            inner > 0.0 && radial.length_squared() < inner * inner
+            let len2 = radial.length_squared();
+            (inner > 0.0 && len2 < inner * inner)
+                .then(|| inner - len2.sqrt() - 1e-9 * (l1(p) + l1(centre) + radius))
         }
-        Wall::Funnel { .. } => false,
+        Wall::Funnel { .. } => None,
     }
+}
+
+/// Where the wall contacts last measured each particle, and how far it
+/// may go from there and stay clear of every wall (0: measure it every
+/// step). Kept by the system between steps, dropped when the walls change;
+/// particles poured in since start at 0.
+#[derive(Default)]
+pub struct WallRoom {
+    at: Vec<DVec3>,
+    room: Vec<f64>,
 }
 
 /// Closest point of a posed skeleton to a wall: (signed distance to the wall
@@ -582,43 +601,62 @@ pub fn wall_contacts(
     species: Res<SpeciesTable>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<WallChecks>,
+    mut room: Local<WallRoom>,
 ) {
     let kinds = kinds(&species.0);
     let n = bodies.len();
-    let found: Vec<ChunkWallContacts> = (0..n.div_ceil(MIN_LEN))
-        .into_par_iter()
-        .map(|chunk| {
+    if walls.is_changed() {
+        room.at.clear();
+        room.room.clear();
+    }
+    room.at.resize(n, DVec3::ZERO);
+    room.room.resize(n, 0.0);
+    let WallRoom { at, room } = &mut *room;
+    let found: Vec<ChunkWallContacts> = at
+        .par_chunks_mut(MIN_LEN)
+        .zip(room.par_chunks_mut(MIN_LEN))
+        .enumerate()
+        .map(|(chunk, (at, room))| {
             let mut out = Vec::new();
             let mut gone = Vec::new();
-            for i in chunk * MIN_LEN..((chunk + 1) * MIN_LEN).min(n) {
-                let k = kinds[bodies.species[i] as usize];
+            for (k, i) in (chunk * MIN_LEN..((chunk + 1) * MIN_LEN).min(n)).enumerate() {
                 let x = bodies.position[i];
+                // Within its room of where it was last measured, a particle
+                // is clear of every wall: most of a bed's particles, passed
+                // over with one distance.
+                if (x - at[k]).length_squared() < room[k] * room[k] {
+                    continue;
+                }
+                let kind = kinds[bodies.species[i] as usize];
                 // Beyond this from a wall, the mass centre keeps every
                 // vertex further than r from it (a distance to a surface
                 // changes no faster than the point moves), with room for
                 // rounding.
-                let clear = (1.0 + 1e-9) * k.bounding;
+                let clear = (1.0 + 1e-9) * kind.bounding;
+                let mut least = f64::INFINITY;
                 for (w, wall) in walls.0.iter().enumerate() {
-                    if clear_of(wall, x, clear) {
+                    if let Some(r) = clearance(wall, x, clear) {
+                        least = least.min(r);
                         continue;
                     }
+                    least = 0.0;
                     let (centre, centre_normal) = point_to_wall(wall, x);
-                    let (d, normal, p) = if k.vertices == 1 {
+                    let (d, normal, p) = if kind.vertices == 1 {
                         // A sphere's skeleton is its mass centre.
                         (centre, centre_normal, x)
                     } else if centre > clear {
                         continue;
                     } else {
-                        wall_distance(wall, posed.skeleton(i, k.vertices))
+                        wall_distance(wall, posed.skeleton(i, kind.vertices))
                     };
                     if d < 0.0 && centre < 0.0 {
                         gone.push((i as u32, w as u32));
                     }
-                    if d < k.radius {
+                    if d < kind.radius {
                         out.push(WallContact {
                             i: i as u32,
                             wall: w as u32,
-                            overlap: k.radius - d,
+                            overlap: kind.radius - d,
                             normal,
                             point: p + normal * d,
                             history: DVec3::ZERO,
@@ -626,6 +664,8 @@ pub fn wall_contacts(
                         });
                     }
                 }
+                at[k] = x;
+                room[k] = least.max(0.0);
             }
             (out, gone)
         })

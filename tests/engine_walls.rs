@@ -220,3 +220,52 @@ fn moving_walls_resume_bit_for_bit() {
         "resumed run differs"
     );
 }
+
+/// The wall contacts pass over a particle that is still within the room it
+/// had from every wall when last measured. Dropping that room every step
+/// (as a change of the walls does) must give the same wall contacts, bit
+/// for bit, at every step of a pour of three shapes onto a tilted plane
+/// inside a cylinder.
+#[test]
+fn wall_contacts_are_the_same_when_every_particle_is_measured_every_step() {
+    use bevy_ecs::change_detection::DetectChangesMut;
+    use spherodem::components::Walls;
+    let text = r#"(
+    seed: 3,
+    time_step: Critical(0.5),
+    end: Steps(100000000),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [(name: "m", density: 2500.0, law: (kn: 1e4, restitution: 0.5, friction: 0.5))],
+    species: [
+        (name: "ball", material: "m", shape: Sphere(radius: 0.0008)),
+        (name: "rod", material: "m", shape: EqualVolume(kind: Segment, l_over_r: 3.0, diameter: 0.0016)),
+        (name: "flake", material: "m", shape: EqualVolume(kind: Triangle, l_over_r: 0.35, diameter: 0.0016)),
+    ],
+    sources: [(region: Cylinder(centre: (0.0, 0.0), radius: 0.007, bottom: 0.012, top: 0.025), rate: 1e9,
+               count: 400, mix: [("ball", 1.0), ("rod", 1.0), ("flake", 1.0)], velocity: (0.0, 0.0, -1.0))],
+    walls: [
+        Cylinder(centre: (0.0, 0.0), radius: 0.009, floor: Some(0.0)),
+        Plane(point: (0.0, 0.0, 0.002), normal: (0.0, 0.6, 0.8)),
+    ],
+)"#;
+    let (mut kept, mut measured) = (build(text), build(text));
+    let mut touching = 0;
+    for _ in 0..14_000 {
+        kept.step().unwrap();
+        measured.world.resource_mut::<Walls>().set_changed();
+        measured.step().unwrap();
+        assert_eq!(
+            kept.contacts().walls,
+            measured.contacts().walls,
+            "wall contacts differ at step {}",
+            kept.clock().step
+        );
+        touching += kept.contacts().walls.len();
+    }
+    assert_eq!(kept.bodies().position, measured.bodies().position);
+    assert!(
+        touching > 100_000,
+        "only {touching} wall contacts: nothing landed"
+    );
+}
