@@ -265,15 +265,16 @@ impl Part<'_> {
 }
 
 /// The viscous part of rolling friction stops a contact's relative rotation
-/// over this many steps at the least: with fewer than twice as many contacts
-/// on a body, the explicit update neither overshoots nor grows.
+/// over this many steps at the least: the explicit update does not
+/// overshoot on a body with up to this many contacts, and stays stable
+/// with fewer than twice as many.
 const ROLLING_STEPS: f64 = 16.0;
 
 /// Rolling friction torques, added after the contacts' own (the same order
 /// on any number of threads). At a contact of P and Q pressed by f_n > 0,
 /// the torque on P is −min(μ_r f_n R, I ω / (16 dt)) ω̂, with ω = ω_P − ω_Q
-/// their relative rotation (rolling and twisting both: a grain turning about
-/// its contact normals is what keeps a settled bed moving without it),
+/// their relative rotation (rolling and twisting both: a turn about the
+/// contact normal meets no tangential force),
 /// R = a_P a_Q / (a_P + a_Q) from the lever arms a = |x_C − x|, and
 /// I = I_P I_Q / (I_P + I_Q) from each species' smallest principal moment;
 /// Q gets the opposite torque. Above the creep speed μ_r f_n R 16 dt / I this
