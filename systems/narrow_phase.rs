@@ -371,6 +371,7 @@ struct Out<'a, P: FnMut(Contact)> {
 }
 
 impl<'a, P: FnMut(Contact)> Out<'a, P> {
+    /// Contacts from key `first` on (the start of `carried` when `None`).
     fn new(carried: &'a [Carried], first: Option<(u32, u32)>, push: P) -> Self {
         Out {
             histories: Histories::from(carried, first),
@@ -379,6 +380,7 @@ impl<'a, P: FnMut(Contact)> Out<'a, P> {
         }
     }
 
+    /// A contact of i and j with geometry `g`.
     #[inline]
     fn found(&mut self, i: u32, j: u32, g: ContactGeometry) {
         if g.skeletons_intersect && self.seen.intersecting.is_none() {

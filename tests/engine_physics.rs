@@ -164,10 +164,9 @@ fn ron_vec(v: DVec3) -> String {
     format!("({:e}, {:e}, {:e})", v.x, v.y, v.z)
 }
 
-/// A sphere resting on the floor with rolling friction μ_r, set moving at
-/// `v0` and `w0` (friction 0.5, restitution 0.3), after `seconds`.
-fn rolling_on_the_floor(mu_r: f64, v0: DVec3, w0: DVec3, seconds: f64) -> Simulation {
-    let rest = sphere_mass() * 9.81 / KN;
+/// Spheres (`particles`, RON) on the floor with rolling friction μ_r
+/// (friction 0.5, restitution 0.3), after `seconds`.
+fn rolling(mu_r: f64, particles: &str, seconds: f64) -> Simulation {
     let mut sim = build(&format!(
         "(time_step: Seconds(2e-6), end: Time({seconds}), max_overlap: 1e-4, gravity: (0.0, 0.0, -9.81),
           force_law: \"linear\",
@@ -175,14 +174,24 @@ fn rolling_on_the_floor(mu_r: f64, v0: DVec3, w0: DVec3, seconds: f64) -> Simula
                        law: (kn: {KN}, restitution: 0.3, friction: 0.5))],
           species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
           walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
-          particles: [(species: \"s\", position: (0.0, 0.0, {z}), velocity: {v},
-                       angular_velocity: {w})])",
-        z = R - rest,
-        v = ron_vec(v0),
-        w = ron_vec(w0),
+          particles: [{particles}])"
     ));
     sim.run(None).unwrap();
     sim
+}
+
+/// A sphere resting on the floor with rolling friction μ_r, set moving at
+/// `v0` and `w0`, after `seconds`.
+fn rolling_on_the_floor(mu_r: f64, v0: DVec3, w0: DVec3, seconds: f64) -> Simulation {
+    let z = R - sphere_mass() * 9.81 / KN;
+    let (v, w) = (ron_vec(v0), ron_vec(w0));
+    rolling(
+        mu_r,
+        &format!(
+            "(species: \"s\", position: (0.0, 0.0, {z}), velocity: {v}, angular_velocity: {w})"
+        ),
+        seconds,
+    )
 }
 
 /// Spin about the contact normal meets no tangential force; rolling
@@ -213,19 +222,16 @@ fn rolling_friction_stops_a_twisting_sphere_at_the_closed_form_rate() {
 fn rolling_friction_between_two_spheres_slows_the_top_one() {
     let (mu_r, w0, t) = (0.05, 20.0, 0.008);
     let rest = sphere_mass() * 9.81 / KN;
-    let mut sim = build(&format!(
-        "(time_step: Seconds(2e-6), end: Time({t}), max_overlap: 1e-4, gravity: (0.0, 0.0, -9.81),
-          force_law: \"linear\",
-          materials: [(name: \"m\", density: {RHO}, rolling_friction: {mu_r},
-                       law: (kn: {KN}, restitution: 0.3, friction: 0.5))],
-          species: [(name: \"s\", material: \"m\", shape: Sphere(radius: {R}))],
-          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
-          particles: [(species: \"s\", position: (0.0, 0.0, {z0})),
-                      (species: \"s\", position: (0.0, 0.0, {z1}), angular_velocity: (0.0, 0.0, {w0}))])",
-        z0 = R - 2.0 * rest,
-        z1 = 3.0 * R - 3.0 * rest,
-    ));
-    sim.run(None).unwrap();
+    let sim = rolling(
+        mu_r,
+        &format!(
+            "(species: \"s\", position: (0.0, 0.0, {z0})),
+             (species: \"s\", position: (0.0, 0.0, {z1}), angular_velocity: (0.0, 0.0, {w0}))",
+            z0 = R - 2.0 * rest,
+            z1 = 3.0 * R - 3.0 * rest,
+        ),
+        t,
+    );
     let w = sim.bodies().angular_velocity[1].z;
     let expect = w0 - 1.25 * mu_r * 9.81 / R * t;
     assert!((w - expect).abs() < 1e-3 * expect, "top ω {w} vs {expect}");
