@@ -156,9 +156,14 @@ fn sums<const SPIN: bool>(c: &mut Contacts, b: &mut Bodies) {
         return;
     }
     let lo: Vec<usize> = (0..=parts).map(|t| t * n / parts).collect();
-    let cut = |at: &dyn Fn(usize) -> usize| lo.iter().map(|&l| at(l)).collect::<Vec<usize>>();
-    let pair_at = cut(&|l| pairs.partition_point(|x| (x.i as usize) < l));
-    let wall_at = cut(&|l| walls.partition_point(|x| (x.i as usize) < l));
+    let pair_at: Vec<usize> = lo
+        .iter()
+        .map(|&l| pairs.partition_point(|x| (x.i as usize) < l))
+        .collect();
+    let wall_at: Vec<usize> = lo
+        .iter()
+        .map(|&l| walls.partition_point(|x| (x.i as usize) < l))
+        .collect();
     let part = |t: usize| Part {
         bodies: lo[t]..lo[t + 1],
         pairs: &pairs[pair_at[t]..pair_at[t + 1]],

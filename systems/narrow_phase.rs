@@ -169,7 +169,7 @@ pub fn narrow_phase(
     };
     let room = |n: usize| ((1.05 * share * n as f64) as usize + 64).min(n);
     let want = room(candidates.0.len());
-    let mut pairs = std::mem::take(&mut c.pairs);
+    let pairs = &mut c.pairs;
     pairs.clear();
     if pairs.capacity() > want + want / 4 {
         pairs.shrink_to(want);
@@ -237,9 +237,8 @@ pub fn narrow_phase(
         *checks = found
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
-        concat(found.iter().map(|f| &f.0[..]), &mut pairs);
+        concat(found.iter().map(|f| &f.0[..]), pairs);
     }
-    c.pairs = pairs;
 }
 
 /// What finding a run of candidates' contacts reads.
