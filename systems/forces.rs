@@ -1,7 +1,7 @@
 //! Forces stage: the scene's force law, compiled for that law (no dynamic
-//! call per contact), turns every contact into a force, then forces and
-//! torques are summed per body in contact order, so that the result does not
-//! depend on the number of threads.
+//! call per contact), turns every contact into a force, and forces and
+//! torques are summed per body in contact order in the same pass, so that
+//! the result does not depend on the number of threads.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -26,39 +26,112 @@ pub struct PairTable<L: ForceLaw> {
     pub walls: Vec<L::Pair>,
 }
 
-/// Velocity of body `i`'s material at `x`.
-#[inline]
-fn velocity_at(bodies: &Bodies, i: usize, x: DVec3) -> DVec3 {
-    bodies.velocity[i] + bodies.angular_velocity[i].cross(x - bodies.position[i])
+/// What the laws read of the bodies: everything but the sums they write.
+struct Moving<'a> {
+    species: &'a [u16],
+    position: &'a [DVec3],
+    velocity: &'a [DVec3],
+    angular_velocity: &'a [DVec3],
 }
 
-/// The law's view of a contact of body `i` (P) with Q, whose material moves
-/// at `vq` at the contact point.
-#[inline(always)]
-fn context(
-    bodies: &Bodies,
-    i: usize,
-    vq: DVec3,
-    point: DVec3,
-    normal: DVec3,
-    overlap: f64,
+impl Moving<'_> {
+    /// Velocity of body `i`'s material at `x`.
+    #[inline]
+    fn velocity_at(&self, i: usize, x: DVec3) -> DVec3 {
+        self.velocity[i] + self.angular_velocity[i].cross(x - self.position[i])
+    }
+
+    /// The law's view of a contact of body `i` (P) with Q, whose material
+    /// moves at `vq` at the contact point.
+    #[inline(always)]
+    fn context(
+        &self,
+        i: usize,
+        vq: DVec3,
+        point: DVec3,
+        normal: DVec3,
+        overlap: f64,
+        dt: f64,
+    ) -> ContactContext {
+        let rel = vq - self.velocity_at(i, point);
+        let vn = rel.dot(normal);
+        ContactContext {
+            overlap,
+            overlap_rate: -vn,
+            normal,
+            tangential_velocity: rel - normal * vn,
+            dt,
+        }
+    }
+}
+
+/// Law `L` with its coefficients and what it reads, for one step.
+struct Laws<'a, L: ForceLaw> {
+    table: &'a PairTable<L>,
+    bodies: Moving<'a>,
+    motion: Option<&'a WallMotion>,
     dt: f64,
-) -> ContactContext {
-    let rel = vq - velocity_at(bodies, i, point);
-    let vn = rel.dot(normal);
-    ContactContext {
-        overlap,
-        overlap_rate: -vn,
-        normal,
-        tangential_velocity: rel - normal * vn,
-        dt,
+    history: bool,
+}
+
+impl<L: ForceLaw> Laws<'_, L> {
+    /// A pair contact's history turned into its new tangent plane.
+    #[inline(always)]
+    fn turn(&self, c: &mut Contact) {
+        c.history = rotate_history(c.history, c.normal);
+    }
+
+    /// A pair contact's force, its history already turned.
+    #[inline(always)]
+    fn pair(&self, c: &mut Contact) {
+        let b = &self.bodies;
+        let (i, j) = (c.i as usize, c.j as usize);
+        let n = self.table.species;
+        let pair = &self.table.pairs[b.species[i] as usize * n + b.species[j] as usize];
+        let vq = b.velocity_at(j, c.point);
+        let ctx = b.context(i, vq, c.point, c.normal, c.overlap, self.dt);
+        c.force = L::force(pair, &ctx, &mut c.history);
+    }
+
+    /// A wall contact's history turned and its force.
+    fn wall(&self, c: &mut WallContact) {
+        let b = &self.bodies;
+        let i = c.i as usize;
+        let pair = &self.table.walls[b.species[i] as usize];
+        let vq = self
+            .motion
+            .map_or(DVec3::ZERO, |m| m.velocity_at(c.wall as usize, c.point));
+        let ctx = b.context(i, vq, c.point, c.normal, c.overlap, self.dt);
+        if self.history {
+            c.history = rotate_history(c.history, c.normal);
+        }
+        c.force = L::force(pair, &ctx, &mut c.history);
     }
 }
 
 /// Contacts whose histories are turned at a time.
 const TURN: usize = 64;
 
-/// Contact forces with law `L`, then per-body sums.
+/// A pair contact whose j lies beyond the range of bodies its i lies in:
+/// what the later range's sum needs of it.
+struct Crossing {
+    j: u32,
+    point: DVec3,
+    force: DVec3,
+}
+
+/// Contact forces with law `L`, and per-body sums of forces (and torques
+/// with spin) in contact order, so that the result does not depend on the
+/// number of threads.
+///
+/// The bodies are cut into one range per thread, and the contacts, sorted
+/// by (i, j) with j > i, into the runs whose i lies in each range. First
+/// every range's wall contacts and its pairs whose j lies beyond it get
+/// their forces, and those pairs are listed. Then each range's body takes
+/// its contributions from the lists of earlier ranges, in order, then from
+/// its own run, in order, each force found as the run reaches it: the order
+/// of one serial loop over all contacts. The nonzero histories for the next
+/// step's narrow phase are gathered in the same pass.
 pub fn forces<L: ForceLaw>(
     table: Res<PairTable<L>>,
     clock: Res<Clock>,
@@ -69,90 +142,86 @@ pub fn forces<L: ForceLaw>(
     mut bodies: ResMut<Bodies>,
 ) {
     let motion = motion.as_deref();
-    let dt = clock.dt;
-    let history = settings.history;
-    let b = &*bodies;
-    let n = table.species;
-    let c = &mut *contacts;
-    // Blocks of contacts: first every history turned into its new tangent
-    // plane (a division and a square root each, which overlap in a loop of
-    // nothing else), then the law on each. The wall contacts, fewer than a
-    // task's worth in a bed, go alongside rather than after.
-    let (pairs, walls) = (&mut c.pairs, &mut c.walls);
-    let pair_forces = || {
-        pairs.par_chunks_mut(TURN).for_each(|block| {
-            if history {
-                for c in block.iter_mut() {
-                    c.history = rotate_history(c.history, c.normal);
-                }
-            }
-            for c in block {
-                let (i, j) = (c.i as usize, c.j as usize);
-                let pair = &table.pairs[b.species[i] as usize * n + b.species[j] as usize];
-                let vq = velocity_at(b, j, c.point);
-                let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
-                c.force = L::force(pair, &ctx, &mut c.history);
-            }
-        })
-    };
-    let wall_forces = || {
-        walls.par_iter_mut().with_min_len(MIN_LEN).for_each(|c| {
-            let i = c.i as usize;
-            let pair = &table.walls[b.species[i] as usize];
-            let vq = motion.map_or(DVec3::ZERO, |m| m.velocity_at(c.wall as usize, c.point));
-            let ctx = context(b, i, vq, c.point, c.normal, c.overlap, dt);
-            if history {
-                c.history = rotate_history(c.history, c.normal);
-            }
-            c.force = L::force(pair, &ctx, &mut c.history);
-        })
-    };
-    rayon::join(wall_forces, pair_forces);
-    let b = &mut *bodies;
+    let Bodies {
+        species,
+        position,
+        velocity,
+        angular_velocity,
+        force,
+        torque,
+        ..
+    } = &mut *bodies;
+    let n = position.len();
+    force.clear();
+    force.resize(n, DVec3::ZERO);
     if settings.spin {
-        sums::<true>(c, b);
+        torque.clear();
+        torque.resize(n, DVec3::ZERO);
+    }
+    let laws = Laws {
+        table: &table,
+        bodies: Moving {
+            species,
+            position,
+            velocity,
+            angular_velocity,
+        },
+        motion,
+        dt: clock.dt,
+        history: settings.history,
+    };
+    let (force, torque) = (&mut force[..], &mut torque[..]);
+    if settings.spin {
+        sums::<L, true>(&laws, &mut contacts, force, torque);
         if let Some(r) = rolling.as_deref() {
-            roll(r, c, b, motion, dt);
+            roll(r, &contacts, &mut bodies, motion, clock.dt);
         }
     } else {
-        sums::<false>(c, b);
+        sums::<L, false>(&laws, &mut contacts, force, torque);
     }
 }
 
-/// Per-body sums of the contact forces (and torques with `SPIN`), and the
-/// nonzero histories for the next step's narrow phase, gathered in the same
-/// pass, which reads every contact anyway.
-///
-/// Each body's sum takes its contacts in contact order on any number of
-/// threads. On several, the bodies are cut into one range per thread, and
-/// the contacts, sorted by (i, j) with j > i, into the runs whose i lies in
-/// each range. A range's body gets its contributions first from contacts of
-/// earlier runs (those whose j lies beyond their own range, listed by a
-/// first pass), in order, then from its own run, in order: the order of the
-/// serial loop.
-fn sums<const SPIN: bool>(c: &mut Contacts, b: &mut Bodies) {
-    let n = b.position.len();
-    b.force.clear();
-    b.force.resize(n, DVec3::ZERO);
-    if SPIN {
-        b.torque.clear();
-        b.torque.resize(n, DVec3::ZERO);
+/// `items` cut at the given places.
+fn cut<'a, T>(mut items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(at.len().saturating_sub(1));
+    for w in at.windows(2) {
+        let (part, rest) = std::mem::take(&mut items).split_at_mut(w[1] - w[0]);
+        out.push(part);
+        items = rest;
     }
+    out
+}
+
+/// The forces and sums of [`forces`] (torques with `SPIN`; `torque` is
+/// empty without).
+fn sums<L: ForceLaw, const SPIN: bool>(
+    laws: &Laws<L>,
+    c: &mut Contacts,
+    force: &mut [DVec3],
+    torque: &mut [DVec3],
+) {
+    let n = force.len();
     let parts = rayon::current_num_threads().min(n / MIN_LEN).max(1);
-    let (pairs, walls) = (&c.pairs[..], &c.walls[..]);
+    let Contacts {
+        pairs,
+        carried,
+        walls,
+        carried_walls,
+    } = c;
     if parts == 1 {
-        c.carried.clear();
-        c.carried.reserve_exact(pairs.len());
-        c.carried_walls.clear();
-        c.carried_walls.reserve_exact(walls.len());
+        carried.clear();
+        carried.reserve_exact(pairs.len());
+        carried_walls.clear();
+        carried_walls.reserve_exact(walls.len());
+        for x in walls.iter_mut() {
+            laws.wall(x);
+        }
         let whole = Part {
             bodies: 0..n,
             pairs,
             walls,
         };
-        let (force, torque) = (&mut b.force[..], &mut b.torque[..]);
-        let out = (&mut c.carried, &mut c.carried_walls);
-        whole.sum::<SPIN>(&[], force, torque, &b.position, out);
+        whole.sum::<L, SPIN>(laws, &[], force, torque, (carried, carried_walls));
         return;
     }
     let lo: Vec<usize> = (0..=parts).map(|t| t * n / parts).collect();
@@ -164,76 +233,88 @@ fn sums<const SPIN: bool>(c: &mut Contacts, b: &mut Bodies) {
         .iter()
         .map(|&l| walls.partition_point(|x| (x.i as usize) < l))
         .collect();
-    let part = |t: usize| Part {
-        bodies: lo[t]..lo[t + 1],
-        pairs: &pairs[pair_at[t]..pair_at[t + 1]],
-        walls: &walls[wall_at[t]..wall_at[t + 1]],
-    };
-    let crossing: Vec<Vec<&Contact>> = (0..parts)
-        .into_par_iter()
-        .map(|t| {
-            let end = lo[t + 1] as u32;
-            part(t).pairs.iter().filter(|x| x.j >= end).collect()
+    let mut runs: Vec<Part> = cut(pairs, &pair_at)
+        .into_iter()
+        .zip(cut(walls, &wall_at))
+        .enumerate()
+        .map(|(t, (pairs, walls))| Part {
+            bodies: lo[t]..lo[t + 1],
+            pairs,
+            walls,
         })
         .collect();
-    let mut force_parts = Vec::with_capacity(parts);
-    let mut torque_parts = Vec::with_capacity(parts);
-    let (mut force, mut torque) = (&mut b.force[..], &mut b.torque[..]);
-    for t in 0..parts {
-        let len = lo[t + 1] - lo[t];
-        let (f, rest) = force.split_at_mut(len);
-        force_parts.push(f);
-        force = rest;
-        let (q, rest) = torque.split_at_mut(if SPIN { len } else { 0 });
-        torque_parts.push(q);
-        torque = rest;
-    }
-    let position = &b.position;
-    let found: Vec<(Vec<Carried>, Vec<Carried>)> = force_parts
+    let crossing: Vec<Vec<Crossing>> = runs
+        .par_iter_mut()
+        .map(|p| {
+            for x in p.walls.iter_mut() {
+                laws.wall(x);
+            }
+            let end = p.bodies.end as u32;
+            p.pairs
+                .iter_mut()
+                .filter(|x| x.j >= end)
+                .map(|x| {
+                    if laws.history {
+                        laws.turn(x);
+                    }
+                    laws.pair(x);
+                    Crossing {
+                        j: x.j,
+                        point: x.point,
+                        force: x.force,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
+    let found: Vec<(Vec<Carried>, Vec<Carried>)> = runs
         .into_par_iter()
-        .zip(torque_parts)
+        .zip(cut(force, &lo))
+        .zip(cut(torque, &torque_at))
         .enumerate()
-        .map(|(t, (force, torque))| {
-            let p = part(t);
+        .map(|(t, ((p, force), torque))| {
             let mut out = (
                 Vec::with_capacity(p.pairs.len()),
                 Vec::with_capacity(p.walls.len()),
             );
-            p.sum::<SPIN>(
+            p.sum::<L, SPIN>(
+                laws,
                 &crossing[..t],
                 force,
                 torque,
-                position,
                 (&mut out.0, &mut out.1),
             );
             out
         })
         .collect();
-    concat(found.iter().map(|f| &f.0[..]), &mut c.carried);
-    concat(found.iter().map(|f| &f.1[..]), &mut c.carried_walls);
+    concat(found.iter().map(|f| &f.0[..]), carried);
+    concat(found.iter().map(|f| &f.1[..]), carried_walls);
 }
 
-/// A range of bodies and the contacts whose i lies in it.
+/// A range of bodies, and the contacts whose i lies in it.
 struct Part<'a> {
     bodies: std::ops::Range<usize>,
-    pairs: &'a [Contact],
-    walls: &'a [WallContact],
+    pairs: &'a mut [Contact],
+    walls: &'a mut [WallContact],
 }
 
 impl Part<'_> {
     /// This range's sums into `force` and `torque` (the range's own places;
     /// `torque` empty without `SPIN`): first the contacts of earlier ranges
     /// with j here (`earlier`, each range's list in order), then this
-    /// range's own contacts and wall contacts, whose nonzero histories go to
-    /// `out`.
-    fn sum<const SPIN: bool>(
-        &self,
-        earlier: &[Vec<&Contact>],
+    /// range's own contacts, each pair's force found here unless its j lies
+    /// beyond the range, then its wall contacts (forces found). Nonzero
+    /// histories go to `out`.
+    fn sum<L: ForceLaw, const SPIN: bool>(
+        self,
+        laws: &Laws<L>,
+        earlier: &[Vec<Crossing>],
         force: &mut [DVec3],
         torque: &mut [DVec3],
-        position: &[DVec3],
         out: (&mut Vec<Carried>, &mut Vec<Carried>),
     ) {
+        let position = laws.bodies.position;
         let (base, end) = (self.bodies.start, self.bodies.end);
         for x in earlier.iter().flatten() {
             let j = x.j as usize;
@@ -244,21 +325,34 @@ impl Part<'_> {
                 }
             }
         }
-        for x in self.pairs {
-            let (i, j) = (x.i as usize, x.j as usize);
-            if j < end {
-                force[j - base] += x.force;
-            }
-            force[i - base] -= x.force;
-            if SPIN {
-                if j < end {
-                    torque[j - base] += (x.point - position[j]).cross(x.force);
+        let last = end as u32;
+        // Blocks of contacts: first every history turned (a division and a
+        // square root each, which overlap in a loop of nothing else), then
+        // the law and the sums on each.
+        for block in self.pairs.chunks_mut(TURN) {
+            if laws.history {
+                for x in block.iter_mut().filter(|x| x.j < last) {
+                    laws.turn(x);
                 }
-                torque[i - base] -= (x.point - position[i]).cross(x.force);
             }
-            out.0.extend(Carried::of((x.i, x.j), x.history));
+            for x in block {
+                let (i, j) = (x.i as usize, x.j as usize);
+                let inside = x.j < last;
+                if inside {
+                    laws.pair(x);
+                    force[j - base] += x.force;
+                }
+                force[i - base] -= x.force;
+                if SPIN {
+                    if inside {
+                        torque[j - base] += (x.point - position[j]).cross(x.force);
+                    }
+                    torque[i - base] -= (x.point - position[i]).cross(x.force);
+                }
+                out.0.extend(Carried::of((x.i, x.j), x.history));
+            }
         }
-        for x in self.walls {
+        for x in self.walls.iter() {
             let i = x.i as usize;
             force[i - base] -= x.force;
             if SPIN {
