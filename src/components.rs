@@ -209,18 +209,20 @@ impl Carried {
 }
 
 /// This step's contacts, and their histories as the forces stage left them
-/// for the next step's narrow phase (only nonzero ones, 32 bytes each
-/// against a contact's 112; written in the force sums' pass, which reads
-/// every contact anyway).
+/// for the next step's narrow phase (32 bytes each against a contact's 112;
+/// written in the force sums' pass, which reads every contact anyway). A
+/// zero history and a missing one mean the same: the forces stage keeps
+/// every contact's when the law has histories and none otherwise, a restored
+/// checkpoint only the nonzero ones.
 #[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Contacts {
     /// Particle pairs, sorted by (i, j).
     pub pairs: Vec<Contact>,
-    /// The pairs' nonzero histories, sorted by key.
+    /// The pairs' histories, sorted by key.
     pub carried: Vec<Carried>,
     /// Wall contacts, sorted by (i, wall).
     pub walls: Vec<WallContact>,
-    /// The wall contacts' nonzero histories, sorted by key.
+    /// The wall contacts' histories, sorted by key.
     pub carried_walls: Vec<Carried>,
 }
 

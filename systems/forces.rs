@@ -7,7 +7,9 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{MIN_LEN, concat};
+use std::mem::MaybeUninit;
+
+use super::MIN_LEN;
 
 use crate::components::{
     Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
@@ -126,12 +128,12 @@ struct Crossing {
 ///
 /// The bodies are cut into one range per thread, and the contacts, sorted
 /// by (i, j) with j > i, into the runs whose i lies in each range. First
-/// every range's wall contacts and its pairs whose j lies beyond it get
-/// their forces, and those pairs are listed. Then each range's body takes
-/// its contributions from the lists of earlier ranges, in order, then from
-/// its own run, in order, each force found as the run reaches it: the order
-/// of one serial loop over all contacts. The nonzero histories for the next
-/// step's narrow phase are gathered in the same pass.
+/// every range's pairs whose j lies beyond it get their forces, and are
+/// listed. Then each range's body takes its contributions from the lists of
+/// earlier ranges, in order, then from its own run and its wall contacts,
+/// in order, each force found as the run reaches it: the order of one
+/// serial loop over all contacts. The histories for the next step's narrow
+/// phase are written in their places in the same pass.
 pub fn forces<L: ForceLaw>(
     table: Res<PairTable<L>>,
     clock: Res<Clock>,
@@ -193,7 +195,8 @@ fn cut<'a, T>(mut items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
 }
 
 /// The forces and sums of [`forces`] (torques with `SPIN`; `torque` is
-/// empty without).
+/// empty without). With histories, every contact's is carried, in contact
+/// order, each written in its place by the range that has it.
 fn sums<L: ForceLaw, const SPIN: bool>(
     laws: &Laws<L>,
     c: &mut Contacts,
@@ -208,22 +211,6 @@ fn sums<L: ForceLaw, const SPIN: bool>(
         walls,
         carried_walls,
     } = c;
-    if parts == 1 {
-        carried.clear();
-        carried.reserve_exact(pairs.len());
-        carried_walls.clear();
-        carried_walls.reserve_exact(walls.len());
-        for x in walls.iter_mut() {
-            laws.wall(x);
-        }
-        let whole = Part {
-            bodies: 0..n,
-            pairs,
-            walls,
-        };
-        whole.sum::<L, SPIN>(laws, &[], force, torque, (carried, carried_walls));
-        return;
-    }
     let lo: Vec<usize> = (0..=parts).map(|t| t * n / parts).collect();
     let pair_at: Vec<usize> = lo
         .iter()
@@ -233,6 +220,18 @@ fn sums<L: ForceLaw, const SPIN: bool>(
         .iter()
         .map(|&l| walls.partition_point(|x| (x.i as usize) < l))
         .collect();
+    let kept = |at: &[usize]| -> Vec<usize> {
+        if laws.history {
+            at.to_vec()
+        } else {
+            vec![0; parts + 1]
+        }
+    };
+    let (carried_at, carried_wall_at) = (kept(&pair_at), kept(&wall_at));
+    carried.clear();
+    carried.reserve_exact(carried_at[parts]);
+    carried_walls.clear();
+    carried_walls.reserve_exact(carried_wall_at[parts]);
     let mut runs: Vec<Part> = cut(pairs, &pair_at)
         .into_iter()
         .zip(cut(walls, &wall_at))
@@ -243,53 +242,64 @@ fn sums<L: ForceLaw, const SPIN: bool>(
             walls,
         })
         .collect();
-    let crossing: Vec<Vec<Crossing>> = runs
-        .par_iter_mut()
-        .map(|p| {
-            for x in p.walls.iter_mut() {
-                laws.wall(x);
-            }
-            let end = p.bodies.end as u32;
-            p.pairs
-                .iter_mut()
-                .filter(|x| x.j >= end)
-                .map(|x| {
-                    if laws.history {
-                        laws.turn(x);
-                    }
-                    laws.pair(x);
-                    Crossing {
-                        j: x.j,
-                        point: x.point,
-                        force: x.force,
-                    }
-                })
-                .collect()
-        })
-        .collect();
+    // The pairs that reach past their range, which later ranges' sums need
+    // first (none on one thread).
+    let crossing: Vec<Vec<Crossing>> = if parts == 1 {
+        Vec::new()
+    } else {
+        runs.par_iter_mut()
+            .map(|p| {
+                let end = p.bodies.end as u32;
+                p.pairs
+                    .iter_mut()
+                    .filter(|x| x.j >= end)
+                    .map(|x| {
+                        if laws.history {
+                            laws.turn(x);
+                        }
+                        laws.pair(x);
+                        Crossing {
+                            j: x.j,
+                            point: x.point,
+                            force: x.force,
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    };
     let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
-    let found: Vec<(Vec<Carried>, Vec<Carried>)> = runs
-        .into_par_iter()
+    let sums = |(t, (((p, force), torque), out)): (usize, (((Part, _), _), _))| {
+        p.sum::<L, SPIN>(laws, &crossing[..t], force, torque, out);
+    };
+    let work = runs
+        .into_iter()
         .zip(cut(force, &lo))
         .zip(cut(torque, &torque_at))
-        .enumerate()
-        .map(|(t, ((p, force), torque))| {
-            let mut out = (
-                Vec::with_capacity(p.pairs.len()),
-                Vec::with_capacity(p.walls.len()),
-            );
-            p.sum::<L, SPIN>(
-                laws,
-                &crossing[..t],
-                force,
-                torque,
-                (&mut out.0, &mut out.1),
-            );
-            out
-        })
-        .collect();
-    concat(found.iter().map(|f| &f.0[..]), carried);
-    concat(found.iter().map(|f| &f.1[..]), carried_walls);
+        .zip(
+            cut(
+                &mut carried.spare_capacity_mut()[..carried_at[parts]],
+                &carried_at,
+            )
+            .into_iter()
+            .zip(cut(
+                &mut carried_walls.spare_capacity_mut()[..carried_wall_at[parts]],
+                &carried_wall_at,
+            )),
+        )
+        .enumerate();
+    if parts == 1 {
+        work.for_each(sums);
+    } else {
+        work.collect::<Vec<_>>().into_par_iter().for_each(sums);
+    }
+    // SAFETY: the ranges' slots tile the first places of each list's spare
+    // capacity, and each range wrote every one of its slots (a history for
+    // each of its contacts when histories are kept, no slot otherwise).
+    unsafe {
+        carried.set_len(carried_at[parts]);
+        carried_walls.set_len(carried_wall_at[parts]);
+    }
 }
 
 /// A range of bodies, and the contacts whose i lies in it.
@@ -299,20 +309,26 @@ struct Part<'a> {
     walls: &'a mut [WallContact],
 }
 
+/// Slots for a range's carried histories: one per pair contact and one per
+/// wall contact, or none without histories.
+type Slots<'a> = (
+    &'a mut [MaybeUninit<Carried>],
+    &'a mut [MaybeUninit<Carried>],
+);
+
 impl Part<'_> {
     /// This range's sums into `force` and `torque` (the range's own places;
     /// `torque` empty without `SPIN`): first the contacts of earlier ranges
     /// with j here (`earlier`, each range's list in order), then this
     /// range's own contacts, each pair's force found here unless its j lies
-    /// beyond the range, then its wall contacts (forces found). Nonzero
-    /// histories go to `out`.
+    /// beyond the range, then its wall contacts. Histories go to `out`.
     fn sum<L: ForceLaw, const SPIN: bool>(
         self,
         laws: &Laws<L>,
         earlier: &[Vec<Crossing>],
         force: &mut [DVec3],
         torque: &mut [DVec3],
-        out: (&mut Vec<Carried>, &mut Vec<Carried>),
+        out: Slots,
     ) {
         let position = laws.bodies.position;
         let (base, end) = (self.bodies.start, self.bodies.end);
@@ -326,16 +342,17 @@ impl Part<'_> {
             }
         }
         let last = end as u32;
+        let keep = laws.history;
         // Blocks of contacts: first every history turned (a division and a
         // square root each, which overlap in a loop of nothing else), then
         // the law and the sums on each.
-        for block in self.pairs.chunks_mut(TURN) {
-            if laws.history {
+        for (b, block) in self.pairs.chunks_mut(TURN).enumerate() {
+            if keep {
                 for x in block.iter_mut().filter(|x| x.j < last) {
                     laws.turn(x);
                 }
             }
-            for x in block {
+            for (k, x) in block.iter_mut().enumerate() {
                 let (i, j) = (x.i as usize, x.j as usize);
                 let inside = x.j < last;
                 if inside {
@@ -349,16 +366,27 @@ impl Part<'_> {
                     }
                     torque[i - base] -= (x.point - position[i]).cross(x.force);
                 }
-                out.0.extend(Carried::of((x.i, x.j), x.history));
+                if keep {
+                    let _ = out.0[b * TURN + k].write(Carried {
+                        key: (x.i, x.j),
+                        history: x.history,
+                    });
+                }
             }
         }
-        for x in self.walls.iter() {
+        for (k, x) in self.walls.iter_mut().enumerate() {
+            laws.wall(x);
             let i = x.i as usize;
             force[i - base] -= x.force;
             if SPIN {
                 torque[i - base] -= (x.point - position[i]).cross(x.force);
             }
-            out.1.extend(Carried::of((x.i, x.wall), x.history));
+            if keep {
+                let _ = out.1[k].write(Carried {
+                    key: (x.i, x.wall),
+                    history: x.history,
+                });
+            }
         }
     }
 }

@@ -79,7 +79,7 @@ pub enum Stage {
     /// [`narrow_phase::monitor`].
     NarrowPhase,
     /// Reads `Contacts` and `Bodies`; writes contact forces, the force and
-    /// torque of every body, and the nonzero histories the next step's
+    /// torque of every body, and the histories the next step's
     /// narrow phase carries over. System: [`forces::forces`] for the
     /// scene's law.
     Forces,
