@@ -483,8 +483,12 @@ impl Regular {
                 }
             }
         }
-        self.stamp += 1;
+        // Two fresh stamps: tetrahedra in conflict get the second, and those
+        // tested and found outside the first, so that a tetrahedron on
+        // several facets of the cavity is tested once.
+        self.stamp += 2;
         let stamp = self.stamp;
+        let outside = stamp - 1;
         let mut conflict = std::mem::take(&mut self.conflict);
         let mut boundary = std::mem::take(&mut self.boundary);
         conflict.clear();
@@ -497,13 +501,15 @@ impl Regular {
             head += 1;
             for f in 0..4 {
                 let m = self.tets[k as usize].n[f];
-                if self.mark[m as usize] == stamp {
+                let mark = self.mark[m as usize];
+                if mark == stamp {
                     continue;
                 }
-                if self.conflicts(m, i) {
+                if mark != outside && self.conflicts(m, i) {
                     self.mark[m as usize] = stamp;
                     conflict.push(m);
                 } else {
+                    self.mark[m as usize] = outside;
                     let back = self.tets[m as usize]
                         .n
                         .iter()
