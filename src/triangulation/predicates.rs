@@ -298,7 +298,15 @@ pub struct WeightedPoint {
 /// ranks perturbed more), so that every input gives one consistent answer.
 #[inline]
 pub fn power_test(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> i32 {
-    let s = power_sign(&p, &t);
+    power_test_within(p, t, f64::INFINITY)
+}
+
+/// [`power_test`], with a first filter that needs no work of its own: a
+/// determinant beyond `bound` has the sign it seems to have, when `bound`
+/// is [`power_bound`] of a set holding all five points (or larger).
+#[inline]
+pub fn power_test_within(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64), bound: f64) -> i32 {
+    let s = power_sign(&p, &t, bound);
     if s != 0 {
         return s;
     }
@@ -323,12 +331,40 @@ fn power_tie(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
         .expect("power_test needs a positively oriented tetrahedron")
 }
 
-/// Rows of the power-test matrix relative to t, in floating point. As for
-/// [`orient3d`], a coarse bound on the permanent comes first: each of its
-/// 24 products is at most m_x m_y m_z m_l, the largest magnitude in each
-/// column.
+/// The sign of the power test's determinant (−1 when it is positive) with
+/// `bound` as the first filter (infinite for none), then the coarse one,
+/// then the permanent's bound, then the exact sign.
 #[inline(always)]
-fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
+fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64), bound: f64) -> i32 {
+    let (rows, squares) = power_matrix(p, t);
+    let det = det4(&rows);
+    if det > bound {
+        return -1;
+    }
+    if det < -bound {
+        return 1;
+    }
+    let coarse = power_coarse(&rows, squares, p, t);
+    // For a positively oriented tetrahedron D < 0 exactly when t is closer
+    // than orthogonal (Shewchuk's insphere with the opposite orientation
+    // convention, lifted by the weights); the tests check it against the
+    // orthosphere.
+    if det > coarse {
+        return -1;
+    }
+    if det < -coarse {
+        return 1;
+    }
+    power_close(p, t, &rows, det)
+}
+
+/// Rows of the power-test matrix relative to t, in floating point, and the
+/// squared lengths of their first three columns.
+#[inline(always)]
+fn power_matrix(
+    p: &[(WeightedPoint, u64); 4],
+    t: &(WeightedPoint, u64),
+) -> ([[f64; 4]; 4], [f64; 4]) {
     let (tp, tw) = (t.0.point, t.0.weight);
     let (pa, pb, pc, pd) = (&p[0].0, &p[1].0, &p[2].0, &p[3].0);
     let (ax, ay, az) = (pa.point.x - tp.x, pa.point.y - tp.y, pa.point.z - tp.z);
@@ -351,28 +387,59 @@ fn power_sign(p: &[(WeightedPoint, u64); 4], t: &(WeightedPoint, u64)) -> i32 {
         [cx, cy, cz, cl],
         [dx, dy, dz, dl],
     ];
-    let det = det4(&rows);
-    let big =
-        |a: f64, b: f64, c: f64, d: f64| larger(larger(a.abs(), b.abs()), larger(c.abs(), d.abs()));
-    let ml = larger(
-        larger(a2 + pa.weight.abs(), b2 + pb.weight.abs()),
-        larger(c2 + pc.weight.abs(), d2 + pd.weight.abs()),
-    ) + tw.abs();
-    let coarse = 384.0
-        * EPS
-        * (1.0 + 16.0 * EPS)
-        * (big(ax, bx, cx, dx) * big(ay, by, cy, dy) * big(az, bz, cz, dz) * ml);
-    // For a positively oriented tetrahedron D < 0 exactly when t is closer
-    // than orthogonal (Shewchuk's insphere with the opposite orientation
-    // convention, lifted by the weights); the tests check it against the
-    // orthosphere.
-    if det > coarse {
-        return -1;
+    (rows, [a2, b2, c2, d2])
+}
+
+/// The coarse bound on the power test's rounding. As for [`orient3d`], it
+/// bounds the permanent: each of its 24 products is at most
+/// m_x m_y m_z m_l, the largest magnitude in each column.
+#[inline(always)]
+fn power_coarse(
+    rows: &[[f64; 4]; 4],
+    squares: [f64; 4],
+    p: &[(WeightedPoint, u64); 4],
+    t: &(WeightedPoint, u64),
+) -> f64 {
+    let big = |c: usize| {
+        larger(
+            larger(rows[0][c].abs(), rows[1][c].abs()),
+            larger(rows[2][c].abs(), rows[3][c].abs()),
+        )
+    };
+    let lift = |k: usize| squares[k] + p[k].0.weight.abs();
+    let ml = larger(larger(lift(0), lift(1)), larger(lift(2), lift(3))) + t.0.weight.abs();
+    384.0 * EPS * (1.0 + 16.0 * EPS) * (big(0) * big(1) * big(2) * ml)
+}
+
+/// A bound on [`power_sign`]'s coarse bound for any five of `points`, for
+/// [`power_test_within`]: its formula with each column's largest magnitude
+/// replaced by the points' extent along that axis, and the lift column's by
+/// the squared extents plus twice the largest weight. Rounding is monotone
+/// and every factor is at least the one it replaces, so the result is at
+/// least the coarse bound of any five of the points, each difference and
+/// square rounded as the coarse bound rounds them. Infinite when there is
+/// no point or a coordinate or weight is not finite.
+pub fn power_bound(points: &[WeightedPoint]) -> f64 {
+    let Some(first) = points.first() else {
+        return f64::INFINITY;
+    };
+    let (mut lo, mut hi, mut w) = (first.point, first.point, 0.0f64);
+    for p in points {
+        lo = lo.min(p.point);
+        hi = hi.max(p.point);
+        w = larger(w, p.weight.abs());
     }
-    if det < -coarse {
-        return 1;
+    let e = hi - lo;
+    let lift = (e.x * e.x + e.y * e.y + e.z * e.z) + w + w;
+    let bound = 384.0 * EPS * (1.0 + 16.0 * EPS) * (e.x * e.y * e.z * lift);
+    let finite = points
+        .iter()
+        .all(|p| p.point.is_finite() && p.weight.is_finite());
+    if finite && bound.is_finite() {
+        bound
+    } else {
+        f64::INFINITY
     }
-    power_close(p, t, &rows, det)
 }
 
 /// The larger of two numbers that are not NaN (one comparison, where
@@ -855,10 +922,45 @@ mod tests {
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(2000))]
+        /// A build's static bound is at least the coarse bound of any five
+        /// of its points (so that it decides only what the coarse filter
+        /// would), on random and lattice points at tiny and huge scales,
+        /// far from the origin, with weights over fourteen decades.
+        #[test]
+        fn power_bound_covers_the_coarse_bound_of_any_five(
+            coords in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -12.0..2.0f64), 5..40),
+            lattice in proptest::bool::ANY,
+            scale in proptest::sample::select(vec![1e-9, 1e-3, 1.0, 1e3]),
+            offset in proptest::sample::select(vec![0.0, 1.0, 1e4, -3e7]),
+            picks in proptest::collection::vec(proptest::collection::vec(0..40usize, 5), 1..8),
+        ) {
+            let points: Vec<WeightedPoint> = coords
+                .iter()
+                .map(|&(x, y, z, w)| {
+                    let q = DVec3::new(x, y, z) * 4.0;
+                    let q = if lattice { q.round() } else { q };
+                    let weight = if lattice { scale * scale } else { 10f64.powf(w) * scale * scale };
+                    wp(q.x * scale + offset, q.y * scale, q.z * scale - offset, weight)
+                })
+                .collect();
+            let bound = power_bound(&points);
+            for pick in &picks {
+                let at = |k: usize| (points[pick[k] % points.len()], 0u64);
+                let p = [at(0), at(1), at(2), at(3)];
+                let t = at(4);
+                let (rows, squares) = power_matrix(&p, &t);
+                proptest::prop_assert!(bound >= power_coarse(&rows, squares, &p, &t));
+            }
+        }
+    }
+
+    proptest::proptest! {
         #![proptest_config(proptest::test_runner::Config::with_cases(4000))]
-        /// The exact evaluations against big-integer arithmetic, on integer
-        /// points of a wide range, of a tiny lattice (where zeros abound)
-        /// and of that lattice blown up, offset from the origin.
+        /// The exact evaluations, and the power test with the static filter
+        /// of a build, against big-integer arithmetic, on integer points of
+        /// a wide range, of a tiny lattice (where zeros abound) and of that
+        /// lattice blown up, offset from the origin.
         #[test]
         fn exact_evaluations_match_integer_arithmetic(
             wide in proptest::collection::vec(-(1i64 << 50)..(1i64 << 50), 20),
@@ -881,6 +983,13 @@ mod tests {
             let f = |q: [i64; 4]| (wp(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64), 0u64);
             let pf = [f(p[0]), f(p[1]), f(p[2]), f(p[3])];
             proptest::prop_assert_eq!(power_exact(&pf, &f(t)), signum(&power_det_big(&p, t)));
+            // The filter decides nearly degenerate input only where the
+            // rounded determinant's sign is proven.
+            let five = [pf[0].0, pf[1].0, pf[2].0, pf[3].0, f(t).0];
+            proptest::prop_assert_eq!(
+                power_sign(&pf, &f(t), power_bound(&five)),
+                -signum(&power_det_big(&p, t))
+            );
             let d = |k: usize| [0, 1, 2].map(|c| BigInt::from(p[k][c] - t[c]));
             let point = |q: [i64; 4]| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
             proptest::prop_assert_eq!(

@@ -19,7 +19,7 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use super::predicates::{WeightedPoint, orient3d, power_test};
+use super::predicates::{WeightedPoint, orient3d, power_bound, power_test_within};
 
 mod kinetic;
 
@@ -127,6 +127,21 @@ pub struct Regular {
     #[serde(skip)]
     made: Vec<u32>,
     stamp: u32,
+    /// The power tests' first filter during a build (see [`Filter`]).
+    #[serde(skip)]
+    filter: Filter,
+}
+
+/// A [`power_bound`] of every point, while a build inserts them (the points
+/// do not move then); infinite otherwise, which leaves the power tests to
+/// their own filters.
+#[derive(Debug, Clone, Copy)]
+struct Filter(f64);
+
+impl Default for Filter {
+    fn default() -> Filter {
+        Filter(f64::INFINITY)
+    }
 }
 
 /// A facet of a cavity's boundary, as an insertion records it: the new
@@ -295,6 +310,7 @@ impl Regular {
             .find(|&i| orient3d(pt(first), pt(second), pt(third), pt(i)) != 0)
             .ok_or(TriangulationError::Flat(left))?;
         self.initial([first, second, third, fourth]);
+        self.filter = Filter(power_bound(&self.points));
         let mut last = 0u32;
         for &i in &order {
             if [first, second, third, fourth].contains(&i) {
@@ -302,6 +318,7 @@ impl Regular {
             }
             last = self.insert(i, last);
         }
+        self.filter = Filter::default();
         Ok(())
     }
 
@@ -382,7 +399,7 @@ impl Regular {
             return self.hull_conflicts(k, j, i);
         }
         let v = tet.v.map(|x| self.weighted(x));
-        power_test(v, self.weighted(i)) > 0
+        power_test_within(v, self.weighted(i), self.filter.0) > 0
     }
 
     /// Whether infinite tetrahedron `k` (infinite vertex at `j`) conflicts
