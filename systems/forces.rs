@@ -269,7 +269,7 @@ fn sums<L: ForceLaw, const SPIN: bool>(
             .collect()
     };
     let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
-    let sums = |(t, (((p, force), torque), out)): (usize, (((Part, _), _), _))| {
+    let sum_range = |(t, (((p, force), torque), out)): (usize, (((Part, _), _), _))| {
         p.sum::<L, SPIN>(laws, &crossing[..t], force, torque, out);
     };
     let work = runs
@@ -289,9 +289,9 @@ fn sums<L: ForceLaw, const SPIN: bool>(
         )
         .enumerate();
     if parts == 1 {
-        work.for_each(sums);
+        work.for_each(sum_range);
     } else {
-        work.collect::<Vec<_>>().into_par_iter().for_each(sums);
+        work.collect::<Vec<_>>().into_par_iter().for_each(sum_range);
     }
     // SAFETY: the ranges' slots tile the first places of each list's spare
     // capacity, and each range wrote every one of its slots (a history for
