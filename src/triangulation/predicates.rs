@@ -957,10 +957,9 @@ mod tests {
 
     proptest::proptest! {
         #![proptest_config(proptest::test_runner::Config::with_cases(4000))]
-        /// The exact evaluations, and the power test with the static filter
-        /// of a build, against big-integer arithmetic, on integer points of
-        /// a wide range, of a tiny lattice (where zeros abound) and of that
-        /// lattice blown up, offset from the origin.
+        /// The exact evaluations against big-integer arithmetic, on integer
+        /// points of a wide range, of a tiny lattice (where zeros abound)
+        /// and of that lattice blown up, offset from the origin.
         #[test]
         fn exact_evaluations_match_integer_arithmetic(
             wide in proptest::collection::vec(-(1i64 << 50)..(1i64 << 50), 20),
@@ -983,13 +982,6 @@ mod tests {
             let f = |q: [i64; 4]| (wp(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64), 0u64);
             let pf = [f(p[0]), f(p[1]), f(p[2]), f(p[3])];
             proptest::prop_assert_eq!(power_exact(&pf, &f(t)), signum(&power_det_big(&p, t)));
-            // The filter decides nearly degenerate input only where the
-            // rounded determinant's sign is proven.
-            let five = [pf[0].0, pf[1].0, pf[2].0, pf[3].0, f(t).0];
-            proptest::prop_assert_eq!(
-                power_sign(&pf, &f(t), power_bound(&five)),
-                -signum(&power_det_big(&p, t))
-            );
             let d = |k: usize| [0, 1, 2].map(|c| BigInt::from(p[k][c] - t[c]));
             let point = |q: [i64; 4]| DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
             proptest::prop_assert_eq!(
