@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use std::mem::MaybeUninit;
 
-use super::MIN_LEN;
+use super::{MIN_LEN, tile};
 
 use crate::components::{
     Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
@@ -183,15 +183,9 @@ pub fn forces<L: ForceLaw>(
     }
 }
 
-/// `items` cut at the given places.
-fn cut<'a, T>(mut items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
-    let mut out = Vec::with_capacity(at.len().saturating_sub(1));
-    for w in at.windows(2) {
-        let (part, rest) = std::mem::take(&mut items).split_at_mut(w[1] - w[0]);
-        out.push(part);
-        items = rest;
-    }
-    out
+/// `items` cut at the given places (the first at 0).
+fn cut<'a, T>(items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
+    tile(items, at.windows(2).map(|w| w[1] - w[0]))
 }
 
 /// The forces and sums of [`forces`] (torques with `SPIN`; `torque` is

@@ -14,17 +14,13 @@ pub mod record;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::SingleThreadedExecutor;
 use rayon::prelude::*;
-use std::mem::MaybeUninit;
 
 /// Items per rayon task in the per-particle and per-contact loops: below this
 /// a loop runs on one thread, where splitting would cost more than it saves.
 pub const MIN_LEN: usize = 1024;
 
 /// `places` cut into consecutive slots of the given lengths.
-pub(crate) fn tile<T>(
-    mut places: &mut [MaybeUninit<T>],
-    lens: impl Iterator<Item = usize>,
-) -> Vec<&mut [MaybeUninit<T>]> {
+pub(crate) fn tile<T>(mut places: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     let mut slots = Vec::new();
     for len in lens {
         let (here, after) = places.split_at_mut(len);
