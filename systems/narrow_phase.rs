@@ -427,25 +427,6 @@ impl<'a> Histories<'a> {
     }
 }
 
-/// Give each of `new` the carried history of its key; both sorted by key,
-/// `new` any run of this step's contacts.
-fn carry<T>(
-    old: &[Carried],
-    new: &mut [T],
-    key: impl Fn(&T) -> (u32, u32),
-    set: impl Fn(&mut T, DVec3),
-) {
-    // Nothing carried (no friction, or no contact last step): no pass.
-    if old.is_empty() {
-        return;
-    }
-    let mut histories = Histories::from(old, new.first().map(&key));
-    for c in new.iter_mut() {
-        let h = histories.of(key(c));
-        set(c, h);
-    }
-}
-
 /// Distance of point `p` to a wall's surface, signed (negative beyond a
 /// plane or outside a cylinder; a funnel's shell is solid on both sides, so
 /// never negative), and the unit normal from `p` towards the surface.
@@ -542,11 +523,113 @@ fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
 /// Where the wall contacts last measured each particle, and how far it
 /// may go from there and stay clear of every wall (0: measure it every
 /// step). Kept by the system between steps, dropped when the walls change;
-/// particles poured in since start at 0.
+/// particles poured in since start at 0. On several threads, each run of
+/// particles' buffers are kept too, so that a bed's floor layer does not
+/// grow a buffer from nothing every step.
 #[derive(Default)]
 pub struct WallRoom {
     at: Vec<DVec3>,
     room: Vec<f64>,
+    runs: Vec<WallRun>,
+}
+
+/// A run of particles' wall contacts and escapes, and the largest overlap
+/// among its contacts.
+struct WallRun {
+    found: Vec<WallContact>,
+    gone: Vec<(u32, u32)>,
+    worst: Worst,
+}
+
+impl Default for WallRun {
+    fn default() -> WallRun {
+        WallRun {
+            found: Vec::new(),
+            gone: Vec::new(),
+            worst: NO_OVERLAP,
+        }
+    }
+}
+
+/// What measuring particles against the walls reads.
+struct WallFinder<'a> {
+    walls: &'a [Wall],
+    kinds: &'a [Kind],
+    bodies: &'a Bodies,
+    posed: &'a Posed,
+    carried: &'a [Carried],
+}
+
+impl WallFinder<'_> {
+    /// The wall contacts of the particles from `first` on, one per place of
+    /// `at` and `room`, with their carried histories, in order to `found`,
+    /// and the particles beyond a wall to `gone`; returns the largest
+    /// overlap (the first among equals).
+    fn run(
+        &self,
+        first: usize,
+        at: &mut [DVec3],
+        room: &mut [f64],
+        found: &mut Vec<WallContact>,
+        gone: &mut Vec<(u32, u32)>,
+    ) -> Worst {
+        let mut histories = Histories::from(self.carried, Some((first as u32, 0)));
+        let mut worst = NO_OVERLAP;
+        for (k, (at, room)) in at.iter_mut().zip(room.iter_mut()).enumerate() {
+            let i = first + k;
+            let x = self.bodies.position[i];
+            // Within its room of where it was last measured, a particle is
+            // clear of every wall: most of a bed's particles, passed over
+            // with one distance.
+            if (x - *at).length_squared() < *room * *room {
+                continue;
+            }
+            let kind = self.kinds[self.bodies.species[i] as usize];
+            // Beyond this from a wall, the mass centre keeps every vertex
+            // further than r from it (a distance to a surface changes no
+            // faster than the point moves), with room for rounding.
+            let clear = (1.0 + 1e-9) * kind.bounding;
+            let mut least = f64::INFINITY;
+            for (w, wall) in self.walls.iter().enumerate() {
+                if let Some(r) = clearance(wall, x, clear) {
+                    least = least.min(r);
+                    continue;
+                }
+                least = 0.0;
+                let (centre, centre_normal) = point_to_wall(wall, x);
+                let (d, normal, p) = if kind.vertices == 1 {
+                    // A sphere's skeleton is its mass centre.
+                    (centre, centre_normal, x)
+                } else if centre > clear {
+                    continue;
+                } else {
+                    wall_distance(wall, self.posed.skeleton(i, kind.vertices))
+                };
+                let (i, w) = (i as u32, w as u32);
+                if d < 0.0 && centre < 0.0 {
+                    gone.push((i, w));
+                }
+                if d < kind.radius {
+                    let overlap = kind.radius - d;
+                    if overlap > worst.0 {
+                        worst = (overlap, i, w);
+                    }
+                    found.push(WallContact {
+                        i,
+                        wall: w,
+                        overlap,
+                        normal,
+                        point: p + normal * d,
+                        history: histories.of((i, w)),
+                        force: DVec3::ZERO,
+                    });
+                }
+            }
+            *at = x;
+            *room = least.max(0.0);
+        }
+        worst
+    }
 }
 
 /// Closest point of a posed skeleton to a wall: (signed distance to the wall
@@ -591,10 +674,8 @@ pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: 
     }
 }
 
-/// A chunk's wall contacts, and its escaped (particle, wall) pairs.
-type ChunkWallContacts = (Vec<WallContact>, Vec<(u32, u32)>);
-
-/// Particle–wall contacts, and particles beyond a wall.
+/// Particle–wall contacts, with last step's tangential histories carried
+/// over, and particles beyond a wall.
 pub fn wall_contacts(
     walls: Res<Walls>,
     posed: Res<Posed>,
@@ -612,84 +693,43 @@ pub fn wall_contacts(
     }
     room.at.resize(n, DVec3::ZERO);
     room.room.resize(n, 0.0);
-    let WallRoom { at, room } = &mut *room;
-    let found: Vec<ChunkWallContacts> = at
-        .par_chunks_mut(MIN_LEN)
+    let WallRoom { at, room, runs } = &mut *room;
+    let Contacts {
+        walls: found,
+        carried_walls,
+        ..
+    } = &mut *contacts;
+    let finder = WallFinder {
+        walls: &walls.0,
+        kinds: &kinds,
+        bodies: &bodies,
+        posed: &posed,
+        carried: carried_walls,
+    };
+    found.clear();
+    checks.escapes.clear();
+    if rayon::current_num_threads() == 1 {
+        // One thread: straight into place, no run buffers to copy.
+        checks.worst = finder.run(0, at, room, found, &mut checks.escapes);
+        return;
+    }
+    runs.resize_with(n.div_ceil(MIN_LEN), WallRun::default);
+    runs.par_iter_mut()
+        .zip(at.par_chunks_mut(MIN_LEN))
         .zip(room.par_chunks_mut(MIN_LEN))
         .enumerate()
-        .map(|(chunk, (at, room))| {
-            let mut out = Vec::new();
-            let mut gone = Vec::new();
-            for (k, i) in (chunk * MIN_LEN..((chunk + 1) * MIN_LEN).min(n)).enumerate() {
-                let x = bodies.position[i];
-                // Within its room of where it was last measured, a particle
-                // is clear of every wall: most of a bed's particles, passed
-                // over with one distance.
-                if (x - at[k]).length_squared() < room[k] * room[k] {
-                    continue;
-                }
-                let kind = kinds[bodies.species[i] as usize];
-                // Beyond this from a wall, the mass centre keeps every
-                // vertex further than r from it (a distance to a surface
-                // changes no faster than the point moves), with room for
-                // rounding.
-                let clear = (1.0 + 1e-9) * kind.bounding;
-                let mut least = f64::INFINITY;
-                for (w, wall) in walls.0.iter().enumerate() {
-                    if let Some(r) = clearance(wall, x, clear) {
-                        least = least.min(r);
-                        continue;
-                    }
-                    least = 0.0;
-                    let (centre, centre_normal) = point_to_wall(wall, x);
-                    let (d, normal, p) = if kind.vertices == 1 {
-                        // A sphere's skeleton is its mass centre.
-                        (centre, centre_normal, x)
-                    } else if centre > clear {
-                        continue;
-                    } else {
-                        wall_distance(wall, posed.skeleton(i, kind.vertices))
-                    };
-                    if d < 0.0 && centre < 0.0 {
-                        gone.push((i as u32, w as u32));
-                    }
-                    if d < kind.radius {
-                        out.push(WallContact {
-                            i: i as u32,
-                            wall: w as u32,
-                            overlap: kind.radius - d,
-                            normal,
-                            point: p + normal * d,
-                            history: DVec3::ZERO,
-                            force: DVec3::ZERO,
-                        });
-                    }
-                }
-                at[k] = x;
-                room[k] = least.max(0.0);
-            }
-            (out, gone)
-        })
-        .collect();
-    let c = &mut *contacts;
-    c.walls.clear();
-    checks.escapes.clear();
-    checks.worst = NO_OVERLAP;
-    for (f, gone) in found {
-        for x in &f {
-            if x.overlap > checks.worst.0 {
-                checks.worst = (x.overlap, x.i, x.wall);
-            }
-        }
-        c.walls.extend(f);
-        checks.escapes.extend(gone);
+        .for_each(|(k, ((run, at), room))| {
+            run.found.clear();
+            run.gone.clear();
+            run.worst = finder.run(k * MIN_LEN, at, room, &mut run.found, &mut run.gone);
+        });
+    checks.worst = runs.iter().fold(NO_OVERLAP, |worst, r| {
+        if r.worst.0 > worst.0 { r.worst } else { worst }
+    });
+    for r in runs.iter() {
+        checks.escapes.extend_from_slice(&r.gone);
     }
-    carry(
-        &c.carried_walls,
-        &mut c.walls,
-        |x| (x.i, x.wall),
-        |x, h| x.history = h,
-    );
+    concat(runs.iter().map(|r| &r.found[..]), found);
 }
 
 /// Largest overlap of the step against ξ_m, intersecting skeletons, and
