@@ -1,7 +1,8 @@
 //! Forces stage: the scene's force law, compiled for that law (no dynamic
 //! call per contact), turns every contact into a force, and forces and
-//! torques are summed per body in contact order in the same pass, so that
-//! the result does not depend on the number of threads.
+//! torques are summed per body in one fixed order in the same pass (its
+//! wall contacts, then its pair contacts from the last to the first), so
+//! that the result does not depend on the number of threads.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -123,17 +124,21 @@ struct Crossing {
 }
 
 /// Contact forces with law `L`, and per-body sums of forces (and torques
-/// with spin) in contact order, so that the result does not depend on the
-/// number of threads.
+/// with spin) in a fixed order, so that the result does not depend on the
+/// number of threads: each body's wall contacts in contact order, then its
+/// pair contacts in reverse contact order.
 ///
 /// The bodies are cut into one range per thread, and the contacts, sorted
-/// by (i, j) with j > i, into the runs whose i lies in each range. First
-/// every range's pairs whose j lies beyond it get their forces, and are
-/// listed. Then each range's body takes its contributions from the lists of
-/// earlier ranges, in order, then from its own run and its wall contacts,
-/// in order, each force found as the run reaches it: the order of one
-/// serial loop over all contacts. The histories for the next step's narrow
-/// phase are written in their places in the same pass.
+/// by (i, j) with j > i, into the runs whose i lies in each range. Each
+/// range sums its wall contacts, then its run from the last contact to the
+/// first, each force found as the sum reaches it, and lists the pairs whose
+/// j lies beyond it. Then each range takes the listed pairs of earlier
+/// ranges, the latest first. A body's contributions from earlier ranges
+/// are its earliest contacts, so they come last in reverse order: no range
+/// waits for another, where forward order would make every later range
+/// wait for the pairs reaching into it before it could start. The
+/// histories for the next step's narrow phase are written in their places
+/// in the same pass.
 pub fn forces<L: ForceLaw>(
     table: Res<PairTable<L>>,
     clock: Res<Clock>,
@@ -226,7 +231,7 @@ fn sums<L: ForceLaw, const SPIN: bool>(
     carried.reserve_exact(carried_at[parts]);
     carried_walls.clear();
     carried_walls.reserve_exact(carried_wall_at[parts]);
-    let mut runs: Vec<Part> = cut(pairs, &pair_at)
+    let runs: Vec<Part> = cut(pairs, &pair_at)
         .into_iter()
         .zip(cut(walls, &wall_at))
         .enumerate()
@@ -236,35 +241,9 @@ fn sums<L: ForceLaw, const SPIN: bool>(
             walls,
         })
         .collect();
-    // The pairs that reach past their range, which later ranges' sums need
-    // first (none on one thread).
-    let crossing: Vec<Vec<Crossing>> = if parts == 1 {
-        Vec::new()
-    } else {
-        runs.par_iter_mut()
-            .map(|p| {
-                let end = p.bodies.end as u32;
-                p.pairs
-                    .iter_mut()
-                    .filter(|x| x.j >= end)
-                    .map(|x| {
-                        if laws.history {
-                            laws.turn(x);
-                        }
-                        laws.pair(x);
-                        Crossing {
-                            j: x.j,
-                            point: x.point,
-                            force: x.force,
-                        }
-                    })
-                    .collect()
-            })
-            .collect()
-    };
     let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
-    let sum_range = |(t, (((p, force), torque), out)): (usize, (((Part, _), _), _))| {
-        p.sum::<L, SPIN>(laws, &crossing[..t], force, torque, out);
+    let sum_range = |(((p, force), torque), out): (((Part, _), _), _)| -> Vec<Crossing> {
+        p.sum::<L, SPIN>(laws, force, torque, out)
     };
     let work = runs
         .into_iter()
@@ -280,12 +259,37 @@ fn sums<L: ForceLaw, const SPIN: bool>(
                 &mut carried_walls.spare_capacity_mut()[..carried_wall_at[parts]],
                 &carried_wall_at,
             )),
-        )
-        .enumerate();
+        );
     if parts == 1 {
-        work.for_each(sum_range);
+        work.for_each(|w| {
+            let _ = sum_range(w);
+        });
     } else {
-        work.collect::<Vec<_>>().into_par_iter().for_each(sum_range);
+        let reaching: Vec<Vec<Crossing>> = work
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(sum_range)
+            .collect();
+        // Then each range takes the pairs of earlier ranges that reach into
+        // it, the latest first: every body's pairs summed from the last
+        // contact to the first, as on one thread.
+        let position = laws.bodies.position;
+        cut(force, &lo)
+            .into_par_iter()
+            .zip(cut(torque, &torque_at))
+            .enumerate()
+            .for_each(|(t, (force, torque))| {
+                let (base, end) = (lo[t], lo[t + 1]);
+                for x in reaching[..t].iter().rev().flatten() {
+                    let j = x.j as usize;
+                    if (base..end).contains(&j) {
+                        force[j - base] += x.force;
+                        if SPIN {
+                            torque[j - base] += (x.point - position[j]).cross(x.force);
+                        }
+                    }
+                }
+            });
     }
     // SAFETY: the ranges' slots tile the first places of each list's spare
     // capacity, and each range wrote every one of its slots (a history for
@@ -312,62 +316,21 @@ type Slots<'a> = (
 
 impl Part<'_> {
     /// This range's sums into `force` and `torque` (the range's own places;
-    /// `torque` empty without `SPIN`): first the contacts of earlier ranges
-    /// with j here (`earlier`, each range's list in order), then this
-    /// range's own contacts, each pair's force found here unless its j lies
-    /// beyond the range, then its wall contacts. Histories go to `out`.
+    /// `torque` empty without `SPIN`): first its wall contacts, in order,
+    /// then its pair contacts from the last to the first, each force found
+    /// as the sum reaches it. Returns the pairs whose j lies beyond the
+    /// range, in the order met, for the later range's sum. Histories go to
+    /// `out`.
     fn sum<L: ForceLaw, const SPIN: bool>(
         self,
         laws: &Laws<L>,
-        earlier: &[Vec<Crossing>],
         force: &mut [DVec3],
         torque: &mut [DVec3],
         out: Slots,
-    ) {
+    ) -> Vec<Crossing> {
         let position = laws.bodies.position;
         let (base, end) = (self.bodies.start, self.bodies.end);
-        for x in earlier.iter().flatten() {
-            let j = x.j as usize;
-            if (base..end).contains(&j) {
-                force[j - base] += x.force;
-                if SPIN {
-                    torque[j - base] += (x.point - position[j]).cross(x.force);
-                }
-            }
-        }
-        let last = end as u32;
         let keep = laws.history;
-        // Blocks of contacts: first every history turned (a division and a
-        // square root each, which overlap in a loop of nothing else), then
-        // the law and the sums on each.
-        for (b, block) in self.pairs.chunks_mut(TURN).enumerate() {
-            if keep {
-                for x in block.iter_mut().filter(|x| x.j < last) {
-                    laws.turn(x);
-                }
-            }
-            for (k, x) in block.iter_mut().enumerate() {
-                let (i, j) = (x.i as usize, x.j as usize);
-                let inside = x.j < last;
-                if inside {
-                    laws.pair(x);
-                    force[j - base] += x.force;
-                }
-                force[i - base] -= x.force;
-                if SPIN {
-                    if inside {
-                        torque[j - base] += (x.point - position[j]).cross(x.force);
-                    }
-                    torque[i - base] -= (x.point - position[i]).cross(x.force);
-                }
-                if keep {
-                    let _ = out.0[b * TURN + k].write(Carried {
-                        key: (x.i, x.j),
-                        history: x.history,
-                    });
-                }
-            }
-        }
         for (k, x) in self.walls.iter_mut().enumerate() {
             laws.wall(x);
             let i = x.i as usize;
@@ -382,6 +345,57 @@ impl Part<'_> {
                 });
             }
         }
+        let last = end as u32;
+        // No pair of the last range reaches past it.
+        let reaches = end < laws.bodies.position.len();
+        let mut reaching = Vec::new();
+        // Blocks of contacts from the end: first every history turned (a
+        // division and a square root each, which overlap in a loop of
+        // nothing else), then the law and the sums on each, last first.
+        let mut next = self.pairs.len();
+        for block in self.pairs.rchunks_mut(TURN) {
+            next -= block.len();
+            if keep {
+                for x in block.iter_mut() {
+                    laws.turn(x);
+                }
+            }
+            for (k, x) in block.iter_mut().enumerate().rev() {
+                let (i, j) = (x.i as usize, x.j as usize);
+                laws.pair(x);
+                let inside = x.j < last;
+                if inside {
+                    force[j - base] += x.force;
+                }
+                force[i - base] -= x.force;
+                if SPIN {
+                    if inside {
+                        torque[j - base] += (x.point - position[j]).cross(x.force);
+                    }
+                    torque[i - base] -= (x.point - position[i]).cross(x.force);
+                }
+                if keep {
+                    let _ = out.0[next + k].write(Carried {
+                        key: (x.i, x.j),
+                        history: x.history,
+                    });
+                }
+            }
+            if reaches {
+                reaching.extend(
+                    block
+                        .iter()
+                        .rev()
+                        .filter(|x| x.j >= last)
+                        .map(|x| Crossing {
+                            j: x.j,
+                            point: x.point,
+                            force: x.force,
+                        }),
+                );
+            }
+        }
+        reaching
     }
 }
 
