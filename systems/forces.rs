@@ -158,11 +158,10 @@ pub fn forces<L: ForceLaw>(
         torque,
         ..
     } = &mut *bodies;
+    // Every range zeroes its own bodies' sums before it adds to them.
     let n = position.len();
-    force.clear();
     force.resize(n, DVec3::ZERO);
     if settings.spin {
-        torque.clear();
         torque.resize(n, DVec3::ZERO);
     }
     let laws = Laws {
@@ -315,8 +314,8 @@ type Slots<'a> = (
 );
 
 impl Part<'_> {
-    /// This range's sums into `force` and `torque` (the range's own places;
-    /// `torque` empty without `SPIN`): first its wall contacts, in order,
+    /// This range's sums into `force` and `torque` (the range's own places,
+    /// zeroed first; `torque` empty without `SPIN`): its wall contacts, in order,
     /// then its pair contacts from the last to the first, each force found
     /// as the sum reaches it. Returns the pairs whose j lies beyond the
     /// range, in the order met, for the later range's sum. Histories go to
@@ -331,6 +330,8 @@ impl Part<'_> {
         let position = laws.bodies.position;
         let (base, end) = (self.bodies.start, self.bodies.end);
         let keep = laws.history;
+        force.fill(DVec3::ZERO);
+        torque.fill(DVec3::ZERO);
         for (k, x) in self.walls.iter_mut().enumerate() {
             laws.wall(x);
             let i = x.i as usize;
