@@ -395,6 +395,51 @@ fn certified_steps_match_the_build() {
     assert!(c.flips() > 0, "{c:?}");
 }
 
+/// Budgets switched on and off between repairs (as the triangulation broad
+/// phase does without a skin): every repair is still the build's, and
+/// [`Regular::budget_use`] tells small motion, which stays within its
+/// budgets, from large motion, which leaves them.
+#[test]
+fn budgets_switched_between_repairs_match_the_build() {
+    let mut rng = Rng(9);
+    let n = 200;
+    let points: Vec<_> = (0..n)
+        .map(|_| wp(rng.centred(), 0.001 * rng.unit()))
+        .collect();
+    let mut points = enclosed(points, DVec3::ZERO, 1.0);
+    let velocity: Vec<DVec3> = (0..n + 4).map(|_| rng.centred()).collect();
+    let mut t = Regular::build(&points).unwrap();
+    // (had a budget, stayed within it) summed over each scale's steps
+    // after its first two (the first renews budgets, the second is the
+    // first the budgets it set can pass).
+    let mut uses = [(0u64, 0u64); 2];
+    for s in 0..120 {
+        let large = (s / 20) % 2 == 1;
+        let scale = if large { 3e-2 } else { 1e-8 };
+        for (q, v) in points.iter_mut().zip(&velocity).skip(4) {
+            q.point += *v * scale;
+        }
+        // On for runs of steps, off for others, switched mid-run too.
+        t.keep_budgets(s % 7 != 3 && s % 11 != 5);
+        let _ = t.move_to(&points).unwrap();
+        assert_eq!(
+            canonical(&t),
+            canonical(&Regular::build(&points).unwrap()),
+            "step {s}"
+        );
+        if t.keeps_budgets() && s % 20 >= 2 {
+            let (had, kept) = t.budget_use();
+            let u = &mut uses[usize::from(large)];
+            *u = (u.0 + had, u.1 + kept);
+        }
+    }
+    assert_regular(&t);
+    let [small, large] = uses;
+    println!("small motion {small:?}, large motion {large:?}");
+    assert!(small.0 > 0 && 10 * small.1 > 9 * small.0, "{small:?}");
+    assert!(large.0 > 0 && 2 * large.1 < large.0, "{large:?}");
+}
+
 /// A simple-cubic lattice (every eight neighbours cospherical) set moving:
 /// the first steps leave exact degeneracy.
 #[test]

@@ -68,6 +68,10 @@ pub struct TriangulationBroadPhase {
     failed: Option<String>,
 }
 
+/// Without a skin, repairs with budgets dropped try them again every this
+/// many repairs.
+const BUDGET_TRIAL: u64 = 64;
+
 /// The triangulation's weight of a sphere of radius r: its square once
 /// grown by half the skin.
 fn grown_weight(r: f64, skin: f64) -> f64 {
@@ -164,7 +168,24 @@ impl TriangulationBroadPhase {
             return Ok((true, true));
         }
         let t = self.triangulation.as_mut().expect("kept > 0");
+        // Without a skin, budgets pay only while most spheres stay within
+        // them (a settled bed). When fewer than half of those that moved
+        // with one did (a flowing bed moves further each step than any
+        // budget of a packing), the repairs test signs only, and try
+        // budgets again at every 64th repair. The choice reads only what a
+        // checkpoint keeps, so a resumed run makes the same ones.
+        let budgets = self.skin == 0.0;
+        if budgets && !t.keeps_budgets() && t.repair_counters().repairs.is_multiple_of(BUDGET_TRIAL)
+        {
+            t.keep_budgets(true);
+        }
         let mut changed = t.move_to(&self.points[..kept])?;
+        if budgets && t.keeps_budgets() {
+            let (had, kept_within) = t.budget_use();
+            if 2 * kept_within < had {
+                t.keep_budgets(false);
+            }
+        }
         for p in &self.points[kept..] {
             let _ = t.add(*p)?;
             changed = true;

@@ -92,6 +92,9 @@ pub struct Regular {
     budget: Vec<f64>,
     /// Whether budgets are left at 0 (see [`Regular::keep_budgets`]).
     no_budgets: bool,
+    /// See [`Regular::budget_use`].
+    #[serde(skip)]
+    budget_use: (u64, u64),
     /// Distance of each point from its reference, during a repair.
     #[serde(skip)]
     used: Vec<f64>,

@@ -181,6 +181,20 @@ impl Regular {
         }
     }
 
+    /// Whether budgets are kept (see [`Regular::keep_budgets`]).
+    pub fn keeps_budgets(&self) -> bool {
+        !self.no_budgets
+    }
+
+    /// Of the points the last [`Regular::move_to`] found moved with a
+    /// budget (their weight kept), how many, and how many stayed within
+    /// it: whether budgets paid for their slack there. A point's facets
+    /// cost several times as much to certify as to test, so budgets pay
+    /// only while most points stay within them.
+    pub fn budget_use(&self) -> (u64, u64) {
+        self.budget_use
+    }
+
     /// [`orient_slack`] of a tetrahedron, or 0 without budgets.
     fn orient_budget(&self, p: [DVec3; 4]) -> f64 {
         if self.no_budgets {
@@ -336,21 +350,26 @@ impl Regular {
     /// holds unless one of those left its budget and is re-tested.
     fn violators(&mut self, new: &[WeightedPoint]) -> Vec<bool> {
         let mut out = vec![false; new.len()];
+        let (mut had, mut kept) = (0, 0);
         for (i, p) in new.iter().enumerate() {
             if self.removed[i] || *p == self.points[i] {
                 continue;
             }
             let b = self.budget[i];
-            let off = p.weight != self.points[i].weight
-                || b <= 0.0
-                || (p.point - self.reference[i]).length_squared() >= b * b;
-            if off {
+            let reweighted = p.weight != self.points[i].weight;
+            let within = b > 0.0 && (p.point - self.reference[i]).length_squared() < b * b;
+            if b > 0.0 && !reweighted {
+                had += 1;
+                kept += u64::from(within);
+            }
+            if reweighted || !within {
                 out[i] = true;
                 self.reference[i] = p.point;
                 self.budget[i] = if self.no_budgets { 0.0 } else { f64::INFINITY };
                 self.repairs.violations += 1;
             }
         }
+        self.budget_use = (had, kept);
         out
     }
 
