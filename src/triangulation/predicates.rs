@@ -298,19 +298,23 @@ pub struct WeightedPoint {
 /// ranks perturbed more), so that every input gives one consistent answer.
 #[inline]
 pub fn power_test(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64)) -> i32 {
-    power_test_within(p, t, f64::INFINITY)
+    power_test_within(&p, &t, f64::INFINITY)
 }
 
 /// [`power_test`], with a first filter that needs no work of its own: a
 /// determinant beyond `bound` has the sign it seems to have, when `bound`
 /// is [`power_bound`] of a set holding all five points (or larger).
 #[inline]
-pub fn power_test_within(p: [(WeightedPoint, u64); 4], t: (WeightedPoint, u64), bound: f64) -> i32 {
-    let s = power_sign(&p, &t, bound);
+pub fn power_test_within(
+    p: &[(WeightedPoint, u64); 4],
+    t: &(WeightedPoint, u64),
+    bound: f64,
+) -> i32 {
+    let s = power_sign(p, t, bound);
     if s != 0 {
         return s;
     }
-    power_tie(&p, &t)
+    power_tie(p, t)
 }
 
 /// The sign of a power test whose determinant is exactly zero.

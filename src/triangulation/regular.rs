@@ -402,7 +402,7 @@ impl Regular {
             return self.hull_conflicts(k, j, i);
         }
         let v = tet.v.map(|x| self.weighted(x));
-        power_test_within(v, self.weighted(i), self.filter.0) > 0
+        power_test_within(&v, &self.weighted(i), self.filter.0) > 0
     }
 
     /// Whether infinite tetrahedron `k` (infinite vertex at `j`) conflicts

@@ -35,8 +35,8 @@
 
 use super::{INFINITE, NONE, Regular, TriangulationError};
 use crate::triangulation::predicates::{
-    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test,
-    power_test_certified,
+    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test_certified,
+    power_test_within,
 };
 use glam::DVec3;
 
@@ -555,9 +555,18 @@ impl Regular {
             _ => return Ok(Facet::Regular),
         }
         self.repairs.facets_tested += 1;
-        let (p, q) = (t1.v.map(|x| self.weighted(x)), self.weighted(e));
+        // Written out, not mapped: an array's map moves its result with a
+        // call to memcpy, a tenth of a flowing bed's repair.
+        let v = t1.v;
+        let p = [
+            self.weighted(v[0]),
+            self.weighted(v[1]),
+            self.weighted(v[2]),
+            self.weighted(v[3]),
+        ];
+        let q = self.weighted(e);
         let (sign, slack) = if self.no_budgets {
-            (power_test(p, q), 0.0)
+            (power_test_within(&p, &q, f64::INFINITY), 0.0)
         } else {
             power_test_certified(p, q)
         };
