@@ -33,10 +33,10 @@
 //! moved points under the predicates' symbolic perturbation — the one a
 //! build gives.
 
-use super::{INFINITE, NONE, Regular, TriangulationError};
+use super::{Filter, INFINITE, NONE, Regular, TriangulationError};
 use crate::triangulation::predicates::{
-    WeightedPoint, filter_failures, orient_slack, orient3d, power_slack, power_test_certified,
-    power_test_within,
+    WeightedPoint, filter_failures, orient_slack, orient3d, power_bound, power_slack,
+    power_test_certified, power_test_within,
 };
 use glam::DVec3;
 
@@ -406,7 +406,17 @@ impl Regular {
         }
     }
 
+    /// Restore regularity after the points `moved` moved to where they
+    /// are, with the static first filter of the power tests (the points do
+    /// not move while it runs).
     fn repair(&mut self, moved: &[bool]) -> Result<bool, Broken> {
+        self.filter = Filter(power_bound(&self.points));
+        let repaired = self.flip_to_regular(moved);
+        self.filter = Filter::default();
+        repaired
+    }
+
+    fn flip_to_regular(&mut self, moved: &[bool]) -> Result<bool, Broken> {
         self.measure_use();
         let moves = |v: &[u32; 4]| v.iter().any(|&x| x != INFINITE && moved[x as usize]);
         // The tetrahedra with a moved vertex (marked with a fresh stamp):
@@ -566,7 +576,7 @@ impl Regular {
         ];
         let q = self.weighted(e);
         let (sign, slack) = if self.no_budgets {
-            (power_test_within(&p, &q, f64::INFINITY), 0.0)
+            (power_test_within(&p, &q, self.filter.0), 0.0)
         } else {
             power_test_certified(p, q)
         };
