@@ -70,7 +70,7 @@ pub struct TriangulationBroadPhase {
 
 /// Without a skin, repairs with budgets dropped try them again every this
 /// many repairs.
-const BUDGET_TRIAL: u64 = 64;
+const BUDGET_TRIAL: u64 = 256;
 
 /// The triangulation's weight of a sphere of radius r: its square once
 /// grown by half the skin.
@@ -172,7 +172,7 @@ impl TriangulationBroadPhase {
         // them (a settled bed). When fewer than half of those that moved
         // with one did (a flowing bed moves further each step than any
         // budget of a packing), the repairs test signs only, and try
-        // budgets again at every 64th repair. The choice reads only what a
+        // budgets again at every 256th repair. The choice reads only what a
         // checkpoint keeps, so a resumed run makes the same ones.
         let budgets = self.skin == 0.0;
         if budgets && !t.keeps_budgets() && t.repair_counters().repairs.is_multiple_of(BUDGET_TRIAL)
