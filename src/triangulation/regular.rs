@@ -135,9 +135,9 @@ pub struct Regular {
     filter: Filter,
 }
 
-/// A [`power_bound`] of every point, while a build inserts them (the points
-/// do not move then); infinite otherwise, which leaves the power tests to
-/// their own filters.
+/// A [`power_bound`] of every point, while a build inserts them or a
+/// repair flips (the points do not move then); infinite otherwise, which
+/// leaves the power tests to their own filters.
 #[derive(Debug, Clone, Copy)]
 struct Filter(f64);
 

@@ -224,6 +224,7 @@ impl Regular {
         }
         let failures = filter_failures();
         self.repairs.repairs += 1;
+        self.budget_use = (0, 0);
         self.edge_log.clear();
         self.logged = true;
         if !self.alive.contains(&true) {
@@ -416,6 +417,7 @@ impl Regular {
         repaired
     }
 
+    /// [`Regular::repair`] under its filter.
     fn flip_to_regular(&mut self, moved: &[bool]) -> Result<bool, Broken> {
         self.measure_use();
         let moves = |v: &[u32; 4]| v.iter().any(|&x| x != INFINITE && moved[x as usize]);
