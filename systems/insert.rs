@@ -71,6 +71,27 @@ pub fn random_rotation(rng: &mut Pcg64) -> DQuat {
     DQuat::from_xyzw(a * t2.sin(), a * t2.cos(), b * t3.sin(), b * t3.cos()).normalize()
 }
 
+/// The corners of a box about `region` grown by `reach` on every side,
+/// and by a relative 1e-9 of its coordinates more, so that a point outside
+/// it is further than `reach` from every point of the region whatever the
+/// rounding.
+fn grown_box(region: &Region, reach: f64) -> (DVec3, DVec3) {
+    let (lo, hi) = match *region {
+        Region::Box { min, max } => (min, max),
+        Region::Cylinder {
+            centre,
+            radius,
+            bottom,
+            top,
+        } => (
+            DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
+            DVec3::new(centre.0 + radius, centre.1 + radius, top),
+        ),
+    };
+    let grow = reach + 1e-9 * (lo.abs().max_element() + hi.abs().max_element() + reach);
+    (lo - DVec3::splat(grow), hi + DVec3::splat(grow))
+}
+
 /// Pour this step's particles.
 pub fn pour(
     mut commands: Commands,
@@ -80,11 +101,25 @@ pub fn pour(
     clock: Res<Clock>,
 ) {
     let table = &species.0;
+    let widest = table.iter().map(|s| s.bounding_radius).fold(0.0, f64::max);
     for src in sources.0.iter_mut() {
         if clock.time < src.start || src.inserted >= src.count {
             continue;
         }
         let due = (((clock.time - src.start) * src.rate).floor() as u64 + 1).min(src.count);
+        if src.inserted >= due {
+            continue;
+        }
+        // Only the particles near the region can be in the way: found once
+        // per step, where every attempt at a spot used to test them all (a
+        // pour's cost grew with the square of its particles).
+        let (lo, hi) = grown_box(&src.region, 2.0 * widest);
+        let mut near: Vec<usize> = (0..bodies.len())
+            .filter(|&i| {
+                let p = bodies.position[i];
+                p.cmpge(lo).all() && p.cmple(hi).all()
+            })
+            .collect();
         while src.inserted < due {
             let pick: f64 = src.rng.random();
             let kind = src
@@ -98,9 +133,9 @@ pub fn pour(
             let mut placed = None;
             for _ in 0..ATTEMPTS {
                 let x = random_point(&src.region, reach, &mut src.rng);
-                let free = bodies.position.iter().zip(&bodies.species).all(|(p, k)| {
-                    let r = reach + table[*k as usize].bounding_radius;
-                    (*p - x).length_squared() > r * r
+                let free = near.iter().all(|&i| {
+                    let r = reach + table[bodies.species[i] as usize].bounding_radius;
+                    (bodies.position[i] - x).length_squared() > r * r
                 });
                 if free {
                     placed = Some(x);
@@ -113,7 +148,7 @@ pub fn pour(
             } else {
                 DQuat::IDENTITY
             };
-            spawn_particle(
+            let id = spawn_particle(
                 &mut commands,
                 &mut bodies,
                 table,
@@ -123,7 +158,61 @@ pub fn pour(
                 src.velocity,
                 DVec3::ZERO,
             );
+            near.push(id as usize);
             src.inserted += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Region, grown_box, random_point};
+    use glam::DVec3;
+    use proptest::prelude::{any, prop, prop_assert, proptest};
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    proptest! {
+        /// A point outside the grown box is further than the reach from
+        /// every spot a source can pick in its region, near the origin and
+        /// far from it, at any scale.
+        #[test]
+        fn outside_the_grown_box_is_out_of_reach(
+            seed in any::<u64>(),
+            scale in prop::sample::select(vec![1e-6, 1e-3, 1.0, 1e3]),
+            offset in prop::sample::select(vec![0.0, 1e4]),
+            cylinder in any::<bool>(),
+        ) {
+            let mut rng = Pcg64::seed_from_u64(seed);
+            let mut unit = || rng.random::<f64>();
+            let base = DVec3::splat(offset) + DVec3::new(unit(), unit(), unit()) * scale;
+            let size = DVec3::new(unit(), unit(), unit()) * scale + DVec3::splat(0.1 * scale);
+            let region = if cylinder {
+                Region::Cylinder {
+                    centre: (base.x, base.y),
+                    radius: size.x,
+                    bottom: base.z,
+                    top: base.z + size.z,
+                }
+            } else {
+                Region::Box { min: base, max: base + size }
+            };
+            let reach = 0.05 * scale * (1.0 + unit());
+            let (lo, hi) = grown_box(&region, reach);
+            let mut rng = Pcg64::seed_from_u64(seed ^ 1);
+            for _ in 0..64 {
+                let x = random_point(&region, 0.0, &mut rng);
+                // A point just outside the box, across one face.
+                let axis = (rng.random::<f64>() * 3.0) as usize % 3;
+                let mut p = x;
+                p[axis] = if rng.random::<bool>() {
+                    lo[axis] - f64::EPSILON * lo[axis].abs()
+                } else {
+                    hi[axis] + f64::EPSILON * hi[axis].abs()
+                };
+                prop_assert!(!(p.cmpge(lo).all() && p.cmple(hi).all()));
+                prop_assert!((p - x).length_squared() > reach * reach, "{p} {x} {reach}");
+            }
         }
     }
 }
