@@ -19,7 +19,7 @@ use rerun::{
 
 use crate::components::{Motion, SpeciesData};
 use crate::geometry::Skeleton;
-use crate::scene::{Region, Scene, WallSpec};
+use crate::scene::{Scene, WallSpec};
 use crate::sim::Simulation;
 
 /// The application id recordings carry.
@@ -327,18 +327,7 @@ impl Recorder {
             }
         }
         for (k, s) in scene.sources.iter().enumerate() {
-            let (min, max) = match s.region {
-                Region::Box { min, max } => (min, max),
-                Region::Cylinder {
-                    centre,
-                    radius,
-                    bottom,
-                    top,
-                } => (
-                    DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
-                    DVec3::new(centre.0 + radius, centre.1 + radius, top),
-                ),
-            };
+            let (min, max) = s.region.bounds();
             self.log_static(
                 &format!("sources/{k}"),
                 &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)])

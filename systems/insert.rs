@@ -76,18 +76,7 @@ pub fn random_rotation(rng: &mut Pcg64) -> DQuat {
 /// it is further than `reach` from every point of the region whatever the
 /// rounding.
 fn grown_box(region: &Region, reach: f64) -> (DVec3, DVec3) {
-    let (lo, hi) = match *region {
-        Region::Box { min, max } => (min, max),
-        Region::Cylinder {
-            centre,
-            radius,
-            bottom,
-            top,
-        } => (
-            DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
-            DVec3::new(centre.0 + radius, centre.1 + radius, top),
-        ),
-    };
+    let (lo, hi) = region.bounds();
     let grow = reach + 1e-9 * (lo.abs().max_element() + hi.abs().max_element() + reach);
     (lo - DVec3::splat(grow), hi + DVec3::splat(grow))
 }

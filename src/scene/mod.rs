@@ -179,6 +179,24 @@ pub enum Region {
     },
 }
 
+impl Region {
+    /// The corners of the smallest axis-aligned box holding the region.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        match *self {
+            Region::Box { min, max } => (min, max),
+            Region::Cylinder {
+                centre,
+                radius,
+                bottom,
+                top,
+            } => (
+                DVec3::new(centre.0 - radius, centre.1 - radius, bottom),
+                DVec3::new(centre.0 + radius, centre.1 + radius, top),
+            ),
+        }
+    }
+}
+
 /// A pouring source.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
