@@ -352,18 +352,24 @@ proptest! {
     }
 }
 
+/// `n` random light points in the unit box inside [`enclosed`]'s hull, and
+/// a random velocity for each (the hull's too, which callers skip).
+fn drifting(seed: u64, n: usize) -> (Vec<WeightedPoint>, Vec<DVec3>) {
+    let mut rng = Rng(seed);
+    let points: Vec<_> = (0..n)
+        .map(|_| wp(rng.centred(), 0.001 * rng.unit()))
+        .collect();
+    let points = enclosed(points, DVec3::ZERO, 1.0);
+    let velocity = (0..n + 4).map(|_| rng.centred()).collect();
+    (points, velocity)
+}
+
 /// Motion at every scale: steps far below the certificates' slack stand
 /// without a test, larger ones are repaired; after every step the
 /// triangulation is the build's.
 #[test]
 fn certified_steps_match_the_build() {
-    let mut rng = Rng(5);
-    let n = 300;
-    let points: Vec<_> = (0..n)
-        .map(|_| wp(rng.centred(), 0.001 * rng.unit()))
-        .collect();
-    let points = enclosed(points, DVec3::ZERO, 1.0);
-    let velocity: Vec<DVec3> = (0..n + 4).map(|_| rng.centred()).collect();
+    let (points, velocity) = drifting(5, 300);
     let scales = [1e-9, 1e-7, 1e-5, 1e-3];
     let mut t = Regular::build(&points).unwrap();
     let mut points = points;
@@ -401,13 +407,7 @@ fn certified_steps_match_the_build() {
 /// budgets, from large motion, which leaves them.
 #[test]
 fn budgets_switched_between_repairs_match_the_build() {
-    let mut rng = Rng(9);
-    let n = 200;
-    let points: Vec<_> = (0..n)
-        .map(|_| wp(rng.centred(), 0.001 * rng.unit()))
-        .collect();
-    let mut points = enclosed(points, DVec3::ZERO, 1.0);
-    let velocity: Vec<DVec3> = (0..n + 4).map(|_| rng.centred()).collect();
+    let (mut points, velocity) = drifting(9, 200);
     let mut t = Regular::build(&points).unwrap();
     // (had a budget, stayed within it) summed over each scale's steps
     // after its first two (the first renews budgets, the second is the
