@@ -63,36 +63,79 @@ pub fn orient(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> f64 {
     (b - a).cross(c - a).dot(d - a)
 }
 
+/// A tetrahedron's faces as planes, for testing many points against it:
+/// each face's normal and its opposite vertex's [`orient`], computed once.
+#[derive(Debug, Clone, Copy)]
+pub struct Tetrahedron {
+    v: [DVec3; 4],
+    normal: [DVec3; 4],
+    inside: [f64; 4],
+}
+
+impl Tetrahedron {
+    /// Faces (i, j, k) of [`orient`] and the vertex l opposite each.
+    const FACES: [(usize, usize, usize, usize); 4] =
+        [(1, 2, 3, 0), (0, 3, 2, 1), (0, 1, 3, 2), (0, 2, 1, 3)];
+
+    /// The planes of tetrahedron `v`.
+    #[inline]
+    pub fn new(v: &[DVec3; 4]) -> Tetrahedron {
+        let mut normal = [DVec3::ZERO; 4];
+        let mut inside = [0.0; 4];
+        for (f, &(i, j, k, l)) in Self::FACES.iter().enumerate() {
+            // orient(v[i], v[j], v[k], ·), its cross product shared.
+            normal[f] = (v[j] - v[i]).cross(v[k] - v[i]);
+            inside[f] = normal[f].dot(v[l] - v[i]);
+        }
+        Tetrahedron {
+            v: *v,
+            normal,
+            inside,
+        }
+    }
+
+    /// Whether p lies in the closed tetrahedron: on each face's vertex's
+    /// side of it, or on the face.
+    #[inline]
+    pub fn contains(&self, p: DVec3) -> bool {
+        Self::FACES.iter().enumerate().all(|(f, &(i, ..))| {
+            let here = self.normal[f].dot(p - self.v[i]);
+            here * self.inside[f] >= 0.0
+        })
+    }
+
+    /// Closest point to p, and whether p is inside.
+    #[inline]
+    pub fn closest(&self, p: DVec3) -> (DVec3, bool) {
+        if self.contains(p) {
+            return (p, true);
+        }
+        let v = &self.v;
+        let faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)];
+        let mut best = v[0];
+        let mut best_d2 = f64::INFINITY;
+        for (i, j, k) in faces {
+            let x = point_triangle(p, v[i], v[j], v[k]);
+            let d2 = (x - p).length_squared();
+            if d2 < best_d2 {
+                best_d2 = d2;
+                best = x;
+            }
+        }
+        (best, false)
+    }
+}
+
 /// Whether p lies in the closed tetrahedron v.
 #[inline]
 pub fn point_in_tetrahedron(p: DVec3, v: &[DVec3; 4]) -> bool {
-    let faces = [(1, 2, 3, 0), (0, 3, 2, 1), (0, 1, 3, 2), (0, 2, 1, 3)];
-    faces.iter().all(|&(i, j, k, l)| {
-        let inside = orient(v[i], v[j], v[k], v[l]);
-        let here = orient(v[i], v[j], v[k], p);
-        // p is on vertex l's side of face (i, j, k), or on the face.
-        here * inside >= 0.0
-    })
+    Tetrahedron::new(v).contains(p)
 }
 
 /// Closest point of the closed tetrahedron v to p, and whether p is inside.
 #[inline]
 pub fn point_tetrahedron(p: DVec3, v: &[DVec3; 4]) -> (DVec3, bool) {
-    if point_in_tetrahedron(p, v) {
-        return (p, true);
-    }
-    let faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)];
-    let mut best = v[0];
-    let mut best_d2 = f64::INFINITY;
-    for (i, j, k) in faces {
-        let x = point_triangle(p, v[i], v[j], v[k]);
-        let d2 = (x - p).length_squared();
-        if d2 < best_d2 {
-            best_d2 = d2;
-            best = x;
-        }
-    }
-    (best, false)
+    Tetrahedron::new(v).closest(p)
 }
 
 /// Closest points of segments [p0, p1] and [q0, q1] (Ericson §5.1.9). For

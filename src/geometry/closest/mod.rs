@@ -8,8 +8,14 @@
 //!    one skeleton against the other skeleton (point–segment, point–triangle,
 //!    point–tetrahedron) and every edge against every edge (segment–segment).
 //!    The distance of two convex polytopes is attained on one of these pairs.
+//!    A tetrahedron's face planes are computed once for all the vertices
+//!    tested against it, and an edge pair whose shadows on the least
+//!    difference so far lie further apart than that difference is not
+//!    computed (it could not be taken).
 //! 2. Intersection: an edge of one crossing a 2-face of the other, a vertex
 //!    inside a tetrahedron, or a candidate distance within rounding of zero.
+//!    The edges and faces are searched unless the plane normal to the least
+//!    difference separates the skeletons by more than rounding.
 //!    The result is then [`Closest::Intersecting`] with the direction and
 //!    depth of the smallest translation that separates the skeletons, found by
 //!    separating axes (face normals and edge–edge cross products — the facet
@@ -41,7 +47,7 @@ use glam::{DVec2, DVec3};
 use super::mass::any_perpendicular;
 use super::shape::Skeleton;
 use details::{
-    point_segment, point_tetrahedron, point_triangle, segment_crosses_triangle, segment_segment,
+    Tetrahedron, point_segment, point_triangle, segment_crosses_triangle, segment_segment,
 };
 
 /// The closest-point relation of two posed skeletons s_P and s_Q.
@@ -103,15 +109,27 @@ fn faces(n: usize) -> &'static [(usize, usize, usize)] {
 
 /// Closest point of simplex `s` to `p`, and whether p lies in it (only a
 /// tetrahedron can contain a point in this sense; lower-dimensional contact
-/// shows as a zero distance).
-#[inline]
-fn point_simplex(p: DVec3, s: &[DVec3]) -> (DVec3, bool) {
+/// shows as a zero distance). A tetrahedron comes with its planes, `solid`,
+/// computed once for all the points tested against it.
+#[inline(always)]
+fn point_simplex(p: DVec3, s: &[DVec3], solid: &Option<Tetrahedron>) -> (DVec3, bool) {
+    if let Some(t) = solid {
+        return t.closest(p);
+    }
     match *s {
         [a] => (a, false),
         [a, b] => (point_segment(p, a, b), false),
         [a, b, c] => (point_triangle(p, a, b, c), false),
-        [a, b, c, d] => point_tetrahedron(p, &[a, b, c, d]),
-        _ => unreachable!("a skeleton has 1 to 4 vertices"),
+        _ => unreachable!("a skeleton has 1 to 4 vertices, a tetrahedron its planes"),
+    }
+}
+
+/// The planes of `s` when it is a tetrahedron.
+#[inline(always)]
+fn solid(s: &[DVec3]) -> Option<Tetrahedron> {
+    match *s {
+        [a, b, c, d] => Some(Tetrahedron::new(&[a, b, c, d])),
+        _ => None,
     }
 }
 
@@ -312,39 +330,47 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         };
     }
 
-    let mut best_d2 = f64::INFINITY;
-    let mut xa = a[0];
-    let mut xb = b[0];
-    let mut crossing: Option<DVec3> = None;
-    let mut consider = |x: DVec3, y: DVec3| {
-        let d2 = (y - x).length_squared();
-        if d2 < best_d2 {
-            best_d2 = d2;
-            xa = x;
-            xb = y;
-        }
+    let mut best = Best {
+        d2: f64::INFINITY,
+        xa: a[0],
+        xb: b[0],
     };
+    let mut crossing: Option<DVec3> = None;
+    let (solid_a, solid_b) = (solid(a), solid(b));
     for &v in a {
-        let (y, inside) = point_simplex(v, b);
+        let (y, inside) = point_simplex(v, b, &solid_b);
         if inside {
             crossing = Some(v);
         }
-        consider(v, y);
+        best.consider(v, y);
     }
     for &w in b {
-        let (x, inside) = point_simplex(w, a);
+        let (x, inside) = point_simplex(w, a, &solid_a);
         if inside {
             crossing = Some(w);
         }
-        consider(x, w);
+        best.consider(x, w);
     }
-    for &(i, j) in edges(a.len()) {
-        for &(k, l) in edges(b.len()) {
-            let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-            consider(x, y);
+    if a.len() + b.len() < 7 {
+        for &(i, j) in edges(a.len()) {
+            for &(k, l) in edges(b.len()) {
+                let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+                best.consider(x, y);
+            }
         }
+    } else {
+        best = edge_pairs(a, b, tol, best);
     }
-    if crossing.is_none() {
+    let Best {
+        d2: best_d2,
+        mut xa,
+        mut xb,
+    } = best;
+    // The search tests each edge of one against each face of the other
+    // (none with a point, or between segments); a segment and a triangle
+    // have one such pair, too few to be worth proving them apart first.
+    let faced = a.len().min(b.len()) > 1 && a.len().max(b.len()) > 2;
+    if crossing.is_none() && faced && (a.len() + b.len() < 6 || !split(a, b, xa, xb - xa, tol)) {
         crossing = edge_face_crossing(a, b).or_else(|| edge_face_crossing(b, a));
     }
     let d = best_d2.sqrt();
@@ -374,6 +400,75 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         on_q: xb,
         distance: d,
     }
+}
+
+/// The edge–edge candidates of [`general`] after the vertices', for a
+/// triangle or a tetrahedron against a tetrahedron (18 or 36 edge pairs).
+/// The pairs whose shadows on the least difference so far lie further
+/// apart than it (by more than rounding) cannot come closer and would not
+/// be taken, so they are not computed: most of them, for skeletons in
+/// contact. Fewer pairs cost less than their shadows. Shadows as in
+/// [`split`].
+#[inline(never)]
+fn edge_pairs(a: &[DVec3], b: &[DVec3], tol: f64, mut best: Best) -> Best {
+    let (xa, v) = (best.xa, best.xb - best.xa);
+    let shadow = |s: &[DVec3]| {
+        let mut h = [0.0; 4];
+        for (h, p) in h.iter_mut().zip(s) {
+            *h = (*p - xa).dot(v);
+        }
+        h
+    };
+    let (ha, hb) = (shadow(a), shadow(b));
+    let l1 = |p: DVec3| p.abs().element_sum();
+    let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
+    let d = best.d2.sqrt();
+    let beyond = (d + tol + 1e-9 * extent) * d;
+    for &(i, j) in edges(a.len()) {
+        let top = ha[i].max(ha[j]);
+        for &(k, l) in edges(b.len()) {
+            if hb[k].min(hb[l]) - top > beyond {
+                continue;
+            }
+            let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+            best.consider(x, y);
+        }
+    }
+    best
+}
+
+/// The least squared distance among the candidates so far and its points
+/// (the first of equals).
+#[derive(Clone, Copy)]
+struct Best {
+    d2: f64,
+    xa: DVec3,
+    xb: DVec3,
+}
+
+impl Best {
+    #[inline]
+    fn consider(&mut self, x: DVec3, y: DVec3) {
+        let d2 = (y - x).length_squared();
+        if d2 < self.d2 {
+            *self = Best { d2, xa: x, xb: y };
+        }
+    }
+}
+
+/// Whether the plane through `xa` normal to `v` (the candidates' least
+/// difference) separates skeletons `a` and `b` by more than rounding: their
+/// shadows on `v` are further apart than `tol` and a relative 1e-9 of their
+/// extent (1-norms, as [`centroid_apart`]'s margin). Disjoint skeletons
+/// need no search for an edge crossing a face; touching ones are most of a
+/// narrow phase's pairs. Compared as G > 0 and G² > R² |v|² on the
+/// unnormalised shadows, as [`centroid_apart`] does.
+fn split(a: &[DVec3], b: &[DVec3], xa: DVec3, v: DVec3, tol: f64) -> bool {
+    let g = interval(b, xa, v).0 - interval(a, xa, v).1;
+    let l1 = |p: DVec3| p.abs().element_sum();
+    let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
+    let r = tol + 1e-9 * extent;
+    g > 0.0 && g * g > r * r * v.length_squared()
 }
 
 /// A point where an edge of `a` crosses a 2-face of `b`.
@@ -815,6 +910,97 @@ mod tests {
                 prop_assert!(!apart || distance > reach, "apart by more than {reach}, distance {distance}");
                 let within = closest_vertices_within(&a, &b, reach);
                 prop_assert_eq!(within.is_some(), distance < reach);
+            }
+        }
+    }
+
+    /// Every vertex of `a` against `b`, as [`general`] takes them first.
+    fn vertices_best(a: &[DVec3], b: &[DVec3]) -> Best {
+        let mut best = Best {
+            d2: f64::INFINITY,
+            xa: a[0],
+            xb: b[0],
+        };
+        let (solid_a, solid_b) = (solid(a), solid(b));
+        for &v in a {
+            best.consider(v, point_simplex(v, b, &solid_b).0);
+        }
+        for &w in b {
+            best.consider(point_simplex(w, a, &solid_a).0, w);
+        }
+        best
+    }
+
+    /// A simplex of `n` vertices for the shortcuts' tests: random, or with
+    /// a face or edge parallel to the other's (touching, crossing or just
+    /// apart), scaled 1e-6..1e3 and offset up to 1e4.
+    fn placed(v: &[DVec3], o: DVec3, s: f64) -> Vec<DVec3> {
+        v.iter().map(|p| o + *p * s).collect()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// The edge pairs `edge_pairs` leaves out would not have been
+        /// taken: its result is the one of every pair, bit for bit, for a
+        /// triangle or tetrahedron against a tetrahedron, apart, touching,
+        /// crossing or parallel, at every scale.
+        #[test]
+        fn pruned_edge_pairs_match_all_of_them(
+            n in 3usize..5,
+            a in simplex(4),
+            b in simplex(4),
+            shift in (-2.5..2.5f64, -2.5..2.5f64, -2.5..2.5f64),
+            parallel in prop::bool::ANY,
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let (s, o) = (10f64.powi(scale_exp), DVec3::new(offset.0, offset.1, offset.2));
+            let d = DVec3::new(shift.0, shift.1, shift.2);
+            let mut b: Vec<DVec3> = b.iter().map(|p| *p + d).collect();
+            if parallel {
+                // b's first face in the plane of a's, moved along its normal.
+                let normal = (a[1] - a[0]).cross(a[2] - a[0]).normalize_or_zero();
+                for k in 0..3 {
+                    b[k] = a[k] + d - normal * normal.dot(d) + normal * (shift.0 * 0.1);
+                }
+            }
+            let (a, b) = (placed(&a[..n], o, s), placed(&b, o, s));
+            let tol = tolerance(&a, &b);
+            let start = vertices_best(&a, &b);
+            let mut every = start;
+            for &(i, j) in edges(a.len()) {
+                for &(k, l) in edges(b.len()) {
+                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+                    every.consider(x, y);
+                }
+            }
+            let pruned = edge_pairs(&a, &b, tol, start);
+            prop_assert_eq!((pruned.d2, pruned.xa, pruned.xb), (every.d2, every.xa, every.xb));
+        }
+
+        /// Skeletons `split` proves apart have no edge crossing a face, and
+        /// are further apart than rounding (shapes as above, segments and
+        /// triangles too, closer: about one in thirteen crosses).
+        #[test]
+        fn split_skeletons_have_no_crossing(
+            (n, m) in (2usize..5, 2usize..5).prop_filter("a face", |(n, m)| n.max(m) > &2),
+            a in simplex(4),
+            b in simplex(4),
+            shift in (-1.2..1.2f64, -1.2..1.2f64, -1.2..1.2f64),
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let (s, o) = (10f64.powi(scale_exp), DVec3::new(offset.0, offset.1, offset.2));
+            let d = DVec3::new(shift.0, shift.1, shift.2);
+            let b: Vec<DVec3> = b.iter().map(|p| *p + d).collect();
+            let (a, b) = (placed(&a[..n], o, s), placed(&b[..m], o, s));
+            let tol = tolerance(&a, &b);
+            let best = edge_pairs(&a, &b, tol, vertices_best(&a, &b));
+            if split(&a, &b, best.xa, best.xb - best.xa, tol) {
+                prop_assert!(best.d2.sqrt() > tol);
+                prop_assert_eq!(edge_face_crossing(&a, &b), None);
+                prop_assert_eq!(edge_face_crossing(&b, &a), None);
             }
         }
     }
