@@ -351,15 +351,30 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         }
         best.consider(x, w);
     }
-    if a.len() + b.len() < 7 {
-        for &(i, j) in edges(a.len()) {
-            for &(k, l) in edges(b.len()) {
-                let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-                best.consider(x, y);
-            }
+    // With edges on both sides, the shadows on the least difference so far
+    // bound the distance from below, and each edge pair's.
+    let mut split = false;
+    if a.len() > 1 && b.len() > 1 {
+        let shadows = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+        if shadows.beyond(reach) {
+            // Further apart than the reach: the caller needs no more.
+            return Closest::Separated {
+                on_p: best.xa,
+                on_q: best.xb,
+                distance: best.d2.sqrt(),
+            };
         }
-    } else {
-        best = edge_pairs(a, b, tol, best);
+        split = shadows.split();
+        if a.len() + b.len() < 7 {
+            for &(i, j) in edges(a.len()) {
+                for &(k, l) in edges(b.len()) {
+                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+                    best.consider(x, y);
+                }
+            }
+        } else {
+            best = edge_pairs(a, b, &shadows, best);
+        }
     }
     let Best {
         d2: best_d2,
@@ -367,10 +382,16 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         mut xb,
     } = best;
     // The search tests each edge of one against each face of the other
-    // (none with a point, or between segments); a segment and a triangle
-    // have one such pair, too few to be worth proving them apart first.
+    // (none with a point, or between segments). Skeletons split by the
+    // plane normal to the vertices' least difference, or to the final one,
+    // are disjoint; a segment and a triangle have one edge and face pair,
+    // too few to be worth trying the final plane first.
     let faced = a.len().min(b.len()) > 1 && a.len().max(b.len()) > 2;
-    if crossing.is_none() && faced && (a.len() + b.len() < 6 || !split(a, b, xa, xb - xa, tol)) {
+    if crossing.is_none()
+        && faced
+        && !split
+        && (a.len() + b.len() < 6 || !Shadows::new(a, b, xa, xb - xa, tol).split())
+    {
         crossing = edge_face_crossing(a, b).or_else(|| edge_face_crossing(b, a));
     }
     let d = best_d2.sqrt();
@@ -404,30 +425,16 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
 
 /// The edge–edge candidates of [`general`] after the vertices', for a
 /// triangle or a tetrahedron against a tetrahedron (18 or 36 edge pairs).
-/// The pairs whose shadows on the least difference so far lie further
-/// apart than it (by more than rounding) cannot come closer and would not
-/// be taken, so they are not computed: most of them, for skeletons in
-/// contact. Fewer pairs cost less than their shadows. Shadows as in
-/// [`split`].
+/// The pairs whose shadows lie further apart than the least difference so
+/// far (by more than rounding) cannot come closer and would not be taken,
+/// so they are not computed: most of them, for skeletons in contact. Fewer
+/// pairs cost less than the test. Out of line, so that [`general`] keeps
+/// its candidates in registers for the small pairs.
 #[inline(never)]
-fn edge_pairs(a: &[DVec3], b: &[DVec3], tol: f64, mut best: Best) -> Best {
-    let (xa, v) = (best.xa, best.xb - best.xa);
-    let shadow = |s: &[DVec3]| {
-        let mut h = [0.0; 4];
-        for (h, p) in h.iter_mut().zip(s) {
-            *h = (*p - xa).dot(v);
-        }
-        h
-    };
-    let (ha, hb) = (shadow(a), shadow(b));
-    let l1 = |p: DVec3| p.abs().element_sum();
-    let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
-    let d = best.d2.sqrt();
-    let beyond = (d + tol + 1e-9 * extent) * d;
+fn edge_pairs(a: &[DVec3], b: &[DVec3], shadows: &Shadows, mut best: Best) -> Best {
     for &(i, j) in edges(a.len()) {
-        let top = ha[i].max(ha[j]);
         for &(k, l) in edges(b.len()) {
-            if hb[k].min(hb[l]) - top > beyond {
+            if shadows.edges_apart((i, j), (k, l)) {
                 continue;
             }
             let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
@@ -456,19 +463,69 @@ impl Best {
     }
 }
 
-/// Whether the plane through `xa` normal to `v` (the candidates' least
-/// difference) separates skeletons `a` and `b` by more than rounding: their
-/// shadows on `v` are further apart than `tol` and a relative 1e-9 of their
-/// extent (1-norms, as [`centroid_apart`]'s margin). Disjoint skeletons
-/// need no search for an edge crossing a face; touching ones are most of a
-/// narrow phase's pairs. Compared as G > 0 and G² > R² |v|² on the
-/// unnormalised shadows, as [`centroid_apart`] does.
-fn split(a: &[DVec3], b: &[DVec3], xa: DVec3, v: DVec3, tol: f64) -> bool {
-    let g = interval(b, xa, v).0 - interval(a, xa, v).1;
-    let l1 = |p: DVec3| p.abs().element_sum();
-    let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
-    let r = tol + 1e-9 * extent;
-    g > 0.0 && g * g > r * r * v.length_squared()
+/// The shadows of two skeletons on the difference v = xb − xa of two of
+/// their points, from xa and unnormalised: in units of |v|, the gap between
+/// them bounds the distance of the skeletons from below, and the gap
+/// between two edges' shadows the distance of the edges. Every comparison
+/// allows a margin for rounding: `tol` ([`tolerance`]) and a relative 1e-9
+/// of the extent from xa (1-norms, as [`centroid_apart`]'s margin).
+struct Shadows {
+    a: [f64; 4],
+    b: [f64; 4],
+    /// The greatest of `a`, the least of `b`.
+    top: f64,
+    bottom: f64,
+    /// |v|.
+    length: f64,
+    margin: f64,
+}
+
+impl Shadows {
+    #[inline]
+    fn new(a: &[DVec3], b: &[DVec3], xa: DVec3, v: DVec3, tol: f64) -> Shadows {
+        let shadow = |s: &[DVec3]| {
+            let mut h = [0.0; 4];
+            for (h, p) in h.iter_mut().zip(s) {
+                *h = (*p - xa).dot(v);
+            }
+            h
+        };
+        let (ha, hb) = (shadow(a), shadow(b));
+        let l1 = |p: DVec3| p.abs().element_sum();
+        let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
+        Shadows {
+            top: ha[..a.len()]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max),
+            bottom: hb[..b.len()].iter().copied().fold(f64::INFINITY, f64::min),
+            a: ha,
+            b: hb,
+            length: v.length(),
+            margin: tol + 1e-9 * extent,
+        }
+    }
+
+    /// Whether the skeletons are further apart than `reach`.
+    #[inline]
+    fn beyond(&self, reach: f64) -> bool {
+        self.bottom - self.top > (reach + self.margin) * self.length
+    }
+
+    /// Whether the plane normal to v splits the skeletons: they are
+    /// disjoint, so no edge of one crosses a face of the other. Touching
+    /// skeletons are most of a narrow phase's pairs.
+    #[inline]
+    fn split(&self) -> bool {
+        self.bottom - self.top > self.margin * self.length
+    }
+
+    /// Whether edges (i, j) of a and (k, l) of b are further apart than |v|.
+    #[inline]
+    fn edges_apart(&self, (i, j): (usize, usize), (k, l): (usize, usize)) -> bool {
+        let gap = self.b[k].min(self.b[l]) - self.a[i].max(self.a[j]);
+        gap > (self.length + self.margin) * self.length
+    }
 }
 
 /// A point where an edge of `a` crosses a 2-face of `b`.
@@ -975,11 +1032,12 @@ mod tests {
                     every.consider(x, y);
                 }
             }
-            let pruned = edge_pairs(&a, &b, tol, start);
+            let shadows = Shadows::new(&a, &b, start.xa, start.xb - start.xa, tol);
+            let pruned = edge_pairs(&a, &b, &shadows, start);
             prop_assert_eq!((pruned.d2, pruned.xa, pruned.xb), (every.d2, every.xa, every.xb));
         }
 
-        /// Skeletons `split` proves apart have no edge crossing a face, and
+        /// Skeletons whose shadows split them have no edge crossing a face, and
         /// are further apart than rounding (shapes as above, segments and
         /// triangles too, closer: about one in thirteen crosses).
         #[test]
@@ -996,11 +1054,22 @@ mod tests {
             let b: Vec<DVec3> = b.iter().map(|p| *p + d).collect();
             let (a, b) = (placed(&a[..n], o, s), placed(&b[..m], o, s));
             let tol = tolerance(&a, &b);
-            let best = edge_pairs(&a, &b, tol, vertices_best(&a, &b));
-            if split(&a, &b, best.xa, best.xb - best.xa, tol) {
-                prop_assert!(best.d2.sqrt() > tol);
-                prop_assert_eq!(edge_face_crossing(&a, &b), None);
-                prop_assert_eq!(edge_face_crossing(&b, &a), None);
+            // The planes general tries: normal to the vertices' least
+            // difference, and to the least of every candidate.
+            let vertices = vertices_best(&a, &b);
+            let mut every = vertices;
+            for &(i, j) in edges(a.len()) {
+                for &(k, l) in edges(b.len()) {
+                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+                    every.consider(x, y);
+                }
+            }
+            for best in [vertices, every] {
+                if Shadows::new(&a, &b, best.xa, best.xb - best.xa, tol).split() {
+                    prop_assert!(every.d2.sqrt() > tol);
+                    prop_assert_eq!(edge_face_crossing(&a, &b), None);
+                    prop_assert_eq!(edge_face_crossing(&b, &a), None);
+                }
             }
         }
     }
