@@ -291,11 +291,15 @@ impl TriangulationBroadPhase {
                 // Each ball is the sphere.
                 return true;
             }
+            // A sphere of i a skin past j's ball is a skin past each of its
+            // spheres (widened as above): its own tests are skipped.
             own(i).any(|a| {
-                own(j).any(|b| {
-                    let apart = radii[a] + radii[b] + skin;
-                    (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
-                })
+                let near = (radii[a] + rj + skin) * (1.0 + 1e-12);
+                (held[a + 4].point - cj).length_squared() < near * near
+                    && own(j).any(|b| {
+                        let apart = radii[a] + radii[b] + skin;
+                        (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
+                    })
             })
         }));
         self.reach = reach;
