@@ -173,9 +173,10 @@ fn intersecting_spheres_have_their_particles_joined() {
 }
 
 /// The triangulation broad phase applies a repair's edge changes to its
-/// pair list; at every step of a pour that list must be the one read afresh
-/// from the repaired triangulation (a copy restored from the same state
-/// reads it afresh).
+/// pair list, and with a skin tests again only the pairs that are new or
+/// have a particle placed; at every step of a pour that list must be the
+/// one read and filtered afresh from the repaired triangulation (a copy
+/// restored from the same state reads and filters it afresh).
 #[test]
 fn pair_list_updates_match_a_fresh_reading() {
     for skin in [0.0, 1e-4] {

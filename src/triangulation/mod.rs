@@ -19,9 +19,11 @@
 //! the paper's claim for the grown spheres gives the edge. The pairs handed
 //! on are the joined particles with two spheres less than s apart where
 //! they are held; they stand until a particle is placed or an edge
-//! changes. A settled bed then costs a displacement check per step, as a
-//! grid's Verlet list does. With s = 0 the triangulation is of the spheres
-//! themselves, repaired every step, and every joined pair is handed on.
+//! changes, and then only the pairs of the particles placed and the pairs
+//! newly joined are tested again. A settled bed then costs a displacement
+//! check per step, as a grid's Verlet list does. With s = 0 the
+//! triangulation is of the spheres themselves, repaired every step, and
+//! every joined pair is handed on.
 
 pub mod predicates;
 pub mod regular;
@@ -53,8 +55,17 @@ pub struct TriangulationBroadPhase {
     /// handed on (with no skin the caller's list is this one).
     joined: Vec<(u32, u32)>,
     /// A ball about each particle's first held sphere that holds all of
-    /// them (a buffer of the skin's filter).
+    /// them (kept by the skin's filter for the particles not placed since).
     reach: Vec<(DVec3, f64)>,
+    /// The particles placed (or added) since the last filter, unless all of
+    /// them may have been.
+    moved: Vec<bool>,
+    all_moved: bool,
+    /// The joined pairs and the filter's result when it last ran: a pair
+    /// that was joined then, and neither of whose particles has been
+    /// placed since, keeps its result.
+    joined_before: Vec<(u32, u32)>,
+    passed_before: Vec<(u32, u32)>,
     rebuilds: u64,
     reuses: u64,
     placed: u64,
@@ -134,6 +145,7 @@ impl TriangulationBroadPhase {
         }
         let spheres = &posed.sphere_centres;
         let n = spheres.len();
+        self.all_moved = true;
         self.points.clear();
         let inside = self.enclosing.is_some_and(|e| {
             spheres
@@ -229,12 +241,14 @@ impl TriangulationBroadPhase {
         self.points.clear();
         self.points.extend_from_slice(held);
         let mut placed = 0;
+        self.moved.resize(total, false);
         for i in 0..total {
             let own = first[i] as usize..first[i + 1] as usize;
             if i < held_particles && !own.clone().any(gone) {
                 continue;
             }
             placed += u64::from(i < held_particles);
+            self.moved[i] = true;
             for k in own {
                 if (spheres[k] - e.centre).length_squared() >= e.safe * e.safe {
                     return Ok(None);
@@ -261,26 +275,32 @@ impl TriangulationBroadPhase {
 
 impl TriangulationBroadPhase {
     /// The joined pairs with some two spheres, where they are held, less
-    /// than a skin apart: each sphere is within half a skin of there.
+    /// than a skin apart: each sphere is within half a skin of there. Only
+    /// the pairs new since the last filter, or with a particle placed since,
+    /// are tested: the others' spheres are held where they were.
     fn filter(&mut self, posed: &Posed, joined: &[(u32, u32)], pairs: &mut Vec<(u32, u32)>) {
         // A ball about each particle's first sphere holding all of them
         // turns most pairs away with one distance.
         let t = self.triangulation.as_ref().expect("followed");
         let (held, skin) = (t.points(), self.skin);
         let (first, radii) = (&posed.first, &posed.sphere_radii);
+        let total = first.len() - 1;
         let own = |i: usize| first[i] as usize..first[i + 1] as usize;
+        let all = !self.filtered || self.all_moved;
+        self.moved.resize(total, true);
+        let moved = &self.moved;
         let mut reach = std::mem::take(&mut self.reach);
-        reach.clear();
-        reach.extend((0..first.len() - 1).map(|i| {
-            let c = held[first[i] as usize + 4].point;
-            let r = own(i)
-                .map(|k| (held[k + 4].point - c).length() + radii[k])
-                .fold(0.0, f64::max);
-            (c, r)
-        }));
-        pairs.clear();
-        pairs.extend(joined.iter().filter(|&&(i, j)| {
-            let (i, j) = (i as usize, j as usize);
+        reach.resize(total, (DVec3::ZERO, 0.0));
+        for (i, r) in reach.iter_mut().enumerate() {
+            if all || moved[i] {
+                let c = held[first[i] as usize + 4].point;
+                let radius = own(i)
+                    .map(|k| (held[k + 4].point - c).length() + radii[k])
+                    .fold(0.0, f64::max);
+                *r = (c, radius);
+            }
+        }
+        let test = |i: usize, j: usize| {
             let ((ci, ri), (cj, rj)) = (reach[i], reach[j]);
             // Widened past the balls' rounding.
             let apart = (ri + rj + skin) * (1.0 + 1e-12);
@@ -301,8 +321,36 @@ impl TriangulationBroadPhase {
                         (held[a + 4].point - held[b + 4].point).length_squared() < apart * apart
                     })
             })
-        }));
+        };
+        // Sorted lists, walked in step with the joined pairs.
+        let (was_joined, passed) = (&self.joined_before, &mut self.passed_before);
+        std::mem::swap(passed, pairs);
+        pairs.clear();
+        let (mut at_joined, mut at_passed) = (0, 0);
+        for &(i, j) in joined {
+            let (a, b) = (i as usize, j as usize);
+            let kept = if all || moved[a] || moved[b] {
+                None
+            } else {
+                while was_joined.get(at_joined).is_some_and(|&p| p < (i, j)) {
+                    at_joined += 1;
+                }
+                (was_joined.get(at_joined) == Some(&(i, j))).then(|| {
+                    while passed.get(at_passed).is_some_and(|&p| p < (i, j)) {
+                        at_passed += 1;
+                    }
+                    passed.get(at_passed) == Some(&(i, j))
+                })
+            };
+            if kept.unwrap_or_else(|| test(a, b)) {
+                pairs.push((i, j));
+            }
+        }
         self.reach = reach;
+        self.moved.fill(false);
+        self.all_moved = false;
+        self.joined_before.clear();
+        self.joined_before.extend_from_slice(joined);
     }
 
     /// Bring `joined` to the particle pairs the triangulation's edges join,
