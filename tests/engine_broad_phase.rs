@@ -1,7 +1,9 @@
 //! The grid broad phase against the all-pairs oracle and the triangulation
 //! against the grid, every step of a 2000-particle mixed-shape pour; the
 //! triangulation's edges against brute force over intersecting covering
-//! spheres; and bitwise determinism across thread counts.
+//! spheres; the triangulation's kept pair list against one read and
+//! filtered afresh (a pour, and spheres jumping about); and bitwise
+//! determinism across thread counts.
 
 use std::path::Path;
 
@@ -251,4 +253,55 @@ fn coplanar_monolayer_triangulates() {
     assert!(total > 1000, "only {total} contacts");
     let pairs = tri.stats().candidates;
     assert!(pairs < 144 * 8, "{pairs} candidate pairs for 144 balls");
+}
+
+/// With a skin the filter tests again only the pairs that are new or have
+/// a particle placed. When particles jump away, two that stayed where they
+/// were can become joined (a larger sphere that covered the lens of theirs
+/// is gone), and must then be tested, not taken as they were. Spheres of
+/// four sizes in a box, a tenth of them jumping anywhere in it each step:
+/// the pair list must be the one filtered afresh by a copy.
+#[test]
+fn filtered_pairs_follow_jumps_like_a_fresh_filter() {
+    use glam::DVec3;
+    use rand::{Rng, SeedableRng};
+    use spherodem::broad::BroadPhase;
+    use spherodem::components::Posed;
+    use spherodem::triangulation::TriangulationBroadPhase;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+    let n = 400;
+    let place =
+        |rng: &mut rand_pcg::Pcg64| DVec3::new(rng.random(), rng.random(), rng.random()) * 0.02;
+    let radii: Vec<f64> = (0..n)
+        .map(|i| [0.4e-3, 0.8e-3, 1.2e-3, 2.5e-3][i % 4])
+        .collect();
+    let mut centres: Vec<DVec3> = (0..n).map(|_| place(&mut rng)).collect();
+    let skin = 0.5e-3;
+    let mut kept = TriangulationBroadPhase::new(skin);
+    let mut pairs = Vec::new();
+    let mut candidates = 0;
+    for step in 0..150 {
+        if step > 0 {
+            for _ in 0..n / 10 {
+                let i = rng.random_range(0..n);
+                centres[i] = place(&mut rng);
+            }
+        }
+        let posed = Posed {
+            vertices: centres.clone(),
+            stride: 1,
+            sphere_centres: centres.clone(),
+            sphere_radii: radii.clone(),
+            sphere_owner: (0..n as u32).collect(),
+            first: (0..=n as u32).collect(),
+        };
+        let mut fresh = TriangulationBroadPhase::new(skin);
+        fresh.restore_state(&kept.save_state()).unwrap();
+        let mut again = pairs.clone();
+        kept.update(&posed, &centres, &radii, &mut pairs);
+        fresh.update(&posed, &centres, &radii, &mut again);
+        assert_eq!(pairs, again, "step {step}");
+        candidates += pairs.len();
+    }
+    assert!(candidates > 150 * n / 2, "only {candidates} candidates");
 }
