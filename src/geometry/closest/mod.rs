@@ -9,9 +9,11 @@
 //!    point–tetrahedron) and every edge against every edge (segment–segment).
 //!    The distance of two convex polytopes is attained on one of these pairs.
 //!    A tetrahedron's face planes are computed once for all the vertices
-//!    tested against it, and an edge pair whose shadows on the least
-//!    difference so far lie further apart than that difference is not
-//!    computed (it could not be taken).
+//!    tested against it. The shadows on the vertices' least difference
+//!    bound the distance from below: a pair further apart than the caller's
+//!    reach stops there, and for a triangle or tetrahedron against a
+//!    tetrahedron an edge pair whose shadows lie further apart than that
+//!    difference is not computed (it could not be taken).
 //! 2. Intersection: an edge of one crossing a 2-face of the other, a vertex
 //!    inside a tetrahedron, or a candidate distance within rounding of zero.
 //!    The edges and faces are searched unless the plane normal to the least
@@ -235,7 +237,8 @@ fn across_apart(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3, tol: f64, reach: f64
 }
 
 /// The fast path where it applies, else the general one. With the distance
-/// at least `reach` the minimisers are left unrefined.
+/// at least `reach` the result only says so: its distance is at least
+/// `reach`, and neither it nor its points need be the skeletons'.
 #[inline]
 fn dispatch(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
     if let ([a0, a1], [b0, b1]) = (a, b)
@@ -330,27 +333,7 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         };
     }
 
-    let mut best = Best {
-        d2: f64::INFINITY,
-        xa: a[0],
-        xb: b[0],
-    };
-    let mut crossing: Option<DVec3> = None;
-    let (solid_a, solid_b) = (solid(a), solid(b));
-    for &v in a {
-        let (y, inside) = point_simplex(v, b, &solid_b);
-        if inside {
-            crossing = Some(v);
-        }
-        best.consider(v, y);
-    }
-    for &w in b {
-        let (x, inside) = point_simplex(w, a, &solid_a);
-        if inside {
-            crossing = Some(w);
-        }
-        best.consider(x, w);
-    }
+    let (mut best, mut crossing) = vertex_candidates(a, b);
     // With edges on both sides, the shadows on the least difference so far
     // bound the distance from below, and each edge pair's.
     let mut split = false;
@@ -366,12 +349,7 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         }
         split = shadows.split();
         if a.len() + b.len() < 7 {
-            for &(i, j) in edges(a.len()) {
-                for &(k, l) in edges(b.len()) {
-                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-                    best.consider(x, y);
-                }
-            }
+            best = every_edge_pair(a, b, best);
         } else {
             best = edge_pairs(a, b, &shadows, best);
         }
@@ -421,6 +399,46 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
         on_q: xb,
         distance: d,
     }
+}
+
+/// The candidates of every vertex of each skeleton against the other, and
+/// a vertex inside a tetrahedron, if any (the last one found).
+#[inline(always)]
+fn vertex_candidates(a: &[DVec3], b: &[DVec3]) -> (Best, Option<DVec3>) {
+    let mut best = Best {
+        d2: f64::INFINITY,
+        xa: a[0],
+        xb: b[0],
+    };
+    let mut crossing: Option<DVec3> = None;
+    let (solid_a, solid_b) = (solid(a), solid(b));
+    for &v in a {
+        let (y, inside) = point_simplex(v, b, &solid_b);
+        if inside {
+            crossing = Some(v);
+        }
+        best.consider(v, y);
+    }
+    for &w in b {
+        let (x, inside) = point_simplex(w, a, &solid_a);
+        if inside {
+            crossing = Some(w);
+        }
+        best.consider(x, w);
+    }
+    (best, crossing)
+}
+
+/// `best` after every edge pair of `a` and `b`, none left out.
+#[inline(always)]
+fn every_edge_pair(a: &[DVec3], b: &[DVec3], mut best: Best) -> Best {
+    for &(i, j) in edges(a.len()) {
+        for &(k, l) in edges(b.len()) {
+            let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+            best.consider(x, y);
+        }
+    }
+    best
 }
 
 /// The edge–edge candidates of [`general`] after the vertices', for a
@@ -971,26 +989,7 @@ mod tests {
         }
     }
 
-    /// Every vertex of `a` against `b`, as [`general`] takes them first.
-    fn vertices_best(a: &[DVec3], b: &[DVec3]) -> Best {
-        let mut best = Best {
-            d2: f64::INFINITY,
-            xa: a[0],
-            xb: b[0],
-        };
-        let (solid_a, solid_b) = (solid(a), solid(b));
-        for &v in a {
-            best.consider(v, point_simplex(v, b, &solid_b).0);
-        }
-        for &w in b {
-            best.consider(point_simplex(w, a, &solid_a).0, w);
-        }
-        best
-    }
-
-    /// A simplex of `n` vertices for the shortcuts' tests: random, or with
-    /// a face or edge parallel to the other's (touching, crossing or just
-    /// apart), scaled 1e-6..1e3 and offset up to 1e4.
+    /// The vertices `v` scaled by `s` about the origin and moved to `o`.
     fn placed(v: &[DVec3], o: DVec3, s: f64) -> Vec<DVec3> {
         v.iter().map(|p| o + *p * s).collect()
     }
@@ -1024,14 +1023,8 @@ mod tests {
             }
             let (a, b) = (placed(&a[..n], o, s), placed(&b, o, s));
             let tol = tolerance(&a, &b);
-            let start = vertices_best(&a, &b);
-            let mut every = start;
-            for &(i, j) in edges(a.len()) {
-                for &(k, l) in edges(b.len()) {
-                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-                    every.consider(x, y);
-                }
-            }
+            let start = vertex_candidates(&a, &b).0;
+            let every = every_edge_pair(&a, &b, start);
             let shadows = Shadows::new(&a, &b, start.xa, start.xb - start.xa, tol);
             let pruned = edge_pairs(&a, &b, &shadows, start);
             prop_assert_eq!((pruned.d2, pruned.xa, pruned.xb), (every.d2, every.xa, every.xb));
@@ -1056,14 +1049,8 @@ mod tests {
             let tol = tolerance(&a, &b);
             // The planes general tries: normal to the vertices' least
             // difference, and to the least of every candidate.
-            let vertices = vertices_best(&a, &b);
-            let mut every = vertices;
-            for &(i, j) in edges(a.len()) {
-                for &(k, l) in edges(b.len()) {
-                    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-                    every.consider(x, y);
-                }
-            }
+            let vertices = vertex_candidates(&a, &b).0;
+            let every = every_edge_pair(&a, &b, vertices);
             for best in [vertices, every] {
                 if Shadows::new(&a, &b, best.xa, best.xb - best.xa, tol).split() {
                     prop_assert!(every.d2.sqrt() > tol);
