@@ -111,6 +111,8 @@ impl Tetrahedron {
             return (p, true);
         }
         let v = &self.v;
+        // The faces of FACES in increasing vertex order, not orient's: the
+        // order point_triangle rounds with, which every result depends on.
         let faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)];
         let mut best = v[0];
         let mut best_d2 = f64::INFINITY;
