@@ -89,21 +89,25 @@ pub fn pose(
         (&b.position, &b.orientation, &b.angular_momentum, &b.species);
     blocks.into_par_iter().for_each(|(start, v, c, w)| {
         let mut spheres = c.iter_mut();
-        for (k, (v, w)) in v.chunks_mut(stride).zip(w).enumerate() {
-            let i = start + k;
-            let s = &table[kinds[i] as usize];
-            let x = position[i];
+        let end = start + w.len();
+        let body = position[start..end]
+            .iter()
+            .zip(&orientation[start..end])
+            .zip(momentum[start..end].iter().zip(&kinds[start..end]));
+        for ((v, w), ((x, q), (l, kind))) in v.chunks_mut(stride).zip(w).zip(body) {
+            let (x, q, l) = (*x, *q, *l);
+            let s = &table[*kind as usize];
             if s.is_sphere() {
-                // The skeleton is the mass centre and the inertia isotropic:
-                // no rotation to apply.
+                // The skeleton is the mass centre, the one covering sphere
+                // the sphere itself and the inertia isotropic: no rotation
+                // to apply.
                 v[0] = x;
-                *w = momentum[i] / s.inertia.x;
-                for c in spheres.by_ref().take(s.covering.len()) {
+                *w = l / s.inertia.x;
+                if let Some(c) = spheres.next() {
                     *c = x;
                 }
                 continue;
             }
-            let q = orientation[i];
             for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
                 *p = x + q * *local;
             }
@@ -112,7 +116,7 @@ pub fn pose(
             for (local, c) in s.covering.iter().zip(spheres.by_ref()) {
                 *c = x + q * local.centre;
             }
-            let body_l = q.inverse() * momentum[i];
+            let body_l = q.inverse() * l;
             *w = q * (body_l / s.inertia);
         }
     });

@@ -41,26 +41,29 @@ pub fn translate(
     let b = &mut *bodies;
     let table = &species.0;
     let (force, kind) = (&b.force, &b.species);
+    assert_eq!(force.len(), kind.len(), "a force per body");
     // The update reports whether all it wrote is finite and no particle
     // moved its own radius in one step (contacts could then be crossed
     // unseen): the scan for the culprits runs only when something is wrong.
+    // A velocity that is not finite fails the step's test (NaN compares
+    // false), and a position's coordinates sum to a finite number unless
+    // one is not (or the sum overflows: the scan then finds nothing).
     // Runs of MIN_LEN particles, each one loop (a closure per particle
-    // costs a call each).
+    // costs a call each), zipped so that no index is checked.
     let sound = b
         .velocity
         .par_chunks_mut(MIN_LEN)
         .zip(b.position.par_chunks_mut(MIN_LEN))
-        .enumerate()
-        .map(|(run, (vs, xs))| {
+        .zip(force.par_chunks(MIN_LEN).zip(kind.par_chunks(MIN_LEN)))
+        .map(|((vs, xs), (fs, ks))| {
             let mut sound = true;
-            for (k, (v, x)) in vs.iter_mut().zip(xs).enumerate() {
-                let i = run * MIN_LEN + k;
-                let s = &table[kind[i] as usize];
-                *v += (force[i] / s.mass + g) * dt;
+            for ((v, x), (f, k)) in vs.iter_mut().zip(xs).zip(fs.iter().zip(ks)) {
+                let s = &table[*k as usize];
+                *v += (*f / s.mass + g) * dt;
                 let step = *v * dt;
                 *x += step;
                 let r = s.shape.radius();
-                sound &= v.is_finite() & x.is_finite() & (step.length_squared() < r * r);
+                sound &= (step.length_squared() < r * r) & x.element_sum().is_finite();
             }
             sound
         })
@@ -175,22 +178,24 @@ pub fn rotate(
     let table = &species.0;
     let orient = settings.orient;
     let (torque, kind) = (&b.torque, &b.species);
-    // The update reports whether all it wrote is finite: the scan for the
-    // culprits runs only when something is wrong.
+    assert_eq!(torque.len(), kind.len(), "a torque per body");
+    // The update reports whether all it wrote is finite (the momentum's
+    // components sum to a finite number unless one is not, or the sum
+    // overflows: the scan then finds nothing): the scan for the culprits
+    // runs only when something is wrong.
     let sound = b
         .angular_momentum
         .par_chunks_mut(MIN_LEN)
         .zip(b.orientation.par_chunks_mut(MIN_LEN))
-        .enumerate()
-        .map(|(run, (ls, qs))| {
+        .zip(torque.par_chunks(MIN_LEN).zip(kind.par_chunks(MIN_LEN)))
+        .map(|((ls, qs), (ts, ks))| {
             let mut sound = true;
-            for (k, (l, q)) in ls.iter_mut().zip(qs).enumerate() {
-                let i = run * MIN_LEN + k;
-                *l += torque[i] * dt;
+            for ((l, q), (t, k)) in ls.iter_mut().zip(qs).zip(ts.iter().zip(ks)) {
+                *l += *t * dt;
                 if orient {
-                    *q = free_rotation(*q, *l, table[kind[i] as usize].inertia, dt);
+                    *q = free_rotation(*q, *l, table[*k as usize].inertia, dt);
                 }
-                sound &= l.is_finite();
+                sound &= l.element_sum().is_finite();
             }
             sound
         })
