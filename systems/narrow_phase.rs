@@ -254,17 +254,27 @@ struct Finder<'a> {
 type Kept = (u32, f64);
 
 impl Finder<'_> {
+    /// The radius of particle `a`: without a lookup in a scene of one
+    /// species (two dependent loads per particle, and a pair's second
+    /// particle is anywhere in the arrays).
+    #[inline(always)]
+    fn radius(&self, a: usize) -> f64 {
+        match self.kinds {
+            [one] => one.radius,
+            kinds => kinds[self.bodies.species[a] as usize].radius,
+        }
+    }
+
     /// Sift a run of sphere pairs: the pairs apart leave, each pair written
     /// into `kept` and the kept ones counted without a branch; returns how
     /// many were kept and whether a distance was NaN.
     #[inline]
     fn sift(&self, run: &[(u32, u32)], kept: &mut [Kept]) -> (usize, bool) {
-        let (kinds, species) = (self.kinds, &self.bodies.species[..]);
         let position = &self.bodies.position[..];
         let (mut n, mut nan) = (0, false);
         for (k, &(i, j)) in run.iter().enumerate() {
             let (a, b) = (i as usize, j as usize);
-            let reach = kinds[species[a] as usize].radius + kinds[species[b] as usize].radius;
+            let reach = self.radius(a) + self.radius(b);
             let d2 = (position[b] - position[a]).length_squared();
             kept[n] = (k as u32, d2);
             // NaN kept, as in the loop for other shapes.
@@ -292,18 +302,11 @@ impl Finder<'_> {
     /// to `out`.
     #[inline]
     fn kept_spheres<P: FnMut(Contact)>(&self, run: &[(u32, u32)], kept: &[Kept], out: &mut Out<P>) {
-        let (kinds, species) = (self.kinds, &self.bodies.species[..]);
         let position = &self.bodies.position[..];
         for &(k, d2) in kept {
             let (i, j) = run[k as usize];
             let (a, b) = (i as usize, j as usize);
-            let g = spheres_within(
-                position[a],
-                kinds[species[a] as usize].radius,
-                position[b],
-                kinds[species[b] as usize].radius,
-                d2,
-            );
+            let g = spheres_within(position[a], self.radius(a), position[b], self.radius(b), d2);
             if let Some(g) = g {
                 out.found(i, j, g);
             }
