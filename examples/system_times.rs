@@ -2,7 +2,9 @@
 //! µs per particle-step for each.
 //!
 //! `cargo run --release --example system_times -- SCENE.ron [WARMUP] [STEPS] [THREADS]`
-//! (built-in force laws; defaults 500 and 1000 steps, one thread). For the sphere bed:
+//! (built-in force laws; defaults 500 and 1000 steps, one thread). A
+//! checkpoint (`.ckpt`) in place of the scene starts from its state, as
+//! `spherodem resume` does: the paper's pours mid-run. For the sphere bed:
 //! `cargo run --release --example bed_scene -- ../shared/peers/beds/settled_8000.txt > bed.ron`
 //! first.
 
@@ -12,6 +14,7 @@ use std::time::Instant;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{ScheduleLabel, SingleThreadedExecutor};
 use bevy_ecs::system::ScheduleSystem;
+use spherodem::checkpoint::resume;
 use spherodem::contact::hertz_mindlin::HertzMindlin;
 use spherodem::contact::linear::Linear;
 use spherodem::scene::SceneFile;
@@ -38,10 +41,15 @@ fn main() {
         |a: Option<String>, default: u64| a.map_or(default, |s| s.parse().expect("a number"));
     let (warmup, steps) = (number(args.next(), 500), number(args.next(), 1000));
     let threads = number(args.next(), 1) as usize;
-    let file = SceneFile::load(Path::new(&path)).unwrap_or_else(|e| panic!("{e}"));
-    let mut sim = SimulationBuilder::default()
-        .build(&file)
-        .unwrap_or_else(|e| panic!("{e}"));
+    let path = Path::new(&path);
+    let builder = SimulationBuilder::default();
+    let (file, mut sim) = if path.extension().is_some_and(|e| e == "ckpt") {
+        resume(&builder, path, None).unwrap_or_else(|e| panic!("{e}"))
+    } else {
+        let file = SceneFile::load(path).unwrap_or_else(|e| panic!("{e}"));
+        let sim = builder.build(&file).unwrap_or_else(|e| panic!("{e}"));
+        (file, sim)
+    };
     let forces = match file.scene.force_law.as_str() {
         "linear" => alone(forces::forces::<Linear>),
         "hertz_mindlin" => alone(forces::forces::<HertzMindlin>),
