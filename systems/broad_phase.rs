@@ -6,7 +6,7 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::MIN_LEN;
+use super::particle_run;
 
 use crate::broad::BroadPhase;
 use crate::components::{Bodies, Candidates, Posed, SpeciesTable, Stats};
@@ -70,14 +70,15 @@ pub fn pose(
         ..
     } = &mut *posed;
     // Blocks of particles, each with its own run of every output.
-    let mut blocks = Vec::with_capacity(n.div_ceil(MIN_LEN));
+    let len = particle_run(stride == 1);
+    let mut blocks = Vec::with_capacity(n.div_ceil(len));
     let (mut vertices, mut centres, mut omega) = (
         &mut vertices[..],
         &mut sphere_centres[..],
         &mut b.angular_velocity[..],
     );
-    for start in (0..n).step_by(MIN_LEN) {
-        let end = (start + MIN_LEN).min(n);
+    for start in (0..n).step_by(len) {
+        let end = (start + len).min(n);
         let (v, v_rest) = std::mem::take(&mut vertices).split_at_mut((end - start) * stride);
         let spheres = (first[end] - first[start]) as usize;
         let (c, c_rest) = std::mem::take(&mut centres).split_at_mut(spheres);

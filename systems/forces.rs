@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use std::mem::MaybeUninit;
 
-use super::{MIN_LEN, tile};
+use super::{particle_run, tile};
 
 use crate::components::{
     Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
@@ -75,6 +75,8 @@ struct Laws<'a, L: ForceLaw> {
     motion: Option<&'a WallMotion>,
     dt: f64,
     history: bool,
+    /// Whether any particle is not a sphere (see [`particle_run`]).
+    orient: bool,
 }
 
 impl<L: ForceLaw> Laws<'_, L> {
@@ -175,6 +177,7 @@ pub fn forces<L: ForceLaw>(
         motion,
         dt: clock.dt,
         history: settings.history,
+        orient: settings.orient,
     };
     let (force, torque) = (&mut force[..], &mut torque[..]);
     if settings.spin {
@@ -202,7 +205,9 @@ fn sums<L: ForceLaw, const SPIN: bool>(
     torque: &mut [DVec3],
 ) {
     let n = force.len();
-    let parts = rayon::current_num_threads().min(n / MIN_LEN).max(1);
+    let parts = rayon::current_num_threads()
+        .min(n / particle_run(!laws.orient))
+        .max(1);
     let Contacts {
         pairs,
         carried,

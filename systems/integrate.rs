@@ -11,7 +11,7 @@ use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
-use super::MIN_LEN;
+use super::{MIN_LEN, particle_run};
 
 use crate::components::{Bodies, Clock, Failure, Halt, Settings, SpeciesTable};
 
@@ -183,11 +183,12 @@ pub fn rotate(
     // components sum to a finite number unless one is not, or the sum
     // overflows: the scan then finds nothing): the scan for the culprits
     // runs only when something is wrong.
+    let len = particle_run(!orient);
     let sound = b
         .angular_momentum
-        .par_chunks_mut(MIN_LEN)
-        .zip(b.orientation.par_chunks_mut(MIN_LEN))
-        .zip(torque.par_chunks(MIN_LEN).zip(kind.par_chunks(MIN_LEN)))
+        .par_chunks_mut(len)
+        .zip(b.orientation.par_chunks_mut(len))
+        .zip(torque.par_chunks(len).zip(kind.par_chunks(len)))
         .map(|((ls, qs), (ts, ks))| {
             let mut sound = true;
             for ((l, q), (t, k)) in ls.iter_mut().zip(qs).zip(ts.iter().zip(ks)) {

@@ -19,6 +19,26 @@ use rayon::prelude::*;
 /// a loop runs on one thread, where splitting would cost more than it saves.
 pub const MIN_LEN: usize = 1024;
 
+/// Particles per rayon task in the per-particle loops of a scene with other
+/// shapes than spheres (posing, rotation, walls, and the force sums' ranges
+/// of bodies). Each such particle costs several times a sphere, and with
+/// [`MIN_LEN`] the paper's pours (a thousand grains) ran these loops on one
+/// thread. On two threads, exp. 1 resumed at step 100 000, µs per
+/// particle-step: posing 0.014 -> 0.008, walls 0.022 -> 0.015, rotation
+/// 0.037 -> 0.021, forces 0.083 -> 0.059 (128 was a little slower).
+pub const SHAPE_PARTICLES: usize = 256;
+
+/// Particles per task: [`MIN_LEN`] in a scene of spheres only,
+/// [`SHAPE_PARTICLES`] otherwise.
+#[inline]
+pub(crate) fn particle_run(spheres_only: bool) -> usize {
+    if spheres_only {
+        MIN_LEN
+    } else {
+        SHAPE_PARTICLES
+    }
+}
+
 /// `places` cut into consecutive slots of the given lengths.
 pub(crate) fn tile<T>(mut places: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     let mut slots = Vec::new();

@@ -7,7 +7,7 @@ use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::{MIN_LEN, concat, tile};
+use super::{MIN_LEN, concat, particle_run, tile};
 
 use crate::components::{
     Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
@@ -136,6 +136,14 @@ pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<Con
 /// Candidates sifted at a time (a stack buffer of kept indices).
 const SIFT: usize = 256;
 
+/// Candidates per rayon task when some particles are not spheres. Their
+/// closest points cost a hundred times a sphere pair's distance, so runs of
+/// [`MIN_LEN`] left the paper's pours (a thousand grains, about 2600
+/// candidates) in three uneven tasks: on two threads exp. 1's narrow phase
+/// took 0.36 us per particle-step with them and 0.23 with these (0.24 with
+/// 256, 0.27 with 64; 0.50 on one thread).
+const SHAPE_CANDIDATES: usize = 128;
+
 /// A chunk's contacts and their checks.
 type ChunkContacts = (Vec<Contact>, PairChecks);
 
@@ -221,9 +229,14 @@ pub fn narrow_phase(
         // chunk wrote every place of its slot (checked above).
         unsafe { pairs.set_len(total) };
     } else {
+        let chunk = if only_spheres {
+            MIN_LEN
+        } else {
+            SHAPE_CANDIDATES
+        };
         let found: Vec<ChunkContacts> = candidates
             .0
-            .par_chunks(MIN_LEN)
+            .par_chunks(chunk)
             .map(|chunk| {
                 let mut out = Vec::with_capacity(room(chunk.len()));
                 let seen = if only_spheres {
@@ -716,15 +729,16 @@ pub fn wall_contacts(
         checks.worst = finder.run(0, at, room, found, &mut checks.escapes);
         return;
     }
-    runs.resize_with(n.div_ceil(MIN_LEN), WallRun::default);
+    let len = particle_run(kinds.iter().all(|k| k.vertices == 1));
+    runs.resize_with(n.div_ceil(len), WallRun::default);
     runs.par_iter_mut()
-        .zip(at.par_chunks_mut(MIN_LEN))
-        .zip(room.par_chunks_mut(MIN_LEN))
+        .zip(at.par_chunks_mut(len))
+        .zip(room.par_chunks_mut(len))
         .enumerate()
         .for_each(|(k, ((run, at), room))| {
             run.found.clear();
             run.gone.clear();
-            run.worst = finder.run(k * MIN_LEN, at, room, &mut run.found, &mut run.gone);
+            run.worst = finder.run(k * len, at, room, &mut run.found, &mut run.gone);
         });
     checks.worst = runs.iter().fold(NO_OVERLAP, |worst, r| {
         if r.worst.0 > worst.0 { r.worst } else { worst }

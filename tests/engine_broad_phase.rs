@@ -66,7 +66,8 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            // Enough particles for four ranges of MIN_LEN in the force sums.
+            // Enough particles for four ranges in the force sums even of
+            // MIN_LEN bodies (a mixed pour has them of SHAPE_PARTICLES).
             let mut sim = pour("Grid()", 4200);
             for _ in 0..300 {
                 sim.step().unwrap();
