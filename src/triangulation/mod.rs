@@ -39,6 +39,12 @@ use regular::{Regular, RepairCounters};
 /// Particles per parallel task of the displacement check.
 const MIN_LEN: usize = 1024;
 
+/// Joined pairs per parallel task of the skin's filter. Exp. 3 at step
+/// 300 000 joins 4520 pairs of its 568 rods; on two threads its broad
+/// phase took 0.214-0.232 us per particle-step with the filter on one
+/// thread and 0.199-0.212 with these tasks (512 and 256: no better).
+const FILTER_RUN: usize = 1024;
+
 /// The triangulation broad phase: candidate pairs are the particle pairs
 /// joined by an edge between two of their covering spheres (grown by half
 /// the skin), less those whose spheres are all a skin apart.
@@ -322,28 +328,52 @@ impl TriangulationBroadPhase {
                     })
             })
         };
-        // Sorted lists, walked in step with the joined pairs.
+        // Sorted lists, walked in step with a run of the joined pairs from
+        // where the run starts in them.
         let (was_joined, passed) = (&self.joined_before, &mut self.passed_before);
         std::mem::swap(passed, pairs);
-        pairs.clear();
-        let (mut at_joined, mut at_passed) = (0, 0);
-        for &(i, j) in joined {
-            let (a, b) = (i as usize, j as usize);
-            let kept = if all || moved[a] || moved[b] {
-                None
-            } else {
-                while was_joined.get(at_joined).is_some_and(|&p| p < (i, j)) {
-                    at_joined += 1;
-                }
-                (was_joined.get(at_joined) == Some(&(i, j))).then(|| {
-                    while passed.get(at_passed).is_some_and(|&p| p < (i, j)) {
-                        at_passed += 1;
-                    }
-                    passed.get(at_passed) == Some(&(i, j))
-                })
+        let passed = &*passed;
+        let sift = |run: &[(u32, u32)], out: &mut Vec<(u32, u32)>| {
+            let Some(&start) = run.first() else {
+                return;
             };
-            if kept.unwrap_or_else(|| test(a, b)) {
-                pairs.push((i, j));
+            let mut at_joined = was_joined.partition_point(|&p| p < start);
+            let mut at_passed = passed.partition_point(|&p| p < start);
+            for &(i, j) in run {
+                let (a, b) = (i as usize, j as usize);
+                let kept = if all || moved[a] || moved[b] {
+                    None
+                } else {
+                    while was_joined.get(at_joined).is_some_and(|&p| p < (i, j)) {
+                        at_joined += 1;
+                    }
+                    (was_joined.get(at_joined) == Some(&(i, j))).then(|| {
+                        while passed.get(at_passed).is_some_and(|&p| p < (i, j)) {
+                            at_passed += 1;
+                        }
+                        passed.get(at_passed) == Some(&(i, j))
+                    })
+                };
+                if kept.unwrap_or_else(|| test(a, b)) {
+                    out.push((i, j));
+                }
+            }
+        };
+        pairs.clear();
+        if rayon::current_num_threads() == 1 {
+            sift(joined, pairs);
+        } else {
+            let runs: Vec<Vec<(u32, u32)>> = joined
+                .par_chunks(FILTER_RUN)
+                .map(|run| {
+                    let mut out = Vec::with_capacity(run.len());
+                    sift(run, &mut out);
+                    out
+                })
+                .collect();
+            pairs.reserve_exact(runs.iter().map(Vec::len).sum());
+            for run in runs {
+                pairs.extend_from_slice(&run);
             }
         }
         self.reach = reach;
