@@ -11,6 +11,15 @@ use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
 fn pour(broad_phase: &str, count: u64) -> Simulation {
+    pour_of(
+        broad_phase,
+        count,
+        "(\"ball\", 1.0), (\"rod\", 1.0), (\"flake\", 1.0), (\"chip\", 1.0)",
+    )
+}
+
+/// [`pour`] of the species mix `mix`.
+fn pour_of(broad_phase: &str, count: u64, mix: &str) -> Simulation {
     let text = format!(
         "(seed: 3, time_step: Critical(0.5), end: Steps(100000), max_overlap: 5e-5,
           force_law: \"linear\",
@@ -22,7 +31,7 @@ fn pour(broad_phase: &str, count: u64) -> Simulation {
             (name: \"chip\", material: \"m\", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)),
           ],
           sources: [(region: Box(min: (-0.04, -0.04, 0.0005), max: (0.04, 0.04, 0.02)), rate: 1e9, count: {count},
-                     mix: [(\"ball\", 1.0), (\"rod\", 1.0), (\"flake\", 1.0), (\"chip\", 1.0)], velocity: (0.0, 0.0, -1.5))],
+                     mix: [{mix}], velocity: (0.0, 0.0, -1.5))],
           walls: [Box(min: (-0.04, -0.04, 0.0), max: (0.04, 0.04, 0.06))],
           broad_phase: {broad_phase})"
     );
@@ -58,19 +67,100 @@ fn grid_finds_exactly_the_all_pairs_contacts() {
     );
 }
 
+/// A cubic lattice of `side`³ grains of `species` (cycled through), `spacing`
+/// apart, in a box that holds them, each with a pseudo-random orientation,
+/// velocity (up to 1.5 m/s along each axis) and spin: a crowd that collides
+/// from the first steps, with friction. Every shape's bounding ball is
+/// 1 mm in radius: a lattice 2 mm apart is dense.
+fn lattice(species: &[&str], side: usize, spacing: f64) -> Simulation {
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    let mut unit = move || {
+        seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let mut particles = String::new();
+    for k in 0..side * side * side {
+        let (x, y, z) = (k % side, k / side % side, k / (side * side));
+        let at = |c: usize| (c as f64 + 0.5) * spacing;
+        let q = [unit(), unit(), unit(), unit()];
+        let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+        particles.push_str(&format!(
+            "(species: \"{}\", position: ({}, {}, {}), orientation: ({}, {}, {}, {}), \
+             velocity: ({}, {}, {}), angular_velocity: ({}, {}, {})),\n",
+            species[k % species.len()],
+            at(x),
+            at(y),
+            at(z),
+            q[0] / norm,
+            q[1] / norm,
+            q[2] / norm,
+            q[3] / norm,
+            1.5 * unit(),
+            1.5 * unit(),
+            1.5 * unit(),
+            300.0 * unit(),
+            300.0 * unit(),
+            300.0 * unit(),
+        ));
+    }
+    let edge = side as f64 * spacing;
+    // Only the species used: a scene with any other shape than spheres
+    // takes the general paths.
+    let kinds: String = species
+        .iter()
+        .map(|name| {
+            let shape = match *name {
+                "ball" => "Sphere(radius: 0.001)",
+                "rod" => "Regular(kind: Segment, l: 0.0006, radius: 0.0004)",
+                "flake" => "Regular(kind: Triangle, l: 0.0006, radius: 0.0004)",
+                "chip" => "Regular(kind: Tetrahedron, l: 0.0005, radius: 0.0005)",
+                other => panic!("no species {other}"),
+            };
+            format!("(name: \"{name}\", material: \"m\", shape: {shape}),")
+        })
+        .collect();
+    let text = format!(
+        "(seed: 3, time_step: Critical(0.5), end: Steps(100000), max_overlap: 5e-5,
+          force_law: \"linear\",
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 20000.0, restitution: 0.5, friction: 0.5))],
+          species: [{kinds}],
+          particles: [{particles}],
+          walls: [Box(min: (0.0, 0.0, 0.0), max: ({edge}, {edge}, {edge}))],
+          broad_phase: Grid())"
+    );
+    let file = SceneFile::parse(Path::new("lattice.ron"), &text).unwrap();
+    SimulationBuilder::default().build(&file).unwrap()
+}
+
+/// Bitwise the same trajectories on 1, 2 and 4 threads, for a crowd of four
+/// shapes and for one of spheres only (which has its own parallel narrow
+/// phase, and tasks of MIN_LEN where the mixed crowd's are smaller), both
+/// with contacts enough for more than two tasks, so that every stage is cut.
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
+    // Touching their six neighbours where they are spheres. Spheres in
+    // tasks of MIN_LEN: enough of them for four ranges of MIN_LEN bodies in
+    // the force sums; the mixed crowd in tasks of SHAPE_CANDIDATES and
+    // SHAPE_PARTICLES (256 bodies).
+    let spacing = 2.0e-3 * (1.0 - 5e-6);
+    same_on_any_thread_count(&["ball"], 17, spacing, 2 * 1024);
+    same_on_any_thread_count(&["ball", "rod", "flake", "chip"], 12, spacing, 100);
+}
+
+fn same_on_any_thread_count(species: &[&str], side: usize, spacing: f64, least: usize) {
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            // Enough particles for four ranges in the force sums even of
-            // MIN_LEN bodies (a mixed pour has them of SHAPE_PARTICLES).
-            let mut sim = pour("Grid()", 4200);
+            let mut sim = lattice(species, side, spacing);
+            let mut contacts = 0;
             for _ in 0..300 {
                 sim.step().unwrap();
+                contacts = contacts.max(sim.contacts().pairs.len());
             }
             let b = sim.bodies();
             (
@@ -78,10 +168,12 @@ fn results_do_not_depend_on_the_thread_count() {
                 b.velocity.clone(),
                 b.angular_momentum.clone(),
                 b.orientation.clone(),
+                contacts,
             )
         })
     };
     let one = run(1);
+    assert!(one.4 > least, "{species:?}: at most {} contacts", one.4);
     let two = run(2);
     assert!(one == two, "trajectories differ between 1 and 2 threads");
     assert_eq!(one, run(2), "two runs on 2 threads differ");
