@@ -139,14 +139,28 @@ fn solid(s: &[DVec3]) -> Option<Tetrahedron> {
 /// barycenter rule (module docs, step 3).
 pub const PARALLEL: f64 = 1e-6;
 
+/// The larger of `acc` and `x`, for folds from 0 over values that are not
+/// negative: one `maxsd`, where `f64::max` adds five instructions for NaN
+/// (exp. 1 resumed at step 100 000: 11.75 G -> 11.51 G instructions over
+/// 2000 steps with this in `tolerance`, the extents and the parallel band).
+/// The same result for any such values, and a NaN `x` is passed over as
+/// `f64::max` passes it.
+#[inline(always)]
+fn larger(acc: f64, x: f64) -> f64 {
+    if x > acc { x } else { acc }
+}
+
 /// Absolute length below which two positions are the same up to rounding:
 /// 64 ulps of the largest coordinate of either skeleton.
 fn tolerance(a: &[DVec3], b: &[DVec3]) -> f64 {
     let big = a
         .iter()
         .chain(b)
-        .map(|v| v.abs().max_element())
-        .fold(0.0, f64::max);
+        .map(|v| {
+            let v = v.abs();
+            larger(larger(larger(0.0, v.x), v.y), v.z)
+        })
+        .fold(0.0, larger);
     64.0 * f64::EPSILON * big
 }
 
@@ -202,7 +216,7 @@ fn centroid_apart(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> bool {
     let bottom = interval(b, o, w).0;
     let g = bottom - top;
     let l1 = |v: DVec3| v.abs().element_sum();
-    let extent = a.iter().chain(b).map(|p| l1(*p - o)).fold(0.0, f64::max);
+    let extent = a.iter().chain(b).map(|p| l1(*p - o)).fold(0.0, larger);
     let r = reach + tol + 1e-9 * (l1(w) + extent);
     g > 0.0 && g * g > r * r * w.length_squared()
 }
@@ -510,7 +524,7 @@ impl Shadows {
         };
         let (ha, hb) = (shadow(a), shadow(b));
         let l1 = |p: DVec3| p.abs().element_sum();
-        let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, f64::max);
+        let extent = a.iter().chain(b).map(|p| l1(*p - xa)).fold(0.0, larger);
         Shadows {
             top: ha[..a.len()]
                 .iter()
@@ -646,7 +660,7 @@ fn parallel_band(a: &[DVec3], b: &[DVec3], x: DVec3, tol: f64) -> f64 {
         .iter()
         .chain(b)
         .map(|p| (*p - x).length_squared())
-        .fold(0.0, f64::max);
+        .fold(0.0, larger);
     tol.max(PARALLEL * reach2.sqrt())
 }
 
