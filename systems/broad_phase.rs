@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use super::particle_run;
 
 use crate::broad::BroadPhase;
-use crate::components::{Bodies, Candidates, Posed, SpeciesTable, Stats};
+use crate::components::{Bodies, Candidates, Posed, Settings, SpeciesTable, Stats};
 
 /// The scene's broad phase.
 #[derive(Resource)]
@@ -28,6 +28,7 @@ pub fn pose(
     species: Res<SpeciesTable>,
     mut posed: ResMut<Posed>,
     mut bounding: ResMut<Bounding>,
+    settings: Res<Settings>,
 ) {
     let n = bodies.len();
     let b = &mut *bodies;
@@ -70,7 +71,7 @@ pub fn pose(
         ..
     } = &mut *posed;
     // Blocks of particles, each with its own run of every output.
-    let len = particle_run(stride == 1);
+    let len = particle_run(settings.orient);
     let mut blocks = Vec::with_capacity(n.div_ceil(len));
     let (mut vertices, mut centres, mut omega) = (
         &mut vertices[..],

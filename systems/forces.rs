@@ -75,8 +75,6 @@ struct Laws<'a, L: ForceLaw> {
     motion: Option<&'a WallMotion>,
     dt: f64,
     history: bool,
-    /// Whether any particle is not a sphere (see [`particle_run`]).
-    orient: bool,
 }
 
 impl<L: ForceLaw> Laws<'_, L> {
@@ -177,16 +175,16 @@ pub fn forces<L: ForceLaw>(
         motion,
         dt: clock.dt,
         history: settings.history,
-        orient: settings.orient,
     };
     let (force, torque) = (&mut force[..], &mut torque[..]);
+    let run = particle_run(settings.orient);
     if settings.spin {
-        sums::<L, true>(&laws, &mut contacts, force, torque);
+        sums::<L, true>(&laws, &mut contacts, force, torque, run);
         if let Some(r) = rolling.as_deref() {
             roll(r, &contacts, &mut bodies, motion, clock.dt);
         }
     } else {
-        sums::<L, false>(&laws, &mut contacts, force, torque);
+        sums::<L, false>(&laws, &mut contacts, force, torque, run);
     }
 }
 
@@ -196,18 +194,18 @@ fn cut<'a, T>(items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
 }
 
 /// The forces and sums of [`forces`] (torques with `SPIN`; `torque` is
-/// empty without). With histories, every contact's is carried, in contact
+/// empty without), the bodies cut into one range per thread of at least
+/// `run` bodies. With histories, every contact's is carried, in contact
 /// order, each written in its place by the range that has it.
 fn sums<L: ForceLaw, const SPIN: bool>(
     laws: &Laws<L>,
     c: &mut Contacts,
     force: &mut [DVec3],
     torque: &mut [DVec3],
+    run: usize,
 ) {
     let n = force.len();
-    let parts = rayon::current_num_threads()
-        .min(n / particle_run(!laws.orient))
-        .max(1);
+    let parts = rayon::current_num_threads().min(n / run).max(1);
     let Contacts {
         pairs,
         carried,

@@ -183,7 +183,7 @@ pub fn rotate(
     // components sum to a finite number unless one is not, or the sum
     // overflows: the scan then finds nothing): the scan for the culprits
     // runs only when something is wrong.
-    let len = particle_run(!orient);
+    let len = particle_run(orient);
     let sound = b
         .angular_momentum
         .par_chunks_mut(len)

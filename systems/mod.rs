@@ -29,14 +29,10 @@ pub const MIN_LEN: usize = 1024;
 pub const SHAPE_PARTICLES: usize = 256;
 
 /// Particles per task: [`MIN_LEN`] in a scene of spheres only,
-/// [`SHAPE_PARTICLES`] otherwise.
+/// [`SHAPE_PARTICLES`] with any other shape (`Settings::orient`).
 #[inline]
-pub(crate) fn particle_run(spheres_only: bool) -> usize {
-    if spheres_only {
-        MIN_LEN
-    } else {
-        SHAPE_PARTICLES
-    }
+pub(crate) fn particle_run(shapes: bool) -> usize {
+    if shapes { SHAPE_PARTICLES } else { MIN_LEN }
 }
 
 /// `places` cut into consecutive slots of the given lengths.

@@ -729,7 +729,7 @@ pub fn wall_contacts(
         checks.worst = finder.run(0, at, room, found, &mut checks.escapes);
         return;
     }
-    let len = particle_run(kinds.iter().all(|k| k.vertices == 1));
+    let len = particle_run(!kinds.iter().all(|k| k.vertices == 1));
     runs.resize_with(n.div_ceil(len), WallRun::default);
     runs.par_iter_mut()
         .zip(at.par_chunks_mut(len))
