@@ -62,6 +62,14 @@ fn max_coord(a: &[DVec3], b: &[DVec3]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The largest distance between two vertices of the pair.
+fn extent(a: &[DVec3], b: &[DVec3]) -> f64 {
+    a.iter()
+        .chain(b)
+        .flat_map(|x| a.iter().chain(b).map(move |y| (*x - *y).length()))
+        .fold(0.0, f64::max)
+}
+
 /// Check one pair against the exact oracle; returns the oracle distance.
 /// `flat` is how far x_P and x_Q may be from their skeletons beyond
 /// rounding: the barycenter rule flattens faces within the parallel band.
@@ -81,8 +89,9 @@ fn check_pair(a: &[DVec3], b: &[DVec3], scale: f64, flat: f64) -> f64 {
                 "distance {distance} vs oracle {oracle}"
             );
             assert!(((on_q - on_p).length() - distance).abs() <= tol);
-            assert!(distance_to_simplex(on_p, a) <= tol + flat, "x_P not on s_P");
-            assert!(distance_to_simplex(on_q, b) <= tol + flat, "x_Q not on s_Q");
+            let (off_p, off_q) = (distance_to_simplex(on_p, a), distance_to_simplex(on_q, b));
+            assert!(off_p <= tol + flat, "x_P {off_p} off s_P");
+            assert!(off_q <= tol + flat, "x_Q {off_q} off s_Q");
         }
         Closest::Intersecting {
             point,
@@ -133,10 +142,15 @@ fn pair() -> impl Strategy<Value = (Vec<DVec3>, Vec<DVec3>)> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(3000))]
 
+    /// x_P and x_Q within the parallel band of their skeletons (1e-6 rad
+    /// of the pair's extent): a random pair can have an edge that parallel
+    /// to the other's face, and takes the barycenter rule then. Two
+    /// triangles at 1.62 times unit size, 1.1e3 from the origin, did
+    /// (one case in about 10^5): x_P was 1.0e-6 off its triangle.
     #[test]
     fn generic_pairs_match_the_exact_oracle((a, b) in pair(), at in placement()) {
         let (a, b) = (place(&a, at), place(&b, at));
-        let _ = check_pair(&a, &b, at.0, 0.0);
+        let _ = check_pair(&a, &b, at.0, PARALLEL * extent(&a, &b));
     }
 
     /// Relative 1e-12, or a few ulps of the coordinates for skeletons all
@@ -186,9 +200,7 @@ proptest! {
         let lifted: Vec<DVec3> = a.iter().map(|p| tilt * *p + DVec3::new(0.0, 0.0, 2.5)).collect();
         let _ = b;
         let (a, b) = (place(&a, at), place(&lifted, at));
-        let extent = a.iter().chain(&b).flat_map(|x| a.iter().chain(&b).map(move |y| (*x - *y).length()))
-            .fold(0.0, f64::max);
-        let _ = check_pair(&a, &b, at.0, PARALLEL * extent);
+        let _ = check_pair(&a, &b, at.0, PARALLEL * extent(&a, &b));
     }
 }
 
