@@ -15,7 +15,7 @@ use super::{particle_run, tile};
 use crate::components::{
     Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
 };
-use crate::contact::{ContactContext, ForceLaw, rotate_history};
+use crate::contact::{ContactContext, ForceLaw, rotate_histories, rotate_history};
 
 /// A law's coefficients for every pair of species, and for every species
 /// against the walls' material.
@@ -78,10 +78,18 @@ struct Laws<'a, L: ForceLaw> {
 }
 
 impl<L: ForceLaw> Laws<'_, L> {
-    /// A pair contact's history turned into its new tangent plane.
+    /// The pair contacts' histories turned into their new tangent planes,
+    /// two at a time.
     #[inline(always)]
-    fn turn(&self, c: &mut Contact) {
-        c.history = rotate_history(c.history, c.normal);
+    fn turn(&self, block: &mut [Contact]) {
+        let mut twos = block.chunks_exact_mut(2);
+        for two in &mut twos {
+            let [a, b] = two else { unreachable!() };
+            [a.history, b.history] = rotate_histories([a.history, b.history], [a.normal, b.normal]);
+        }
+        for c in twos.into_remainder() {
+            c.history = rotate_history(c.history, c.normal);
+        }
     }
 
     /// A pair contact's force, its history already turned.
@@ -360,9 +368,7 @@ impl Part<'_> {
         for block in self.pairs.rchunks_mut(TURN) {
             next -= block.len();
             if keep {
-                for x in block.iter_mut() {
-                    laws.turn(x);
-                }
+                laws.turn(block);
             }
             for (k, x) in block.iter_mut().enumerate().rev() {
                 let (i, j) = (x.i as usize, x.j as usize);

@@ -155,6 +155,32 @@ pub fn rotate_history(history: DVec3, normal: DVec3) -> DVec3 {
     }
 }
 
+/// [`rotate_history`] of two contacts at once, the same bits for each: the
+/// two divisions and the two square roots are each one packed instruction,
+/// where the divider is what a loop of turns waits on.
+#[inline]
+pub fn rotate_histories(history: [DVec3; 2], normal: [DVec3; 2]) -> [DVec3; 2] {
+    let len2 = history.map(DVec3::length_squared);
+    let projected = [
+        history[0] - normal[0] * history[0].dot(normal[0]),
+        history[1] - normal[1] * history[1].dot(normal[1]),
+    ];
+    let plen2 = projected.map(DVec3::length_squared);
+    // A lane whose history or projection is zero keeps whatever this gives
+    // it out of the result.
+    let scale = [(len2[0] / plen2[0]).sqrt(), (len2[1] / plen2[1]).sqrt()];
+    let lane = |k: usize| {
+        if len2[k] == 0.0 {
+            history[k]
+        } else if plen2[k] == 0.0 {
+            DVec3::ZERO
+        } else {
+            projected[k] * scale[k]
+        }
+    };
+    [lane(0), lane(1)]
+}
+
 /// Damping ratio ζ of a linear spring-dashpot giving restitution e:
 /// e = exp(−π ζ / √(1 − ζ²)) ⟺ ζ = −ln e / √(π² + ln² e).
 pub fn damping_ratio(restitution: f64) -> f64 {
@@ -188,4 +214,48 @@ pub fn capped_tangential(
         *history = -(capped + tangential_velocity * c_t) / k_t;
     }
     capped
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// A vector over 600 decades, zero, or along the normal: the turns'
+    /// branches.
+    fn history(normal: DVec3) -> impl Strategy<Value = DVec3> {
+        prop_oneof![
+            (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -300..300i32)
+                .prop_map(|(x, y, z, e)| DVec3::new(x, y, z) * 10f64.powi(e)),
+            Just(DVec3::ZERO),
+            Just(DVec3::splat(1e-170)),
+            (-1.0..1.0f64).prop_map(move |s| normal * s),
+        ]
+    }
+
+    fn normal() -> impl Strategy<Value = DVec3> {
+        (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)
+            .prop_filter("a direction", |v: &(f64, f64, f64)| {
+                DVec3::new(v.0, v.1, v.2).length_squared() > 1e-6
+            })
+            .prop_map(|(x, y, z)| DVec3::new(x, y, z).normalize())
+    }
+
+    fn contact() -> impl Strategy<Value = (DVec3, DVec3)> {
+        normal().prop_flat_map(|n| (history(n), Just(n)))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// Two at a time, each turn is the one-at-a-time turn bit for bit.
+        #[test]
+        fn paired_turns_are_single_turns(a in contact(), b in contact()) {
+            let [ta, tb] = rotate_histories([a.0, b.0], [a.1, b.1]);
+            let same = |x: DVec3, y: DVec3| x.to_array().map(f64::to_bits) == y.to_array().map(f64::to_bits);
+            prop_assert!(same(ta, rotate_history(a.0, a.1)), "{ta:?}");
+            prop_assert!(same(tb, rotate_history(b.0, b.1)), "{tb:?}");
+        }
+    }
 }
