@@ -31,8 +31,9 @@ use crate::sim::{Simulation, SimulationBuilder, particle_bundle};
 use crate::systems::broad_phase::ActiveBroadPhase;
 use crate::systems::insert::Sources;
 
-/// The checkpoint format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The checkpoint format this build writes and reads (2 since the pair
+/// contacts stopped carrying their forces).
+pub const FORMAT_VERSION: u32 = 2;
 
 const MAGIC: &[u8; 8] = b"SPHDCKPT";
 const HEADER: usize = 8 + 4 + 8 + 8;

@@ -167,8 +167,6 @@ pub struct Contact {
     pub point: DVec3,
     /// ξ_⊥ carried between steps.
     pub history: DVec3,
-    /// Force on Q, N (−force on P).
-    pub force: DVec3,
 }
 
 /// A particle–wall contact. P = particle, Q = wall.
@@ -224,6 +222,10 @@ pub struct Contacts {
     pub walls: Vec<WallContact>,
     /// The wall contacts' histories, sorted by key.
     pub carried_walls: Vec<Carried>,
+    /// The normal force f·u_n of each pair contact, in contact order, for
+    /// rolling friction (empty without): a pair's force is not kept.
+    #[serde(skip)]
+    pub pressed: Vec<f64>,
 }
 
 impl Contacts {

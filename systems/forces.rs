@@ -75,6 +75,8 @@ struct Laws<'a, L: ForceLaw> {
     motion: Option<&'a WallMotion>,
     dt: f64,
     history: bool,
+    /// Whether rolling friction needs each pair's normal force.
+    press: bool,
 }
 
 impl<L: ForceLaw> Laws<'_, L> {
@@ -92,16 +94,16 @@ impl<L: ForceLaw> Laws<'_, L> {
         }
     }
 
-    /// A pair contact's force, its history already turned.
+    /// A pair contact's force on Q, its history already turned.
     #[inline(always)]
-    fn pair(&self, c: &mut Contact) {
+    fn pair(&self, c: &mut Contact) -> DVec3 {
         let b = &self.bodies;
         let (i, j) = (c.i as usize, c.j as usize);
         let n = self.table.species;
         let pair = &self.table.pairs[b.species[i] as usize * n + b.species[j] as usize];
         let vq = b.velocity_at(j, c.point);
         let ctx = b.context(i, vq, c.point, c.normal, c.overlap, self.dt);
-        c.force = L::force(pair, &ctx, &mut c.history);
+        L::force(pair, &ctx, &mut c.history)
     }
 
     /// A wall contact's history turned and its force.
@@ -183,6 +185,7 @@ pub fn forces<L: ForceLaw>(
         motion,
         dt: clock.dt,
         history: settings.history,
+        press: rolling.is_some(),
     };
     let (force, torque) = (&mut force[..], &mut torque[..]);
     let run = particle_run(settings.orient);
@@ -219,6 +222,7 @@ fn sums<L: ForceLaw, const SPIN: bool>(
         carried,
         walls,
         carried_walls,
+        pressed,
     } = c;
     let lo: Vec<usize> = (0..=parts).map(|t| t * n / parts).collect();
     let pair_at: Vec<usize> = lo
@@ -241,14 +245,23 @@ fn sums<L: ForceLaw, const SPIN: bool>(
     carried.reserve_exact(carried_at[parts]);
     carried_walls.clear();
     carried_walls.reserve_exact(carried_wall_at[parts]);
+    pressed.clear();
+    let pressed_at = if laws.press {
+        pressed.resize(pairs.len(), 0.0);
+        pair_at.clone()
+    } else {
+        vec![0; parts + 1]
+    };
     let runs: Vec<Part> = cut(pairs, &pair_at)
         .into_iter()
         .zip(cut(walls, &wall_at))
+        .zip(cut(pressed, &pressed_at))
         .enumerate()
-        .map(|(t, (pairs, walls))| Part {
+        .map(|(t, ((pairs, walls), pressed))| Part {
             bodies: lo[t]..lo[t + 1],
             pairs,
             walls,
+            pressed,
         })
         .collect();
     let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
@@ -315,6 +328,8 @@ struct Part<'a> {
     bodies: std::ops::Range<usize>,
     pairs: &'a mut [Contact],
     walls: &'a mut [WallContact],
+    /// The pairs' normal forces, for rolling friction (empty without).
+    pressed: &'a mut [f64],
 }
 
 /// Slots for a range's carried histories: one per pair contact and one per
@@ -358,8 +373,7 @@ impl Part<'_> {
             }
         }
         let last = end as u32;
-        // No pair of the last range reaches past it.
-        let reaches = end < laws.bodies.position.len();
+        let press = laws.press;
         let mut reaching = Vec::new();
         // Blocks of contacts from the end: first every history turned (a
         // division and a square root each, which overlap in a loop of
@@ -372,17 +386,17 @@ impl Part<'_> {
             }
             for (k, x) in block.iter_mut().enumerate().rev() {
                 let (i, j) = (x.i as usize, x.j as usize);
-                laws.pair(x);
+                let f = laws.pair(x);
                 let inside = x.j < last;
                 if inside {
-                    force[j - base] += x.force;
+                    force[j - base] += f;
                 }
-                force[i - base] -= x.force;
+                force[i - base] -= f;
                 if SPIN {
                     if inside {
-                        torque[j - base] += (x.point - position[j]).cross(x.force);
+                        torque[j - base] += (x.point - position[j]).cross(f);
                     }
-                    torque[i - base] -= (x.point - position[i]).cross(x.force);
+                    torque[i - base] -= (x.point - position[i]).cross(f);
                 }
                 if keep {
                     let _ = out.0[next + k].write(Carried {
@@ -390,19 +404,16 @@ impl Part<'_> {
                         history: x.history,
                     });
                 }
-            }
-            if reaches {
-                reaching.extend(
-                    block
-                        .iter()
-                        .rev()
-                        .filter(|x| x.j >= last)
-                        .map(|x| Crossing {
-                            j: x.j,
-                            point: x.point,
-                            force: x.force,
-                        }),
-                );
+                if press {
+                    self.pressed[next + k] = f.dot(x.normal);
+                }
+                if !inside {
+                    reaching.push(Crossing {
+                        j: x.j,
+                        point: x.point,
+                        force: f,
+                    });
+                }
             }
         }
         reaching
@@ -435,7 +446,7 @@ fn roll(r: &Rolling, c: &Contacts, b: &mut Bodies, motion: Option<&WallMotion>, 
         let m = (mu * fn_ * arm).min(inertia * wl / (ROLLING_STEPS * dt));
         w * (m / wl)
     };
-    for x in &c.pairs {
+    for (x, &pressed) in c.pairs.iter().zip(&c.pressed) {
         let (i, j) = (x.i as usize, x.j as usize);
         let (si, sj) = (b.species[i] as usize, b.species[j] as usize);
         let a_p = (x.point - b.position[i]).length();
@@ -448,7 +459,7 @@ fn roll(r: &Rolling, c: &Contacts, b: &mut Bodies, motion: Option<&WallMotion>, 
         let (ip, iq) = (r.inertia[si], r.inertia[sj]);
         let t = torque(
             r.pairs[si * r.species + sj],
-            x.force.dot(x.normal),
+            pressed,
             arm,
             ip * iq / (ip + iq),
             b.angular_velocity[i] - b.angular_velocity[j],

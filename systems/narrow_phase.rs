@@ -411,7 +411,6 @@ impl<'a, P: FnMut(Contact)> Out<'a, P> {
             normal: g.normal,
             point: g.point,
             history: self.histories.of((i, j)),
-            force: DVec3::ZERO,
         });
     }
 }
