@@ -651,42 +651,6 @@ impl SimulationBuilder {
                 ),
             });
         }
-        // Explicit particles.
-        let mut bodies = Bodies::default();
-        {
-            let mut queue = bevy_ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, &world);
-            for (k, p) in sc.particles.iter().enumerate() {
-                let field = format!("particles[{k}]");
-                let kind = find_species(format!("{field}.species"), &p.species)?;
-                finite(file, &format!("{field}.position"), p.position)?;
-                finite(file, &format!("{field}.velocity"), p.velocity)?;
-                finite(
-                    file,
-                    &format!("{field}.angular_velocity"),
-                    p.angular_velocity,
-                )?;
-                let (w, x, y, z) = p.orientation;
-                let q = DQuat::from_xyzw(x, y, z, w);
-                if !(q.is_finite() && q.length() > 0.0) {
-                    return Err(file.error(
-                        format!("{field}.orientation"),
-                        "must be a finite non-zero quaternion (w, x, y, z)",
-                    ));
-                }
-                let _ = spawn_particle(
-                    &mut commands,
-                    &mut bodies,
-                    &table,
-                    kind,
-                    p.position,
-                    q.normalize(),
-                    p.velocity,
-                    p.angular_velocity,
-                );
-            }
-            queue.apply(&mut world);
-        }
         let total_particles = sc
             .sources
             .iter()
@@ -737,7 +701,7 @@ impl SimulationBuilder {
             history: report.history,
         };
         world.insert_resource(SpeciesTable(table));
-        world.insert_resource(bodies);
+        world.insert_resource(Bodies::default());
         world.insert_resource(Clock {
             step: 0,
             time: 0.0,
@@ -768,6 +732,47 @@ impl SimulationBuilder {
             out: Box::new(std::io::sink()),
             error: None,
         });
+        // Explicit particles, after the resources: a resource lives on an
+        // entity of its own, in a sparse set as long as the largest entity
+        // index holding it, so resources made after 32 000 particles took
+        // 64 bytes per particle.
+        let mut bodies = Bodies::default();
+        {
+            let mut queue = bevy_ecs::world::CommandQueue::default();
+            let mut commands = Commands::new(&mut queue, &world);
+            let table = &world.resource::<SpeciesTable>().0;
+            for (k, p) in sc.particles.iter().enumerate() {
+                let field = format!("particles[{k}]");
+                let kind = find_species(format!("{field}.species"), &p.species)?;
+                finite(file, &format!("{field}.position"), p.position)?;
+                finite(file, &format!("{field}.velocity"), p.velocity)?;
+                finite(
+                    file,
+                    &format!("{field}.angular_velocity"),
+                    p.angular_velocity,
+                )?;
+                let (w, x, y, z) = p.orientation;
+                let q = DQuat::from_xyzw(x, y, z, w);
+                if !(q.is_finite() && q.length() > 0.0) {
+                    return Err(file.error(
+                        format!("{field}.orientation"),
+                        "must be a finite non-zero quaternion (w, x, y, z)",
+                    ));
+                }
+                let _ = spawn_particle(
+                    &mut commands,
+                    &mut bodies,
+                    table,
+                    kind,
+                    p.position,
+                    q.normalize(),
+                    p.velocity,
+                    p.angular_velocity,
+                );
+            }
+            queue.apply(&mut world);
+        }
+        *world.resource_mut::<Bodies>() = bodies;
         check_initial_overlaps(file, &mut world)?;
         let mut schedule = schedule(needs);
         (report.add_system)(&mut schedule);
