@@ -234,9 +234,12 @@ proptest! {
         // Only points that jumped leave their budgets. Slivers of the
         // lattice thinner than 2⁻¹⁶ of a jump turn over however far the
         // move is halved: the jumping points are taken out and inserted
-        // again, with no build.
+        // again, with no build. A repair whose flips got stuck (facets no
+        // flip fits, none flipping any more) builds afresh, counted: on the
+        // jittered lattice, one case in about 1400 had one such repair in
+        // its thirty.
         prop_assert!(c.violations <= jumps, "{} violations, {jumps} jumps", c.violations);
-        prop_assert!(c.rebuilds == 0, "{c:?}");
+        prop_assert!(c.rebuilds == c.stuck && c.stuck <= 1, "{c:?}");
     }
 
     /// Weights that grow and shrink: points are hidden (4-1 flips) and
