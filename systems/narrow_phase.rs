@@ -116,7 +116,9 @@ fn sphere_pair(a: DVec3, ra: f64, b: DVec3, rb: f64) -> Option<ContactGeometry> 
 
 /// Contact geometry of two spheres whose centres are `d2` apart squared,
 /// that value already known to be below the square of their reach (or NaN).
-#[inline]
+/// Always inlined: on several threads the chunks' loop called it, and
+/// took its geometry back through memory.
+#[inline(always)]
 fn spheres_within(a: DVec3, ra: f64, b: DVec3, rb: f64, d2: f64) -> Option<ContactGeometry> {
     if d2 > 0.0 {
         return Some(ContactGeometry::of_spheres(a, b, d2.sqrt(), ra, rb));
