@@ -181,7 +181,7 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// Pairs whose shadows on a separating axis ([`across_apart`] for two
 /// segments, [`centroid_apart`] otherwise) are further apart get no closest
 /// points at all, and pairs that turn out apart skip the barycenter rule.
-#[inline]
+#[inline(always)]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
     let tol = tolerance(a, b);
     let apart = match (a, b) {
