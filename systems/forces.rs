@@ -376,8 +376,9 @@ impl Part<'_> {
         let press = laws.press;
         let mut reaching = Vec::new();
         // Blocks of contacts from the end: first every history turned (a
-        // division and a square root each, which overlap in a loop of
-        // nothing else), then the law and the sums on each, last first.
+        // division and a square root each, two contacts to an instruction,
+        // in a loop of nothing else), then the law and the sums on each,
+        // last first.
         let mut next = self.pairs.len();
         for block in self.pairs.rchunks_mut(TURN) {
             next -= block.len();
