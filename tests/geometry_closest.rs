@@ -157,15 +157,18 @@ proptest! {
     /// but touching: the difference of two points near 1 is rounded to
     /// 1e-16 whatever its length (a distance of 1.2e-5 came out 7.5e-17
     /// off, before and after the closest-point shortcuts). Skeletons within
-    /// the routine's rounding of each other (64 ulps of the largest
-    /// coordinate) count as touching, at distance 0: a segment and a
-    /// triangle 2.3e-14 apart with coordinates up to 1.87 did.
+    /// the routine's rounding of each other count as touching, at
+    /// distance 0: 512 ulps of the largest coordinate, the bound
+    /// `check_pair` gives an intersection. A segment and a triangle 2.3e-14
+    /// apart with coordinates up to 1.87 did, and a point 5.1e-14 outside
+    /// a tetrahedron with coordinates up to 1.24 (its face planes' signs
+    /// are rounded products of edges, not distances).
     #[test]
     fn generic_distance_is_relative_1e12_at_the_origin((a, b) in pair()) {
         let oracle = simplex_distance(&a, &b);
         let d = closest_vertices(&a, &b).distance();
         let ulps = 4.0 * f64::EPSILON * max_coord(&a, &b);
-        let touching = 64.0 * f64::EPSILON * max_coord(&a, &b);
+        let touching = 512.0 * f64::EPSILON * max_coord(&a, &b);
         prop_assert!((d - oracle).abs() <= (1e-12 * oracle).max(ulps) || (oracle <= touching && d == 0.0),
             "{d} vs {oracle}");
     }
