@@ -134,35 +134,92 @@ fn symmetry_axis(inertia: DVec3) -> Option<usize> {
 /// Strang splitting otherwise.
 #[inline]
 pub fn free_rotation(q: DQuat, angular_momentum: DVec3, inertia: DVec3, dt: f64) -> DQuat {
-    let spherical = inertia.x == inertia.y && inertia.y == inertia.z;
-    if spherical {
-        let w = angular_momentum / inertia.x;
-        let angle = w.length() * dt;
-        if angle == 0.0 {
-            return q;
+    Rotor::of(inertia).turn(q, angular_momentum, dt)
+}
+
+/// What [`free_rotation`] needs of a species' principal moments, worked
+/// out once per step rather than once per particle: which of its three
+/// cases applies, and their constants.
+#[derive(Debug, Clone, Copy)]
+enum Rotor {
+    /// All three moments equal: I.
+    Spherical(f64),
+    /// Symmetric about body axis K: I₁ and 1/I_K − 1/I₁.
+    Symmetric { axis: usize, i1: f64, spin: f64 },
+    /// Asymmetric: the principal moments.
+    General(DVec3),
+}
+
+impl Rotor {
+    fn of(inertia: DVec3) -> Rotor {
+        if inertia.x == inertia.y && inertia.y == inertia.z {
+            return Rotor::Spherical(inertia.x);
         }
-        return (DQuat::from_axis_angle(w / w.length(), angle) * q).normalize();
+        match symmetry_axis(inertia) {
+            Some(k) => {
+                let i1 = 0.5 * (inertia[(k + 1) % 3] + inertia[(k + 2) % 3]);
+                Rotor::Symmetric {
+                    axis: k,
+                    i1,
+                    spin: 1.0 / inertia[k] - 1.0 / i1,
+                }
+            }
+            None => Rotor::General(inertia),
+        }
     }
-    if let Some(k) = symmetry_axis(inertia) {
-        let i1 = 0.5 * (inertia[(k + 1) % 3] + inertia[(k + 2) % 3]);
-        let l3 = (q.inverse() * angular_momentum)[k];
-        let len = angular_momentum.length();
-        let precession = if len > 0.0 {
-            DQuat::from_axis_angle(angular_momentum / len, len * dt / i1)
-        } else {
-            DQuat::IDENTITY
-        };
-        let axis = [DVec3::X, DVec3::Y, DVec3::Z][k];
-        let spin = DQuat::from_axis_angle(axis, l3 * (1.0 / inertia[k] - 1.0 / i1) * dt);
-        return (precession * q * spin).normalize();
+
+    #[inline]
+    fn turn(self, q: DQuat, angular_momentum: DVec3, dt: f64) -> DQuat {
+        match self {
+            Rotor::Spherical(i) => {
+                let w = angular_momentum / i;
+                let angle = w.length() * dt;
+                if angle == 0.0 {
+                    return q;
+                }
+                (DQuat::from_axis_angle(w / w.length(), angle) * q).normalize()
+            }
+            // The axis a constant, so that only its component of the body
+            // frame's L is worked out.
+            Rotor::Symmetric { axis: 0, i1, spin } => {
+                symmetric::<0>(q, angular_momentum, i1, spin, dt)
+            }
+            Rotor::Symmetric { axis: 1, i1, spin } => {
+                symmetric::<1>(q, angular_momentum, i1, spin, dt)
+            }
+            Rotor::Symmetric { i1, spin, .. } => symmetric::<2>(q, angular_momentum, i1, spin, dt),
+            Rotor::General(inertia) => {
+                let mut q = q;
+                let mut l = q.inverse() * angular_momentum;
+                for (k, h) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
+                    let angle = h * dt * l[k] / inertia[k];
+                    axis_rotation(&mut q, &mut l, k, angle);
+                }
+                q.normalize()
+            }
+        }
     }
-    let mut q = q;
-    let mut l = q.inverse() * angular_momentum;
-    for (k, h) in [(0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
-        let angle = h * dt * l[k] / inertia[k];
-        axis_rotation(&mut q, &mut l, k, angle);
-    }
-    q.normalize()
+}
+
+/// [`Rotor::turn`] of a body symmetric about body axis K.
+#[inline(always)]
+fn symmetric<const K: usize>(
+    q: DQuat,
+    angular_momentum: DVec3,
+    i1: f64,
+    spin: f64,
+    dt: f64,
+) -> DQuat {
+    let l3 = (q.inverse() * angular_momentum)[K];
+    let len = angular_momentum.length();
+    let precession = if len > 0.0 {
+        DQuat::from_axis_angle(angular_momentum / len, len * dt / i1)
+    } else {
+        DQuat::IDENTITY
+    };
+    let axis = [DVec3::X, DVec3::Y, DVec3::Z][K];
+    let spin = DQuat::from_axis_angle(axis, l3 * spin * dt);
+    (precession * q * spin).normalize()
 }
 
 /// Angular momenta and orientations.
@@ -175,7 +232,7 @@ pub fn rotate(
 ) {
     let dt = clock.dt;
     let b = &mut *bodies;
-    let table = &species.0;
+    let rotors: Vec<Rotor> = species.0.iter().map(|s| Rotor::of(s.inertia)).collect();
     let orient = settings.orient;
     let (torque, kind) = (&b.torque, &b.species);
     assert_eq!(torque.len(), kind.len(), "a torque per body");
@@ -194,7 +251,7 @@ pub fn rotate(
             for ((l, q), (t, k)) in ls.iter_mut().zip(qs).zip(ts.iter().zip(ks)) {
                 *l += *t * dt;
                 if orient {
-                    *q = free_rotation(*q, *l, table[*k as usize].inertia, dt);
+                    *q = rotors[*k as usize].turn(*q, *l, dt);
                 }
                 sound &= l.element_sum().is_finite();
             }
