@@ -317,6 +317,27 @@ pub fn power_test_within(
     power_tie(p, t)
 }
 
+/// [`power_test_within`]'s first filter alone, on the points without their
+/// ranks: `Some(true)` when `t` is certainly in conflict with the
+/// tetrahedron `p`, `Some(false)` when certainly not, `None` when the
+/// determinant is within `bound` (the full test then decides). The same
+/// determinant, rounded the same way, as the full test's.
+#[inline(always)]
+pub fn power_conflict_within(
+    p: [&WeightedPoint; 4],
+    t: &WeightedPoint,
+    bound: f64,
+) -> Option<bool> {
+    let det = det4(&power_rows_of(p, t).0);
+    if det > bound {
+        Some(false)
+    } else if det < -bound {
+        Some(true)
+    } else {
+        None
+    }
+}
+
 /// The sign of a power test whose determinant is exactly zero.
 #[cold]
 #[inline(never)]
@@ -369,8 +390,14 @@ fn power_matrix(
     p: &[(WeightedPoint, u64); 4],
     t: &(WeightedPoint, u64),
 ) -> ([[f64; 4]; 4], [f64; 4]) {
-    let (tp, tw) = (t.0.point, t.0.weight);
-    let (pa, pb, pc, pd) = (&p[0].0, &p[1].0, &p[2].0, &p[3].0);
+    power_rows_of([&p[0].0, &p[1].0, &p[2].0, &p[3].0], &t.0)
+}
+
+/// [`power_matrix`] of the weighted points themselves.
+#[inline(always)]
+fn power_rows_of(p: [&WeightedPoint; 4], t: &WeightedPoint) -> ([[f64; 4]; 4], [f64; 4]) {
+    let (tp, tw) = (t.point, t.weight);
+    let [pa, pb, pc, pd] = p;
     let (ax, ay, az) = (pa.point.x - tp.x, pa.point.y - tp.y, pa.point.z - tp.z);
     let (bx, by, bz) = (pb.point.x - tp.x, pb.point.y - tp.y, pb.point.z - tp.z);
     let (cx, cy, cz) = (pc.point.x - tp.x, pc.point.y - tp.y, pc.point.z - tp.z);

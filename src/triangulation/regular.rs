@@ -19,7 +19,9 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use super::predicates::{WeightedPoint, orient3d, power_bound, power_test_within};
+use super::predicates::{
+    WeightedPoint, orient3d, power_bound, power_conflict_within, power_test_within,
+};
 
 mod kinetic;
 
@@ -398,8 +400,23 @@ impl Regular {
     fn conflicts(&mut self, k: u32, i: u32) -> bool {
         self.counters.conflict_tests += 1;
         let tet = self.tets[k as usize];
-        if let Some(j) = tet.v.iter().position(|&x| x == INFINITE) {
+        // The infinite vertex is the largest id: one comparison for the
+        // common finite case.
+        if tet.v.iter().fold(0, |m, &x| m.max(x)) == INFINITE {
+            let j = tet.v.iter().position(|&x| x == INFINITE).unwrap_or(0);
             return self.hull_conflicts(k, j, i);
+        }
+        // The static filter on references, without the ranks' copies; the
+        // full test only near a tie.
+        let (points, bound) = (&self.points, self.filter.0);
+        if bound < f64::INFINITY
+            && let Some(c) = power_conflict_within(
+                tet.v.map(|x| &points[x as usize]),
+                &points[i as usize],
+                bound,
+            )
+        {
+            return c;
         }
         let v = tet.v.map(|x| self.weighted(x));
         power_test_within(&v, &self.weighted(i), self.filter.0) > 0
