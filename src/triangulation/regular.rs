@@ -536,8 +536,9 @@ impl Regular {
         while head < conflict.len() {
             let k = conflict[head];
             head += 1;
+            let tk = self.tets[k as usize];
             for f in 0..4 {
-                let m = self.tets[k as usize].n[f];
+                let m = tk.n[f];
                 let mark = self.mark[m as usize];
                 if mark == stamp {
                     continue;
@@ -552,7 +553,7 @@ impl Regular {
                         .iter()
                         .position(|&x| x == k)
                         .expect("neighbours are mutual");
-                    let mut v = self.tets[k as usize].v;
+                    let mut v = tk.v;
                     v[f] = i;
                     boundary.push(Facet {
                         v,
