@@ -61,6 +61,10 @@ pub struct SpeciesData {
     pub inertia: DVec3,
     /// Covering spheres, body frame.
     pub covering: Arc<[CoveringSphere]>,
+    /// Each covering sphere's centre as weights of the skeleton's vertices
+    /// ([`geometry::covering::vertex_weights`]): posing them costs a sum
+    /// of the posed vertices, not a rotation each.
+    pub covering_weights: Arc<[[f64; 4]]>,
     /// Material index.
     pub material: u16,
     /// Radius of the smallest ball about the mass centre holding the shape.

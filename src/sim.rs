@@ -18,6 +18,7 @@ use crate::components::*;
 use crate::contact::hertz_mindlin::HertzMindlin;
 use crate::contact::linear::Linear;
 use crate::contact::{ForceLaw, PairContext};
+use crate::geometry::covering::vertex_weights;
 use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_species};
 use crate::scene::{
     BroadPhaseSpec, End, MaterialSpec, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
@@ -438,6 +439,10 @@ impl SimulationBuilder {
                 mass: density * shape.volume(),
                 inertia: shape.principal_inertia() * density,
                 bounding_radius: shape.bounding_radius(),
+                covering_weights: cover
+                    .iter()
+                    .map(|c| vertex_weights(shape.skeleton().vertices(), c.centre))
+                    .collect(),
                 covering: Arc::from(cover),
                 material: material as u16,
                 skeleton: Arc::new(*shape.skeleton()),

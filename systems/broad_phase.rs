@@ -110,18 +110,38 @@ pub fn pose(
                 }
                 continue;
             }
-            for (p, local) in v.iter_mut().zip(s.shape.skeleton().vertices()) {
+            let local = s.shape.skeleton().vertices();
+            for (p, local) in v.iter_mut().zip(local) {
                 *p = x + q * *local;
             }
-            // The species' spheres first: a zip takes from its first
-            // iterator before it finds the second one done.
-            for (local, c) in s.covering.iter().zip(spheres.by_ref()) {
-                *c = x + q * local.centre;
+            let weights = &s.covering_weights;
+            match v[..local.len()] {
+                [a, b] => sums(weights, &mut spheres, |k| a * k[0] + b * k[1]),
+                [a, b, c] => sums(weights, &mut spheres, |k| a * k[0] + b * k[1] + c * k[2]),
+                [a, b, c, d] => sums(weights, &mut spheres, |k| {
+                    a * k[0] + b * k[1] + c * k[2] + d * k[3]
+                }),
+                [a] => sums(weights, &mut spheres, |_| a),
+                _ => unreachable!("a skeleton has 1 to 4 vertices"),
             }
             let body_l = q.inverse() * l;
             *w = q * (body_l / s.inertia);
         }
     });
+}
+
+/// A particle's posed covering spheres, each the sum `sum` of the posed
+/// vertices with its weights. The species' weights first: a zip takes from
+/// its first iterator before it finds the second one done.
+#[inline(always)]
+fn sums<'a>(
+    weights: &[[f64; 4]],
+    spheres: &mut impl Iterator<Item = &'a mut DVec3>,
+    sum: impl Fn(&[f64; 4]) -> DVec3,
+) {
+    for (k, c) in weights.iter().zip(spheres) {
+        *c = sum(k);
+    }
 }
 
 /// Candidate pairs from the scene's broad phase.

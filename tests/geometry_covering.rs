@@ -10,7 +10,7 @@ use glam::{DQuat, DVec3};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
-use spherodem::geometry::covering::{CoveringError, cover_species};
+use spherodem::geometry::covering::{CoveringError, cover_species, vertex_weights};
 use spherodem::geometry::{CoveringSphere, SkeletonKind, Spherosimplex};
 
 const XI_PAPER: f64 = 5e-5;
@@ -119,6 +119,51 @@ fn covering_spheres_contain_their_particle() {
                 "{:?}: point {p} uncovered",
                 shape.skeleton().kind()
             );
+        }
+    }
+}
+
+#[test]
+fn covering_centres_are_sums_of_weighted_vertices() {
+    // The zoo, skeletons a billionth of their radius across, and skeletons
+    // far from their mass centre.
+    let mut shapes = zoo();
+    for kind in [
+        SkeletonKind::Segment,
+        SkeletonKind::Triangle,
+        SkeletonKind::Tetrahedron,
+    ] {
+        shapes.push(Spherosimplex::regular(kind, 1e-12, 1e-3).unwrap());
+    }
+    let covers = cover_species(&shapes, 1e-6).unwrap();
+    for (shape, cover) in shapes.iter().zip(&covers) {
+        for offset in [DVec3::ZERO, DVec3::new(1e4, -3e3, 2e4)] {
+            let v: Vec<DVec3> = shape
+                .skeleton()
+                .vertices()
+                .iter()
+                .map(|p| *p + offset)
+                .collect();
+            let size = v
+                .iter()
+                .map(|p| (*p - offset).length())
+                .fold(shape.radius(), f64::max);
+            let far = offset.abs().max_element();
+            for s in cover.iter() {
+                let centre = s.centre + offset;
+                let w = vertex_weights(&v, centre);
+                let sum: DVec3 = v.iter().zip(&w).map(|(p, x)| *p * *x).sum();
+                let slack = 1e-12 * size + 16.0 * f64::EPSILON * far;
+                assert!(
+                    (sum - centre).length() <= slack,
+                    "{:?}: {sum} for {centre}",
+                    shape.skeleton().kind()
+                );
+                assert_eq!(w[v.len()..].iter().filter(|x| **x != 0.0).count(), 0);
+                assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{w:?}");
+                // A point of the skeleton: its weights are barycentric.
+                assert!(w.iter().all(|x| (-1e-9..=1.0 + 1e-9).contains(x)), "{w:?}");
+            }
         }
     }
 }

@@ -211,6 +211,60 @@ fn subdivide_tetrahedron(v: [DVec3; 4], level: usize) -> Vec<[DVec3; 4]> {
     pieces
 }
 
+/// Weights of a skeleton's `vertices` (1 to 4) whose sum of weighted
+/// vertices is `centre`, a point of the skeleton: its barycentric
+/// coordinates, unused places 0. A particle's posed covering spheres are
+/// then these sums of its posed vertices, with no rotation of their own. A
+/// direction along which the skeleton has no extent (a segment of length
+/// 0, say) gets no weight, so that any centre on such a skeleton is its
+/// first vertex.
+pub fn vertex_weights(vertices: &[DVec3], centre: DVec3) -> [f64; 4] {
+    let o = vertices[0];
+    let edges: Vec<DVec3> = vertices[1..].iter().map(|v| *v - o).collect();
+    let m = edges.len();
+    // The normal equations of the edges, G μ = b, by elimination with
+    // partial pivoting (at most 3 × 3).
+    let mut g = [[0.0f64; 4]; 3];
+    for (a, ea) in edges.iter().enumerate() {
+        for (b, eb) in edges.iter().enumerate() {
+            g[a][b] = ea.dot(*eb);
+        }
+        g[a][3] = ea.dot(centre - o);
+    }
+    let scale = (0..m).map(|a| g[a][a]).fold(0.0, f64::max);
+    let mut pivots = [None; 3];
+    let mut row = 0;
+    for col in 0..m {
+        let Some(best) = (row..m).max_by(|&x, &y| g[x][col].abs().total_cmp(&g[y][col].abs()))
+        else {
+            break;
+        };
+        if g[best][col].abs() <= 1e-12 * scale || scale == 0.0 {
+            continue;
+        }
+        g.swap(row, best);
+        let pivot = g[row];
+        for (r, other) in g.iter_mut().enumerate().take(m) {
+            if r != row {
+                let f = other[col] / pivot[col];
+                for (x, p) in other[col..].iter_mut().zip(&pivot[col..]) {
+                    *x -= f * p;
+                }
+            }
+        }
+        pivots[col] = Some(row);
+        row += 1;
+    }
+    let mut w = [0.0f64; 4];
+    for col in 0..m {
+        if let Some(r) = pivots[col] {
+            w[col + 1] = g[r][3] / g[r][col];
+        }
+    }
+    w[0] = 1.0 - w[1..].iter().sum::<f64>();
+    w
+}
+
 /// Whether two coverings satisfy (★) at `xi_m`.
 pub fn orthogonal(a: &[CoveringSphere], b: &[CoveringSphere], xi_m: f64) -> bool {
     a.iter().all(|s| {
