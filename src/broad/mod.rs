@@ -154,11 +154,17 @@ impl Grid {
             return true;
         }
         let limit = 0.25 * self.skin * self.skin;
+        // Runs of spheres, each told in a loop without branches: rayon's
+        // `any` item by item cost some 50 instructions a sphere.
+        let run = crate::systems::MIN_LEN;
         centres
-            .par_iter()
-            .with_min_len(crate::systems::MIN_LEN)
-            .zip(&self.reference)
-            .any(|(c, r)| (*c - *r).length_squared() > limit)
+            .par_chunks(run)
+            .zip(self.reference.par_chunks(run))
+            .any(|(c, r)| {
+                c.iter().zip(r).fold(false, |far, (c, r)| {
+                    far | ((*c - *r).length_squared() > limit)
+                })
+            })
     }
 
     fn rebuild(&mut self, posed: &Posed, pairs: &mut Vec<(u32, u32)>) {
