@@ -537,9 +537,10 @@ fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
     }
 }
 
-/// Where the wall contacts last measured each particle, and how far it
-/// may go from there and stay clear of every wall (0: measure it every
-/// step). Kept by the system between steps, dropped when the walls change;
+/// Where the wall contacts last measured each particle, how far it may go
+/// from there and stay clear of every wall but its near ones, and which of
+/// the first eight walls are near (measured every step while it stays
+/// within its room; 0 room: measure it against every wall every step). Kept by the system between steps, dropped when the walls change;
 /// particles poured in since start at 0. On several threads, each run of
 /// particles' buffers are kept too, so that a bed's floor layer does not
 /// grow a buffer from nothing every step.
@@ -547,6 +548,7 @@ fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
 pub struct WallRoom {
     at: Vec<DVec3>,
     room: Vec<f64>,
+    near: Vec<u8>,
     runs: Vec<WallRun>,
 }
 
@@ -579,26 +581,29 @@ struct WallFinder<'a> {
 
 impl WallFinder<'_> {
     /// The wall contacts of the particles from `first` on, one per place of
-    /// `at` and `room`, with their carried histories, in order to `found`,
-    /// and the particles beyond a wall to `gone`; returns the largest
-    /// overlap (the first among equals).
+    /// [`WallRoom`]'s `at`, `room` and `near` (`places`), with their
+    /// carried histories, in order to `found`, and the particles beyond a
+    /// wall to `gone`; returns the largest overlap (the first among
+    /// equals).
     fn run(
         &self,
         first: usize,
-        at: &mut [DVec3],
-        room: &mut [f64],
+        places: (&mut [DVec3], &mut [f64], &mut [u8]),
         found: &mut Vec<WallContact>,
         gone: &mut Vec<(u32, u32)>,
     ) -> Worst {
         let mut histories = Histories::from(self.carried, Some((first as u32, 0)));
         let mut worst = NO_OVERLAP;
-        for (k, (at, room)) in at.iter_mut().zip(room.iter_mut()).enumerate() {
+        let (at, room, near) = places;
+        let places = at.iter_mut().zip(room.iter_mut()).zip(near.iter_mut());
+        for (k, ((at, room), near)) in places.enumerate() {
             let i = first + k;
             let x = self.bodies.position[i];
             // Within its room of where it was last measured, a particle is
-            // clear of every wall: most of a bed's particles, passed over
-            // with one distance.
-            if (x - *at).length_squared() < *room * *room {
+            // clear of every wall but its near ones: most of a bed's
+            // particles, passed over with one distance.
+            let within = (x - *at).length_squared() < *room * *room;
+            if within && *near == 0 {
                 continue;
             }
             let kind = self.kinds[self.bodies.species[i] as usize];
@@ -607,12 +612,24 @@ impl WallFinder<'_> {
             // faster than the point moves), with room for rounding.
             let clear = (1.0 + 1e-9) * kind.bounding;
             let mut least = f64::INFINITY;
+            let mut close = 0u8;
             for (w, wall) in self.walls.iter().enumerate() {
-                if let Some(r) = clearance(wall, x, clear) {
+                let bit = if w < 8 { 1u8 << w } else { 0 };
+                if within {
+                    // Only the near walls: the others are still clear,
+                    // and a wall that would be found clear gives no
+                    // contact when measured.
+                    if *near & bit == 0 {
+                        continue;
+                    }
+                } else if let Some(r) = clearance(wall, x, clear) {
                     least = least.min(r);
                     continue;
+                } else if bit == 0 {
+                    least = 0.0;
+                } else {
+                    close |= bit;
                 }
-                least = 0.0;
                 let (centre, centre_normal) = point_to_wall(wall, x);
                 let (d, normal, p) = if kind.vertices == 1 {
                     // A sphere's skeleton is its mass centre.
@@ -642,8 +659,11 @@ impl WallFinder<'_> {
                     });
                 }
             }
-            *at = x;
-            *room = least.max(0.0);
+            if !within {
+                *at = x;
+                *room = least.max(0.0);
+                *near = close;
+            }
         }
         worst
     }
@@ -707,10 +727,17 @@ pub fn wall_contacts(
     if walls.is_changed() {
         room.at.clear();
         room.room.clear();
+        room.near.clear();
     }
     room.at.resize(n, DVec3::ZERO);
     room.room.resize(n, 0.0);
-    let WallRoom { at, room, runs } = &mut *room;
+    room.near.resize(n, 0);
+    let WallRoom {
+        at,
+        room,
+        near,
+        runs,
+    } = &mut *room;
     let Contacts {
         walls: found,
         carried_walls,
@@ -727,7 +754,7 @@ pub fn wall_contacts(
     checks.escapes.clear();
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no run buffers to copy.
-        checks.worst = finder.run(0, at, room, found, &mut checks.escapes);
+        checks.worst = finder.run(0, (at, room, near), found, &mut checks.escapes);
         return;
     }
     let len = particle_run(!kinds.iter().all(|k| k.vertices == 1));
@@ -735,11 +762,12 @@ pub fn wall_contacts(
     runs.par_iter_mut()
         .zip(at.par_chunks_mut(len))
         .zip(room.par_chunks_mut(len))
+        .zip(near.par_chunks_mut(len))
         .enumerate()
-        .for_each(|(k, ((run, at), room))| {
+        .for_each(|(k, (((run, at), room), near))| {
             run.found.clear();
             run.gone.clear();
-            run.worst = finder.run(k * len, at, room, &mut run.found, &mut run.gone);
+            run.worst = finder.run(k * len, (at, room, near), &mut run.found, &mut run.gone);
         });
     checks.worst = runs.iter().fold(NO_OVERLAP, |worst, r| {
         if r.worst.0 > worst.0 { r.worst } else { worst }
