@@ -280,6 +280,16 @@ impl Finder<'_> {
         }
     }
 
+    /// The [`Kind`] of particle `a`, without a lookup in a scene of one
+    /// species.
+    #[inline(always)]
+    fn kind(&self, a: usize) -> Kind {
+        match self.kinds {
+            [one] => *one,
+            kinds => kinds[self.bodies.species[a] as usize],
+        }
+    }
+
     /// Sift a run of sphere pairs: the pairs apart leave, each pair written
     /// into `kept` and the kept ones counted without a branch; returns how
     /// many were kept and whether a distance was NaN.
@@ -350,8 +360,7 @@ impl Finder<'_> {
         let mut out = Out::new(self.carried, run.first().copied(), push);
         for &(i, j) in run {
             let (a, b) = (i as usize, j as usize);
-            let ka = self.kinds[self.bodies.species[a] as usize];
-            let kb = self.kinds[self.bodies.species[b] as usize];
+            let (ka, kb) = (self.kind(a), self.kind(b));
             let position = &self.bodies.position;
             let geometry = if ka.vertices + kb.vertices == 2 {
                 // Two spheres: the skeletons are the mass centres.
