@@ -121,8 +121,7 @@ pub fn pose(
                 [a, b, c, d] => sums(weights, &mut spheres, |k| {
                     a * k[0] + b * k[1] + c * k[2] + d * k[3]
                 }),
-                [a] => sums(weights, &mut spheres, |_| a),
-                _ => unreachable!("a skeleton has 1 to 4 vertices"),
+                _ => unreachable!("a one-vertex skeleton is a sphere's, posed above"),
             }
             let body_l = q.inverse() * l;
             *w = q * (body_l / s.inertia);

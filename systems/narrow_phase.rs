@@ -269,19 +269,15 @@ struct Finder<'a> {
 type Kept = (u32, f64);
 
 impl Finder<'_> {
-    /// The radius of particle `a`: without a lookup in a scene of one
-    /// species (two dependent loads per particle, and a pair's second
-    /// particle is anywhere in the arrays).
+    /// The radius of particle `a`.
     #[inline(always)]
     fn radius(&self, a: usize) -> f64 {
-        match self.kinds {
-            [one] => one.radius,
-            kinds => kinds[self.bodies.species[a] as usize].radius,
-        }
+        self.kind(a).radius
     }
 
-    /// The [`Kind`] of particle `a`, without a lookup in a scene of one
-    /// species.
+    /// The [`Kind`] of particle `a`: without a lookup in a scene of one
+    /// species (two dependent loads per particle, and a pair's second
+    /// particle is anywhere in the arrays).
     #[inline(always)]
     fn kind(&self, a: usize) -> Kind {
         match self.kinds {
@@ -549,7 +545,8 @@ fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
 /// Where the wall contacts last measured each particle, how far it may go
 /// from there and stay clear of every wall but its near ones, and which of
 /// the first eight walls are near (measured every step while it stays
-/// within its room; 0 room: measure it against every wall every step). Kept by the system between steps, dropped when the walls change;
+/// within its room; 0 room: measure it against every wall every step).
+/// Kept by the system between steps, dropped when the walls change;
 /// particles poured in since start at 0. On several threads, each run of
 /// particles' buffers are kept too, so that a bed's floor layer does not
 /// grow a buffer from nothing every step.
