@@ -77,13 +77,14 @@ pub fn scene_hash(text: &str) -> u64 {
 }
 
 impl Simulation {
-    /// The current state as checkpoint file bytes.
-    pub fn checkpoint(&self) -> Vec<u8> {
+    /// The current state as checkpoint file bytes; `None` once the scene's
+    /// text was released ([`Simulation::release_scene_text`]).
+    pub fn checkpoint(&self) -> Option<Vec<u8>> {
         let w = &self.world;
         let state = State {
             engine: env!("CARGO_PKG_VERSION").into(),
             scene_path: self.scene_path().to_path_buf(),
-            scene_text: self.scene_text().to_string(),
+            scene_text: self.scene_text()?.to_string(),
             broad_phase: self.broad_phase_name().into(),
             broad_state: w.resource::<ActiveBroadPhase>().0.save_state(),
             clock: *w.resource::<Clock>(),
@@ -114,13 +115,19 @@ impl Simulation {
         out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
         out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
         out.extend_from_slice(&payload);
-        out
+        Some(out)
     }
 
     /// Write a checkpoint to `path` atomically: `path.tmp` is written and
-    /// synced, then renamed over `path`.
+    /// synced, then renamed over `path`. Fails, writing nothing, once the
+    /// scene's text was released.
     pub fn write_checkpoint(&self, path: &Path) -> std::io::Result<()> {
-        write_atomic(path, &self.checkpoint())
+        let bytes = self.checkpoint().ok_or_else(|| {
+            std::io::Error::other(
+                "the simulation released its scene's text, which a checkpoint carries",
+            )
+        })?;
+        write_atomic(path, &bytes)
     }
 }
 

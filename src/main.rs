@@ -212,8 +212,13 @@ fn execute(
     };
     // The scene's text and particle list are the simulation's now: their
     // memory goes back before the run (on a big explicit bed it is a
-    // quarter of the peak).
+    // quarter of the peak), and so does the simulation's copy of the text
+    // when no checkpoint will carry it.
     drop(file);
+    if outputs.checkpoint.is_none() {
+        sim.release_scene_text();
+    }
+    return_freed_memory();
     match pool.install(|| run(&mut sim, args.steps, outputs, record)) {
         Ok(None) => ExitCode::SUCCESS,
         Ok(Some(failure)) => {
@@ -456,4 +461,22 @@ fn run(
         .map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(failure)
+}
+
+/// Give the memory the build freed back to the system before the run.
+/// glibc keeps freed pages resident: the first large frees raise its mmap
+/// threshold, so the parsed scene and texts that follow live in the heap,
+/// and their pages stay after they are freed unless trimmed. On the
+/// 32000-sphere bed this, with the scene's text released, takes the peak
+/// from 1.03 to 0.86 kB per particle on one thread.
+fn return_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn malloc_trim(pad: usize) -> std::ffi::c_int;
+        }
+        // SAFETY: malloc_trim only hands free pages of glibc's heap back to
+        // the system; it touches no live allocation.
+        let _ = unsafe { malloc_trim(0) };
+    }
 }

@@ -787,7 +787,7 @@ impl SimulationBuilder {
             end_step,
             broad_name,
             scene_path: file.path.clone(),
-            scene_text: file.text.as_str().into(),
+            scene_text: Some(file.text.as_str().into()),
         })
     }
 }
@@ -995,7 +995,7 @@ pub struct Simulation {
     end_step: u64,
     broad_name: &'static str,
     scene_path: std::path::PathBuf,
-    scene_text: Arc<str>,
+    scene_text: Option<Arc<str>>,
 }
 
 impl Simulation {
@@ -1059,9 +1059,16 @@ impl Simulation {
         &self.scene_path
     }
 
-    /// The scene's text (checkpoints carry it).
-    pub fn scene_text(&self) -> &str {
-        &self.scene_text
+    /// The scene's text, which checkpoints carry (`None` once released).
+    pub fn scene_text(&self) -> Option<&str> {
+        self.scene_text.as_deref()
+    }
+
+    /// Let go of the scene's text, for a run that writes no checkpoint: on
+    /// a big explicit bed it is a tenth of the memory (105 B per particle
+    /// on the 32000-sphere bed). No checkpoint can be taken afterwards.
+    pub fn release_scene_text(&mut self) {
+        self.scene_text = None;
     }
 
     /// The broad phase's name.

@@ -84,7 +84,7 @@ fn split_run(
     on_threads(threads_b, || {
         let (_, mut sim) = resume(&SimulationBuilder::default(), &path, None).unwrap();
         sim.run(Some(second)).unwrap();
-        sim.checkpoint()
+        sim.checkpoint().expect("the scene's text is kept")
     })
 }
 
@@ -92,7 +92,7 @@ fn straight_run(text: &str, steps: u64, threads: usize) -> Vec<u8> {
     on_threads(threads, || {
         let mut sim = build(text);
         sim.run(Some(steps)).unwrap();
-        sim.checkpoint()
+        sim.checkpoint().expect("the scene's text is kept")
     })
 }
 
@@ -111,6 +111,25 @@ fn resume_is_bitwise_on_one_and_two_threads() {
             "1500 steps on {a} thread(s) + resume for 1500 on {b} differ from 3000 straight"
         );
     }
+}
+
+/// A simulation that let go of its scene's text (as a run without
+/// checkpoints does) refuses to take one, writes nothing, and runs on
+/// exactly as it would have.
+#[test]
+fn no_checkpoint_once_the_scene_text_is_released() {
+    let text = pour(40, "Grid()", "");
+    let path = scratch("released.ckpt");
+    let mut kept = build(&text);
+    let mut released = build(&text);
+    released.release_scene_text();
+    assert!(released.scene_text().is_none() && released.checkpoint().is_none());
+    let err = released.write_checkpoint(&path).unwrap_err();
+    assert!(err.to_string().contains("scene's text"), "{err}");
+    assert!(!path.exists() && !path.with_extension("ckpt.tmp").exists());
+    kept.run(Some(40)).unwrap();
+    released.run(Some(40)).unwrap();
+    assert_eq!(kept.bodies().position, released.bodies().position);
 }
 
 #[test]
