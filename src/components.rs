@@ -115,6 +115,23 @@ pub struct Bodies {
 }
 
 impl Bodies {
+    /// Room for `n` particles in every array, exactly: a bed built by
+    /// doubling leaves the arrays' earlier copies in the heap, resident,
+    /// at the build's peak.
+    pub fn with_capacity(n: usize) -> Bodies {
+        Bodies {
+            entity: Vec::with_capacity(n),
+            species: Vec::with_capacity(n),
+            position: Vec::with_capacity(n),
+            orientation: Vec::with_capacity(n),
+            velocity: Vec::with_capacity(n),
+            angular_momentum: Vec::with_capacity(n),
+            angular_velocity: Vec::with_capacity(n),
+            force: Vec::with_capacity(n),
+            torque: Vec::with_capacity(n),
+        }
+    }
+
     /// Number of particles.
     pub fn len(&self) -> usize {
         self.position.len()

@@ -741,7 +741,7 @@ impl SimulationBuilder {
         // entity of its own, in a sparse set as long as the largest entity
         // index holding it, so resources made after 32 000 particles took
         // 64 bytes per particle.
-        let mut bodies = Bodies::default();
+        let mut bodies = Bodies::with_capacity(sc.particles.len());
         {
             let mut queue = bevy_ecs::world::CommandQueue::default();
             let mut commands = Commands::new(&mut queue, &world);
@@ -787,7 +787,7 @@ impl SimulationBuilder {
             end_step,
             broad_name,
             scene_path: file.path.clone(),
-            scene_text: Some(file.text.as_str().into()),
+            scene_text: Some(file.text.clone()),
         })
     }
 }

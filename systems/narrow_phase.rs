@@ -306,7 +306,9 @@ impl Finder<'_> {
     }
 
     /// Each chunk of MIN_LEN candidates sifted, `None` if a distance was
-    /// NaN.
+    /// NaN. Each chunk's list is cut to its kept pairs: left at its
+    /// candidates' length, the lists of a dense bed held 16 B for every
+    /// candidate while the contacts were written.
     fn sift_chunks(&self, candidates: &[(u32, u32)]) -> Option<Vec<Vec<Kept>>> {
         candidates
             .par_chunks(MIN_LEN)
@@ -314,6 +316,7 @@ impl Finder<'_> {
                 let mut kept = vec![(0, 0.0); chunk.len()];
                 let (n, nan) = self.sift(chunk, &mut kept);
                 kept.truncate(n);
+                kept.shrink_to_fit();
                 (!nan).then_some(kept)
             })
             .collect()

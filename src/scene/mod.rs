@@ -8,6 +8,7 @@
 pub mod locate;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use glam::DVec3;
 use serde::Deserialize;
@@ -449,8 +450,9 @@ pub struct SceneFile {
     pub path: PathBuf,
     /// The scene.
     pub scene: Scene,
-    /// The text.
-    pub text: String,
+    /// The text, shared with the simulations built from it (checkpoints
+    /// carry it): a big explicit bed's text is not copied.
+    pub text: Arc<str>,
 }
 
 impl SceneFile {
@@ -464,16 +466,20 @@ impl SceneFile {
             field: String::new(),
             message: format!("cannot read: {e}"),
         })?;
-        SceneFile::parse(path, &text)
+        SceneFile::parse_shared(path, text.into())
     }
 
     /// Parse scene text, `path` naming it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<SceneFile, SceneError> {
-        match options().from_str::<Scene>(text) {
+        SceneFile::parse_shared(path, text.into())
+    }
+
+    fn parse_shared(path: &Path, text: Arc<str>) -> Result<SceneFile, SceneError> {
+        match options().from_str::<Scene>(&text) {
             Ok(scene) => Ok(SceneFile {
                 path: path.to_path_buf(),
                 scene,
-                text: text.to_string(),
+                text,
             }),
             Err(e) => {
                 let (line, col) = (e.position.line, e.position.col);
@@ -483,7 +489,7 @@ impl SceneFile {
                     // The field being read there, found by scanning the text
                     // only now: scenes with many particles need not pay for
                     // the index unless something is wrong.
-                    _ => locate::field_at(text, (line, col)).unwrap_or_default(),
+                    _ => locate::field_at(&text, (line, col)).unwrap_or_default(),
                 };
                 Err(SceneError {
                     file: path.to_path_buf(),
