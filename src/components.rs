@@ -277,10 +277,12 @@ pub struct Candidates(pub Vec<(u32, u32)>);
 pub struct Posed {
     /// World vertices of every skeleton: particle i's are the first of the
     /// `stride` from `i * stride` (a sphere's one vertex is its mass
-    /// centre).
+    /// centre). Empty when every particle is a sphere.
     pub vertices: Vec<DVec3>,
-    /// Vertices kept per particle: 1 when every species is a sphere, 4
-    /// otherwise. A fixed stride, not offsets: an offset table puts one
+    /// Vertices kept per particle: 4, or 0 when every species is a sphere
+    /// (a sphere's skeleton is its mass centre, which the bodies hold:
+    /// posing a copy had cost a sphere bed 24 B per particle and a store
+    /// per step). A fixed stride, not offsets: an offset table puts one
     /// more dependent load before every pair's vertices (a 15 % slower
     /// narrow phase on a bed of rods), and a stride of 2 for rods measured
     /// 4 % slower than 4.
@@ -296,13 +298,24 @@ pub struct Posed {
 }
 
 impl Posed {
-    /// The world vertices of particle i's skeleton, `count` of them.
+    /// The world vertices of particle i's skeleton, `count` of them, i not
+    /// a sphere (see [`Posed::skeleton_at`]).
     #[inline]
     pub fn skeleton(&self, i: usize, count: usize) -> &[DVec3] {
         // At most four, said here so that the closest-point code that takes
         // the slice is compiled knowing it.
         let count = count.min(4);
         &self.vertices[i * self.stride..i * self.stride + count]
+    }
+
+    /// The world vertices of particle i's skeleton, `count` of them, a
+    /// sphere's (one) read from the mass centres `position`.
+    pub fn skeleton_at<'a>(&'a self, position: &'a [DVec3], i: usize, count: usize) -> &'a [DVec3] {
+        if count == 1 {
+            std::slice::from_ref(&position[i])
+        } else {
+            self.skeleton(i, count)
+        }
     }
 }
 

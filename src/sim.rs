@@ -895,8 +895,8 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
             &table[bodies.species[i as usize] as usize],
             &table[bodies.species[j as usize] as usize],
         );
-        let va = posed.skeleton(i as usize, si.vertex_count());
-        let vb = posed.skeleton(j as usize, sj.vertex_count());
+        let va = posed.skeleton_at(&bodies.position, i as usize, si.vertex_count());
+        let vb = posed.skeleton_at(&bodies.position, j as usize, sj.vertex_count());
         if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())
             && g.overlap > limit
         {
@@ -912,7 +912,8 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
     for (w, wall) in world.resource::<Walls>().0.iter().enumerate() {
         for i in 0..bodies.len() {
             let s = &table[bodies.species[i] as usize];
-            let (d, _, _) = wall_distance(wall, posed.skeleton(i, s.vertex_count()));
+            let skeleton = posed.skeleton_at(&bodies.position, i, s.vertex_count());
+            let (d, _, _) = wall_distance(wall, skeleton);
             if s.shape.radius() - d > limit {
                 return Err(file.error(
                     format!("particles[{i}]"),

@@ -33,13 +33,8 @@ pub fn pose(
     let n = bodies.len();
     let b = &mut *bodies;
     let table = &species.0;
-    if posed.stride == 0 {
-        posed.stride = if table.iter().all(|s| s.is_sphere()) {
-            1
-        } else {
-            4
-        };
-    }
+    let only_spheres = table.iter().all(|s| s.is_sphere());
+    posed.stride = if only_spheres { 0 } else { 4 };
     // Covering spheres, particle by particle (a prefix sum keeps them dense).
     if posed.first.len() != n + 1 {
         posed.first.clear();
@@ -64,6 +59,29 @@ pub fn pose(
     posed.vertices.resize(n * stride, DVec3::ZERO);
     posed.sphere_centres.resize(total, DVec3::ZERO);
     b.angular_velocity.resize(n, DVec3::ZERO);
+    let len = particle_run(settings.orient);
+    if only_spheres {
+        // Each particle's one covering sphere is itself, its skeleton its
+        // mass centre (not posed) and its inertia isotropic.
+        let inertia: Vec<f64> = table.iter().map(|s| s.inertia.x).collect();
+        posed
+            .sphere_centres
+            .par_chunks_mut(len)
+            .zip(b.angular_velocity.par_chunks_mut(len))
+            .zip(b.position.par_chunks(len))
+            .zip(
+                b.angular_momentum
+                    .par_chunks(len)
+                    .zip(b.species.par_chunks(len)),
+            )
+            .for_each(|(((c, w), x), (l, kind))| {
+                c.copy_from_slice(x);
+                for ((w, l), kind) in w.iter_mut().zip(l).zip(kind) {
+                    *w = *l / inertia[*kind as usize];
+                }
+            });
+        return;
+    }
     let Posed {
         vertices,
         sphere_centres,
@@ -71,7 +89,6 @@ pub fn pose(
         ..
     } = &mut *posed;
     // Blocks of particles, each with its own run of every output.
-    let len = particle_run(settings.orient);
     let mut blocks = Vec::with_capacity(n.div_ceil(len));
     let (mut vertices, mut centres, mut omega) = (
         &mut vertices[..],

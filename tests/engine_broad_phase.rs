@@ -381,8 +381,8 @@ fn filtered_pairs_follow_jumps_like_a_fresh_filter() {
             }
         }
         let posed = Posed {
-            vertices: centres.clone(),
-            stride: 1,
+            vertices: Vec::new(),
+            stride: 0,
             sphere_centres: centres.clone(),
             sphere_radii: radii.clone(),
             sphere_owner: (0..n as u32).collect(),
