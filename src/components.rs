@@ -115,9 +115,9 @@ pub struct Bodies {
 }
 
 impl Bodies {
-    /// Room for `n` particles in every array, exactly: a bed built by
-    /// doubling leaves the arrays' earlier copies in the heap, resident,
-    /// at the build's peak.
+    /// Room for `n` particles in every array, exactly (a scene's explicit
+    /// particles are counted before they are spawned, where growing by
+    /// doubling can leave up to half of each array unused).
     pub fn with_capacity(n: usize) -> Bodies {
         Bodies {
             entity: Vec::with_capacity(n),
@@ -298,8 +298,8 @@ pub struct Posed {
 }
 
 impl Posed {
-    /// The world vertices of particle i's skeleton, `count` of them, i not
-    /// a sphere (see [`Posed::skeleton_at`]).
+    /// The world vertices of particle i's skeleton, `count` of them. In a
+    /// scene of spheres nothing is posed: see [`Posed::skeleton_at`].
     #[inline]
     pub fn skeleton(&self, i: usize, count: usize) -> &[DVec3] {
         // At most four, said here so that the closest-point code that takes
