@@ -4,6 +4,11 @@
 use std::path::Path;
 use std::process::Command;
 
+/// The end's kinetic energy is partly chance: one to three grains rocking
+/// on the floor, fed by the barycenter rule, hold most of it, and with the
+/// code of 2026-12-20 one seed in five ends above 1e-6 of the peak (the
+/// README's account of exp. 1). A change to the last bits of non-spherical
+/// motion can fail this test with nothing else wrong.
 #[test]
 fn paper_exp1_pours_and_comes_to_rest() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
