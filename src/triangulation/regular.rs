@@ -135,6 +135,10 @@ pub struct Regular {
     /// The power tests' first filter during a build (see [`Filter`]).
     #[serde(skip)]
     filter: Filter,
+    /// During a build, the id of the point placed at each index (its rank);
+    /// empty otherwise.
+    #[serde(skip)]
+    ranks: Vec<u32>,
 }
 
 /// A [`power_bound`] of every point, while a build inserts them or a
@@ -262,46 +266,84 @@ impl Regular {
     /// Triangulate the points not removed from scratch (the counters carry
     /// on; an error leaves no tetrahedron). Ranks are point ids whatever is
     /// left out, so that the result is the one a repair reaches.
+    ///
+    /// The points are inserted under their places in the insertion order,
+    /// then the tetrahedra take their ids back: consecutive insertions then
+    /// read and write neighbouring memory, where input in any order would
+    /// scatter them (the points, and what each keeps of its tetrahedra and
+    /// marks). Every decision depends on positions, weights and ranks only,
+    /// so the tetrahedra, their slots and their vertices' order are those an
+    /// insertion under the ids themselves gives.
     fn triangulate(&mut self) -> Result<(), TriangulationError> {
         self.logged = false;
-        let points = &self.points;
-        let n = points.len();
+        let n = self.points.len();
         self.tets.clear();
         self.alive.clear();
         self.free.clear();
         self.mark.clear();
-        if let Some(i) = points
+        if let Some(i) = self
+            .points
             .iter()
             .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
         {
             return Err(TriangulationError::NonFinite(i));
         }
-        self.incident = vec![NONE; n];
-        self.hidden = vec![false; n];
         // Nothing certified yet: the first repair tests everything.
-        self.reference = points.iter().map(|p| p.point).collect();
+        self.reference = self.points.iter().map(|p| p.point).collect();
         self.budget = vec![0.0; n];
         let removed = &self.removed;
-        let order: Vec<u32> = insertion_order(points)
+        let order: Vec<u32> = insertion_order(&self.points)
             .into_iter()
             .filter(|&i| !removed[i as usize])
             .collect();
-        // The first tetrahedron: the first point, then the first that makes a
-        // segment, a triangle and a tetrahedron with them.
-        let left = order.len();
-        let first = order
-            .first()
-            .copied()
-            .ok_or(TriangulationError::Flat(left))?;
+        let placed = order.iter().map(|&i| self.points[i as usize]).collect();
+        let points = std::mem::replace(&mut self.points, placed);
+        let budget = std::mem::replace(&mut self.budget, vec![0.0; order.len()]);
+        self.incident = vec![NONE; order.len()];
+        self.hidden = vec![false; order.len()];
+        self.seen.clear();
+        self.ranks = order;
+        let built = self.insert_in_order();
+        let order = std::mem::take(&mut self.ranks);
+        self.points = points;
+        self.budget = budget;
+        self.seen.clear();
+        let mut incident = vec![NONE; n];
+        let mut hidden = vec![false; n];
+        for (k, &i) in order.iter().enumerate() {
+            incident[i as usize] = self.incident[k];
+            hidden[i as usize] = self.hidden[k];
+        }
+        self.incident = incident;
+        self.hidden = hidden;
+        for tet in &mut self.tets {
+            for x in &mut tet.v {
+                if *x != INFINITE {
+                    *x = order[*x as usize];
+                }
+            }
+        }
+        built
+    }
+
+    /// Insert points 0, 1, … in turn: the first tetrahedron is the first
+    /// point, then the first that makes a segment, a triangle and a
+    /// tetrahedron with them; every other point follows.
+    fn insert_in_order(&mut self) -> Result<(), TriangulationError> {
+        let points = &self.points;
+        let left = points.len();
         let pt = |i: u32| points[i as usize].point;
-        let second = order
-            .iter()
-            .copied()
+        let ids = 0..left as u32;
+        let first = 0;
+        if left == 0 {
+            return Err(TriangulationError::Flat(left));
+        }
+        let second = ids
+            .clone()
             .find(|&i| pt(i) != pt(first))
             .ok_or(TriangulationError::Flat(left))?;
-        let third = order
-            .iter()
-            .copied()
+        let third = ids
+            .clone()
             .find(|&i| {
                 (pt(second) - pt(first))
                     .cross(pt(i) - pt(first))
@@ -309,15 +351,14 @@ impl Regular {
                     > 0.0
             })
             .ok_or(TriangulationError::Flat(left))?;
-        let fourth = order
-            .iter()
-            .copied()
+        let fourth = ids
+            .clone()
             .find(|&i| orient3d(pt(first), pt(second), pt(third), pt(i)) != 0)
             .ok_or(TriangulationError::Flat(left))?;
         self.initial([first, second, third, fourth]);
         self.filter = Filter(power_bound(&self.points));
         let mut last = 0u32;
-        for &i in &order {
+        for i in ids {
             if [first, second, third, fourth].contains(&i) {
                 continue;
             }
@@ -391,8 +432,11 @@ impl Regular {
         }
     }
 
+    /// Point `i` with its rank: its id, or during a build the id of the
+    /// point placed at `i`.
     fn weighted(&self, i: u32) -> (WeightedPoint, u64) {
-        (self.points[i as usize], i as u64)
+        let rank = self.ranks.get(i as usize).copied().unwrap_or(i);
+        (self.points[i as usize], rank as u64)
     }
 
     /// Whether tetrahedron `k` conflicts with point `i`.
