@@ -35,8 +35,8 @@
 
 use super::{Filter, INFINITE, NONE, Regular, TriangulationError};
 use crate::triangulation::predicates::{
-    WeightedPoint, filter_failures, orient_slack, orient3d, power_bound, power_slack,
-    power_test_certified, power_test_within,
+    WeightedPoint, filter_failures, orient_slack, orient3d, power_bound, power_conflict_within,
+    power_slack, power_test_certified, power_test_within,
 };
 use glam::DVec3;
 
@@ -567,20 +567,41 @@ impl Regular {
             _ => return Ok(Facet::Regular),
         }
         self.repairs.facets_tested += 1;
-        // Written out, not mapped: an array's map moves its result with a
-        // call to memcpy, a tenth of a flowing bed's repair.
         let v = t1.v;
-        let p = [
-            self.weighted(v[0]),
-            self.weighted(v[1]),
-            self.weighted(v[2]),
-            self.weighted(v[3]),
-        ];
-        let q = self.weighted(e);
-        let (sign, slack) = if self.no_budgets {
-            (power_test_within(&p, &q, self.filter.0), 0.0)
+        // Without budgets, the static filter on the points themselves first,
+        // as a build's conflict tests: the ranks' copies only near a tie.
+        let pts = &self.points;
+        let settled = if self.no_budgets {
+            power_conflict_within(
+                [
+                    &pts[v[0] as usize],
+                    &pts[v[1] as usize],
+                    &pts[v[2] as usize],
+                    &pts[v[3] as usize],
+                ],
+                &pts[e as usize],
+                self.filter.0,
+            )
         } else {
-            power_test_certified(p, q)
+            None
+        };
+        let (sign, slack) = if let Some(conflict) = settled {
+            (if conflict { 1 } else { -1 }, 0.0)
+        } else {
+            // Written out, not mapped: an array's map moves its result with
+            // a call to memcpy, a tenth of a flowing bed's repair.
+            let p = [
+                self.weighted(v[0]),
+                self.weighted(v[1]),
+                self.weighted(v[2]),
+                self.weighted(v[3]),
+            ];
+            let q = self.weighted(e);
+            if self.no_budgets {
+                (power_test_within(&p, &q, self.filter.0), 0.0)
+            } else {
+                power_test_certified(p, q)
+            }
         };
         if sign < 0 {
             self.tighten(&t1.v, slack);
