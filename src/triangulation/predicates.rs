@@ -328,7 +328,7 @@ pub fn power_conflict_within(
     t: &WeightedPoint,
     bound: f64,
 ) -> Option<bool> {
-    let det = det4(&power_rows_of(p, t).0);
+    let det = power_det(p, t);
     if det > bound {
         Some(false)
     } else if det < -bound {
@@ -336,6 +336,101 @@ pub fn power_conflict_within(
     } else {
         None
     }
+}
+
+/// [`det4`] of [`power_rows_of`]. On x86_64 it runs two lanes at a time
+/// (SSE2, which every x86_64 has): the same operations on the same operands
+/// in the same order, so the same bits, in about half the instructions; a
+/// build and a repair spend most of their power tests here.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn power_det(p: [&WeightedPoint; 4], t: &WeightedPoint) -> f64 {
+    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU has
+    // the one target feature `power_det_sse2` needs.
+    unsafe { power_det_sse2(p, t) }
+}
+
+/// [`power_det`] on x86_64.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn power_det_sse2(p: [&WeightedPoint; 4], t: &WeightedPoint) -> f64 {
+    use std::arch::x86_64::{
+        __m128d, _mm_add_pd, _mm_cvtsd_f64, _mm_mul_pd, _mm_set_pd, _mm_set1_pd, _mm_shuffle_pd,
+        _mm_sub_pd, _mm_unpackhi_pd, _mm_unpacklo_pd, _mm_xor_pd,
+    };
+    let [a, b, c, d] = p;
+    // Lanes are written [low, high]; `pair` loads two points' coordinate.
+    let pair = |lo: f64, hi: f64| _mm_set_pd(hi, lo);
+    let swap = |v: __m128d| _mm_shuffle_pd::<0b01>(v, v);
+    let low = |v: __m128d| _mm_unpacklo_pd(v, v);
+    let high = |v: __m128d| _mm_unpackhi_pd(v, v);
+    // Negates the high lane only (exact).
+    let flip = pair(0.0, -0.0);
+    let (tx, ty, tz) = (
+        _mm_set1_pd(t.point.x),
+        _mm_set1_pd(t.point.y),
+        _mm_set1_pd(t.point.z),
+    );
+    let tw = _mm_set1_pd(t.weight);
+    // The rows' first three columns, [a, b] and [c, d], and the lifts.
+    let xab = _mm_sub_pd(pair(a.point.x, b.point.x), tx);
+    let yab = _mm_sub_pd(pair(a.point.y, b.point.y), ty);
+    let zab = _mm_sub_pd(pair(a.point.z, b.point.z), tz);
+    let xcd = _mm_sub_pd(pair(c.point.x, d.point.x), tx);
+    let ycd = _mm_sub_pd(pair(c.point.y, d.point.y), ty);
+    let zcd = _mm_sub_pd(pair(c.point.z, d.point.z), tz);
+    let square = |x: __m128d, y: __m128d, z: __m128d| {
+        _mm_add_pd(
+            _mm_add_pd(_mm_mul_pd(x, x), _mm_mul_pd(y, y)),
+            _mm_mul_pd(z, z),
+        )
+    };
+    let lab = _mm_sub_pd(
+        square(xab, yab, zab),
+        _mm_sub_pd(pair(a.weight, b.weight), tw),
+    );
+    let lcd = _mm_sub_pd(
+        square(xcd, ycd, zcd),
+        _mm_sub_pd(pair(c.weight, d.weight), tw),
+    );
+    // The six minors of the first two columns: [ab, cd], [bc, da], [ac, bd].
+    let (xac, xbd) = (_mm_unpacklo_pd(xab, xcd), _mm_unpackhi_pd(xab, xcd));
+    let (yac, ybd) = (_mm_unpacklo_pd(yab, ycd), _mm_unpackhi_pd(yab, ycd));
+    let m1 = _mm_sub_pd(_mm_mul_pd(xac, ybd), _mm_mul_pd(xbd, yac));
+    let m2 = _mm_sub_pd(_mm_mul_pd(xbd, swap(yac)), _mm_mul_pd(swap(xac), ybd));
+    let m3 = _mm_sub_pd(_mm_mul_pd(xab, ycd), _mm_mul_pd(xcd, yab));
+    // The 3×3 minors [abc, cda] and [bcd, dab]; a sum is a difference with
+    // its term negated.
+    let (zac, zbd) = (_mm_unpacklo_pd(zab, zcd), _mm_unpackhi_pd(zab, zcd));
+    let first = _mm_add_pd(
+        _mm_sub_pd(
+            _mm_mul_pd(zac, m2),
+            _mm_mul_pd(_mm_xor_pd(zbd, flip), low(m3)),
+        ),
+        _mm_mul_pd(swap(zac), m1),
+    );
+    let second = _mm_add_pd(
+        _mm_sub_pd(
+            _mm_mul_pd(zbd, swap(m1)),
+            _mm_mul_pd(_mm_xor_pd(swap(zac), flip), high(m3)),
+        ),
+        _mm_mul_pd(swap(zbd), m2),
+    );
+    // [d₃ abc − c₃ dab, b₃ cda − a₃ bcd], then their sum.
+    let (lac, lbd) = (_mm_unpacklo_pd(lab, lcd), _mm_unpackhi_pd(lab, lcd));
+    let halves = _mm_sub_pd(
+        _mm_mul_pd(swap(lbd), first),
+        _mm_mul_pd(swap(lac), swap(second)),
+    );
+    _mm_cvtsd_f64(_mm_add_pd(halves, high(halves)))
+}
+
+/// [`det4`] of [`power_rows_of`].
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn power_det(p: [&WeightedPoint; 4], t: &WeightedPoint) -> f64 {
+    det4(&power_rows_of(p, t).0)
 }
 
 /// The sign of a power test whose determinant is exactly zero.
@@ -983,6 +1078,38 @@ mod tests {
                 let (rows, squares) = power_matrix(&p, &t);
                 proptest::prop_assert!(bound >= power_coarse(&rows, squares, &p, &t));
             }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(4000))]
+        /// The filters' determinant (two lanes at a time on x86_64) is the
+        /// scalar one bit for bit, on random and lattice points at tiny and
+        /// huge scales, far from the origin, with weights over fourteen
+        /// decades, equal and zero weights, and repeated points.
+        #[test]
+        fn power_det_is_the_scalar_determinant(
+            coords in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -12.0..2.0f64), 5),
+            lattice in proptest::bool::ANY,
+            repeat in proptest::option::of((0..5usize, 0..5usize)),
+            scale in proptest::sample::select(vec![1e-9, 1e-3, 1.0, 1e3]),
+            offset in proptest::sample::select(vec![0.0, 1.0, 1e4, -3e7]),
+        ) {
+            let mut points: Vec<WeightedPoint> = coords
+                .iter()
+                .map(|&(x, y, z, w)| {
+                    let q = DVec3::new(x, y, z) * 4.0;
+                    let q = if lattice { q.round() } else { q };
+                    let weight = if lattice { scale * scale * q.x.abs() } else { 10f64.powf(w) * scale * scale };
+                    wp(q.x * scale + offset, q.y * scale, q.z * scale - offset, weight)
+                })
+                .collect();
+            if let Some((i, j)) = repeat {
+                points[i] = points[j];
+            }
+            let p = [&points[0], &points[1], &points[2], &points[3]];
+            let scalar = det4(&power_rows_of(p, &points[4]).0);
+            proptest::prop_assert_eq!(power_det(p, &points[4]).to_bits(), scalar.to_bits());
         }
     }
 
