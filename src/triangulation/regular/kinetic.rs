@@ -519,6 +519,7 @@ impl Regular {
 
     /// Test a facet (tetrahedron, face) if its tetrahedron still lives:
     /// `changed` when it flipped, onto `waiting` when no flip fits yet.
+    #[inline(always)]
     fn visit(
         &mut self,
         (k, f): (u32, usize),
@@ -537,7 +538,10 @@ impl Regular {
     }
 
     /// Test face f of tetrahedron k and flip it if it is not regular and a
-    /// flip fits; the faces of new tetrahedra go on `stack`.
+    /// flip fits; the faces of new tetrahedra go on `stack`. Inlined: most
+    /// facets are regular, and their test alone stays in the repair's loop
+    /// (hull facets and flips are calls).
+    #[inline(always)]
     fn facet(&mut self, k: u32, f: usize, stack: &mut Vec<(u32, usize)>) -> Result<Facet, Broken> {
         let t1 = self.tets[k as usize];
         let m = t1.n[f];
@@ -549,20 +553,7 @@ impl Regular {
         let (d, e) = (t1.v[f], t2.v[g]);
         match (t1.is_infinite(), t2.is_infinite()) {
             (false, false) => {}
-            (true, true) => {
-                // Two hull facets meeting at an edge: convex if neither
-                // sees the other's far vertex. Flat or reflex: rebuild
-                // (hull flips are not done here).
-                for (t, x) in [(t1, e), (t2, d)] {
-                    let ids = t.v.map(|y| if y == INFINITE { x } else { y });
-                    let w = ids.map(|y| self.points[y as usize].point);
-                    if orient3d(w[0], w[1], w[2], w[3]) >= 0 {
-                        return Err(Broken::Hull);
-                    }
-                    self.tighten(&ids, self.orient_budget(w));
-                }
-                return Ok(Facet::Regular);
-            }
+            (true, true) => return self.hull_edge(t1, t2, d, e),
             // A hull facet: regular by definition.
             _ => return Ok(Facet::Regular),
         }
@@ -608,6 +599,48 @@ impl Regular {
             self.tighten(&[e], slack);
             return Ok(Facet::Regular);
         }
+        self.flip(k, f, m, stack)
+    }
+
+    /// Two hull facets meeting at an edge, of infinite tetrahedra `t1` and
+    /// `t2` whose far vertices are `d` and `e`: convex if neither sees the
+    /// other's far vertex. Flat or reflex: rebuild (hull flips are not done
+    /// here).
+    #[inline(never)]
+    fn hull_edge(
+        &mut self,
+        t1: super::Tet,
+        t2: super::Tet,
+        d: u32,
+        e: u32,
+    ) -> Result<Facet, Broken> {
+        for (t, x) in [(t1, e), (t2, d)] {
+            let ids = t.v.map(|y| if y == INFINITE { x } else { y });
+            let w = ids.map(|y| self.points[y as usize].point);
+            if orient3d(w[0], w[1], w[2], w[3]) >= 0 {
+                return Err(Broken::Hull);
+            }
+            self.tighten(&ids, self.orient_budget(w));
+        }
+        Ok(Facet::Regular)
+    }
+
+    /// Flip face f of finite tetrahedron k, which is not regular with its
+    /// neighbour m across it, if a flip fits (see [`Regular::facet`]).
+    #[inline(never)]
+    fn flip(
+        &mut self,
+        k: u32,
+        f: usize,
+        m: u32,
+        stack: &mut Vec<(u32, usize)>,
+    ) -> Result<Facet, Broken> {
+        let (t1, t2) = (self.tets[k as usize], self.tets[m as usize]);
+        let g =
+            t2.n.iter()
+                .position(|&x| x == k)
+                .expect("neighbours are mutual");
+        let (d, e) = (t1.v[f], t2.v[g]);
         let [a, b, c] = FACE[f].map(|x| t1.v[x]);
         let p = |x: u32| self.points[x as usize].point;
         let (pd, pe) = (p(d), p(e));
