@@ -439,8 +439,10 @@ impl Regular {
         (self.points[i as usize], rank as u64)
     }
 
-    /// Whether tetrahedron `k` conflicts with point `i`.
-    #[inline]
+    /// Whether tetrahedron `k` conflicts with point `i`. Inlined where an
+    /// insertion tests: the finite case is most tests, and a call's
+    /// prologue and epilogue were a tenth of each.
+    #[inline(always)]
     fn conflicts(&mut self, k: u32, i: u32) -> bool {
         self.counters.conflict_tests += 1;
         let tet = self.tets[k as usize];
@@ -469,6 +471,7 @@ impl Regular {
     /// Whether infinite tetrahedron `k` (infinite vertex at `j`) conflicts
     /// with point `i`: whether `i` is beyond its hull facet, or on the
     /// facet's plane and in conflict with the finite tetrahedron behind.
+    #[inline(never)]
     fn hull_conflicts(&mut self, k: u32, j: usize, i: u32) -> bool {
         let tet = self.tets[k as usize];
         let p = self.points[i as usize].point;
