@@ -340,8 +340,9 @@ pub fn power_conflict_within(
 
 /// [`det4`] of [`power_rows_of`]. On x86_64 it runs two lanes at a time
 /// (SSE2, which every x86_64 has): the same operations on the same operands
-/// in the same order, so the same bits, in about half the instructions; a
-/// build and a repair spend most of their power tests here.
+/// in the same order, so the same bits, in fewer instructions (a build's
+/// conflict test 210 → 184 in all); a build and a repair spend most of
+/// their power tests here.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn power_det(p: [&WeightedPoint; 4], t: &WeightedPoint) -> f64 {

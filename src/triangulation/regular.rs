@@ -440,8 +440,8 @@ impl Regular {
     }
 
     /// Whether tetrahedron `k` conflicts with point `i`. Inlined where an
-    /// insertion tests: the finite case is most tests, and a call's
-    /// prologue and epilogue were a tenth of each.
+    /// insertion tests: the finite case is most tests, and the call cost
+    /// about 33 of the 184 instructions of each.
     #[inline(always)]
     fn conflicts(&mut self, k: u32, i: u32) -> bool {
         self.counters.conflict_tests += 1;
