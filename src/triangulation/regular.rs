@@ -297,8 +297,8 @@ impl Regular {
             .filter(|&i| !removed[i as usize])
             .collect();
         let placed = order.iter().map(|&i| self.points[i as usize]).collect();
+        // The budgets, all 0, serve the placed points as they are.
         let points = std::mem::replace(&mut self.points, placed);
-        let budget = std::mem::replace(&mut self.budget, vec![0.0; order.len()]);
         self.incident = vec![NONE; order.len()];
         self.hidden = vec![false; order.len()];
         self.seen.clear();
@@ -306,7 +306,6 @@ impl Regular {
         let built = self.insert_in_order();
         let order = std::mem::take(&mut self.ranks);
         self.points = points;
-        self.budget = budget;
         self.seen.clear();
         let mut incident = vec![NONE; n];
         let mut hidden = vec![false; n];
