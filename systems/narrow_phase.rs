@@ -172,10 +172,11 @@ pub fn narrow_phase(
     // them at the first step): contacts are the largest array of a dense
     // bed, so it holds a twentieth spare, no doubling, and shrinks when the
     // count falls (a pour settling, a first step sized to every candidate).
-    let share = if c.pairs.is_empty() {
-        1.0
-    } else {
+    let sized = !c.pairs.is_empty();
+    let share = if sized {
         c.pairs.len() as f64 / candidates.0.len().max(1) as f64
+    } else {
+        1.0
     };
     let room = |n: usize| ((1.05 * share * n as f64) as usize + 64).min(n);
     let want = room(candidates.0.len());
@@ -185,7 +186,16 @@ pub fn narrow_phase(
         pairs.shrink_to(want);
     }
     if rayon::current_num_threads() == 1 {
-        // One thread: straight into place, no chunk buffers to copy.
+        // One thread: straight into place, no chunk buffers to copy. With
+        // no last step to size them by, a bed of spheres counts its
+        // contacts first: sized to every candidate, a settled bed's first
+        // step set the run's peak memory, 3.6 MB above its steady state
+        // for 32 000 spheres.
+        let want = if !sized && only_spheres {
+            finder.count_spheres(&candidates.0)
+        } else {
+            want
+        };
         pairs.reserve_exact(want);
         *checks = if only_spheres {
             finder.spheres(&candidates.0, |x| pairs.push(x))
@@ -335,6 +345,15 @@ impl Finder<'_> {
                 out.found(i, j, g);
             }
         }
+    }
+
+    /// How many of sphere pairs `run` the sift keeps: their contacts, or
+    /// more when a distance is zero or NaN.
+    fn count_spheres(&self, run: &[(u32, u32)]) -> usize {
+        let mut kept = [(0u32, 0.0f64); SIFT];
+        run.chunks(SIFT)
+            .map(|block| self.sift(block, &mut kept).0)
+            .sum()
     }
 
     /// The contacts of a run of sphere pairs, each given its carried
