@@ -1,7 +1,9 @@
 //! µs per particle-step on settled beds: the peers' sphere beds (same
 //! positions, model and step counts as `../shared/peers/lammps_bed.sh`) and a
 //! settled bed of 8000 spherosegments, on 1 and 2 threads. Criterion reports
-//! the time per step; throughput is in particles.
+//! the time per step; throughput is in particles. Then 2000 more steps, the
+//! LAMMPS run's unit, print wall and CPU µs per particle-step (the peers
+//! report CPU time) and the share of the machine the hypervisor took.
 //!
 //! `cargo bench --bench beds` (set `SPHERODEM_BEDS=1000,8000` to pick beds).
 
@@ -13,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use spherodem::cpu::CpuMark;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 use support::beds::{rod_bed, sphere_bed};
@@ -56,13 +59,23 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
                 })
             })
         });
-        // The LAMMPS comparison's unit: 2000 timed steps.
-        let start = Instant::now();
+        // The LAMMPS comparison's unit: 2000 timed steps, in CPU time as
+        // the peers report it (on one thread), with the wall time and the
+        // share of the machine the hypervisor took meanwhile.
+        let (start, mark) = (Instant::now(), CpuMark::now());
         pool.install(|| sim.run(Some(2000)))
             .unwrap_or_else(|f| panic!("{f}"));
-        let us = start.elapsed().as_secs_f64() * 1e6 / (2000.0 * n as f64);
+        let end = CpuMark::now();
+        let per = |seconds: f64| seconds * 1e6 / (2000.0 * n as f64);
+        let us = per(start.elapsed().as_secs_f64());
+        let cpu = end
+            .cpu_seconds_since(&mark)
+            .map_or("-".into(), |c| format!("{:.4}", per(c)));
+        let steal = end
+            .steal_since(&mark)
+            .map_or("-".into(), |s| format!("{:.0} %", 100.0 * s));
         println!(
-            "{name} threads={threads}: {us:.4} us per particle-step over 2000 steps ({} contacts)",
+            "{name} threads={threads}: {us:.4} us per particle-step over 2000 steps, CPU {cpu}, steal {steal} ({} contacts)",
             sim.contacts().pairs.len() + sim.contacts().walls.len()
         );
     }

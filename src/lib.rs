@@ -5,6 +5,7 @@ pub mod broad;
 pub mod checkpoint;
 pub mod components;
 pub mod contact;
+pub mod cpu;
 pub mod geometry;
 #[cfg(feature = "recording")]
 pub mod recording;

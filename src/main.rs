@@ -13,6 +13,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use spherodem::checkpoint::resume;
+use spherodem::cpu::CpuMark;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
@@ -365,6 +366,7 @@ fn run(
         ProgressBar::hidden()
     };
     let start = Instant::now();
+    let mark = CpuMark::now();
     let first = sim.clock().step;
     // Run totals so far (a resumed run starts from the checkpoint's).
     let (candidates_before, contacts_before) =
@@ -407,6 +409,10 @@ fn run(
     }
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
+    let (cpu, steal) = {
+        let end = CpuMark::now();
+        (end.cpu_seconds_since(&mark), end.steal_since(&mark))
+    };
     if let Some(c) = &checkpoints
         && (failure.is_none() || interrupted.load(Ordering::SeqCst))
         && written != sim.clock().step
@@ -428,6 +434,9 @@ fn run(
             "critical_time_step": sim.clock().critical_dt,
             "wall_seconds": wall,
             "us_per_particle_step": if particle_steps > 0 { wall * 1e6 / particle_steps as f64 } else { 0.0 },
+            "cpu_seconds": cpu,
+            "cpu_us_per_particle_step": cpu.filter(|_| particle_steps > 0).map(|c| c * 1e6 / particle_steps as f64),
+            "steal": steal,
             "contacts": {
                 "final": c.pairs.len() + c.walls.len(),
                 "mean": (stats.contacts_total - contacts_before) as f64 / done.max(1) as f64,

@@ -97,11 +97,24 @@ fn good_scene_runs_and_writes() {
         "simulated_time",
         "wall_seconds",
         "us_per_particle_step",
+        "cpu_us_per_particle_step",
+        "steal",
         "contacts",
         "kinetic_energy",
         "candidate_pairs_per_step",
     ] {
         assert!(summary.contains(key), "summary lacks {key}");
+    }
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    if cfg!(target_os = "linux") {
+        let cpu = summary["cpu_us_per_particle_step"].as_f64();
+        assert!(cpu.is_some_and(|c| c >= 0.0), "CPU time {cpu:?}");
+        // None when no clock tick fell within the short run.
+        let steal = &summary["steal"];
+        assert!(
+            steal.is_null() || steal.as_f64().is_some_and(|s| (0.0..=1.0).contains(&s)),
+            "steal {steal}"
+        );
     }
 }
 
