@@ -6,8 +6,6 @@
 //! process's CPU time (user and system, what `../shared/peers/` reports for
 //! LAMMPS) leaves the stolen time out. Elsewhere every reading is `None`.
 
-use std::ffi::{c_int, c_long};
-
 /// One reading of the process's CPU time and the machine's CPU ticks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CpuMark {
@@ -42,7 +40,9 @@ impl CpuMark {
 }
 
 /// Clock ticks per second of `/proc`'s counters (`sysconf(_SC_CLK_TCK)`).
+#[cfg(target_os = "linux")]
 fn ticks_per_second() -> Option<f64> {
+    use std::ffi::{c_int, c_long};
     unsafe extern "C" {
         fn sysconf(name: c_int) -> c_long;
     }
@@ -53,11 +53,15 @@ fn ticks_per_second() -> Option<f64> {
     (ticks > 0).then_some(ticks as f64)
 }
 
-/// utime + stime of `/proc/self/stat` (fields 14 and 15), in seconds.
+/// No `/proc` to read.
+#[cfg(not(target_os = "linux"))]
 fn process_seconds() -> Option<f64> {
-    if !cfg!(target_os = "linux") {
-        return None;
-    }
+    None
+}
+
+/// utime + stime of `/proc/self/stat` (fields 14 and 15), in seconds.
+#[cfg(target_os = "linux")]
+fn process_seconds() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // The command name, field 2, is in parentheses and may hold spaces.
     let rest = &stat[stat.rfind(')')? + 1..];

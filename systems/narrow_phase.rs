@@ -169,9 +169,10 @@ pub fn narrow_phase(
         carried: &c.carried,
     };
     // Last step's share of candidates in contact sizes the buffers (all of
-    // them at the first step): contacts are the largest array of a dense
-    // bed, so it holds a twentieth spare, no doubling, and shrinks when the
-    // count falls (a pour settling, a first step sized to every candidate).
+    // them at the first step, but for a bed of spheres on one thread):
+    // contacts are the largest array of a dense bed, so it holds a
+    // twentieth spare, no doubling, and shrinks when the count falls (a
+    // pour settling, a first step sized to every candidate).
     let sized = !c.pairs.is_empty();
     let share = if sized {
         c.pairs.len() as f64 / candidates.0.len().max(1) as f64
@@ -188,9 +189,9 @@ pub fn narrow_phase(
     if rayon::current_num_threads() == 1 {
         // One thread: straight into place, no chunk buffers to copy. With
         // no last step to size them by, a bed of spheres counts its
-        // contacts first: sized to every candidate, a settled bed's first
-        // step set the run's peak memory, 3.6 MB above its steady state
-        // for 32 000 spheres.
+        // contacts first: sized to every candidate, a settled bed of
+        // 32 000 spheres reserved 3.6 MB of heap above its steady state at
+        // its first step (never written, so never resident).
         let want = if !sized && only_spheres {
             finder.count_spheres(&candidates.0)
         } else {
