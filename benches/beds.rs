@@ -1,5 +1,5 @@
-//! µs per particle-step on settled beds: the peers' sphere beds (same
-//! positions, model and step counts as `../shared/peers/lammps_bed.sh`) and a
+//! µs per particle-step on settled beds: the sphere beds of `benches/data/`
+//! (the positions, model and step counts LAMMPS is timed on) and a
 //! settled bed of 8000 spherosegments, on 1 and 2 threads. Criterion reports
 //! the time per step; throughput is in particles. Then 2000 more steps, the
 //! LAMMPS run's unit, print wall and CPU µs per particle-step (the peers
@@ -10,18 +10,25 @@
 mod support {
     pub mod beds;
 }
+#[path = "../src/cpu.rs"]
+mod cpu;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use cpu::CpuMark;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use spherodem::cpu::CpuMark;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 use support::beds::{rod_bed, sphere_bed};
 
-fn peers() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers/beds")
+fn beds_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data")
+}
+
+/// Whether criterion was asked only to run each bench once (`-- --test`).
+fn quick() -> bool {
+    std::env::args().any(|a| a == "--test")
 }
 
 fn build(text: &str) -> Simulation {
@@ -60,8 +67,12 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
             })
         });
         // The LAMMPS comparison's unit: 2000 timed steps, in CPU time as
-        // the peers report it (on one thread), with the wall time and the
-        // share of the machine the hypervisor took meanwhile.
+        // LAMMPS reports it (on one thread), with the wall time and the
+        // share of the machine the hypervisor took meanwhile. Not under
+        // `--test`, which only checks that each bench runs.
+        if quick() {
+            continue;
+        }
         let (start, mark) = (Instant::now(), CpuMark::now());
         pool.install(|| sim.run(Some(2000)))
             .unwrap_or_else(|f| panic!("{f}"));
@@ -88,7 +99,7 @@ fn beds(c: &mut Criterion) {
         if name == "rods" {
             bench_bed(c, "rods_8000", &rod_bed(20, 20, 20, 100_000));
         } else {
-            let path = peers().join(format!("settled_{name}.txt"));
+            let path = beds_dir().join(format!("settled_{name}.txt"));
             bench_bed(c, &format!("spheres_{name}"), &sphere_bed(&path, 100_000));
         }
     }

@@ -270,7 +270,7 @@ fn per_step_beds(c: &mut Criterion) {
         .build_global()
         .ok();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let positions = root.join("../shared/peers/beds/settled_8000.txt");
+    let positions = root.join("benches/data/settled_8000.txt");
     let text = support::beds::sphere_bed(&positions, 1_000_000);
     let mut bed = build(Path::new("settled_8000.ron"), &text);
     bed.run(Some(500)).unwrap_or_else(|e| panic!("{e}"));

@@ -1,7 +1,7 @@
 //! Write the benches' bed scenes as RON files, to run them with the CLI (for
 //! example to read the peak memory in the summary):
 //!
-//! `cargo run --release --example bed_scene -- ../shared/peers/beds/settled_32000.txt 2500 > bed.ron`
+//! `cargo run --release --example bed_scene -- benches/data/settled_32000.txt 2500 > bed.ron`
 //! `cargo run --release --example bed_scene -- rods 2500 > rods.ron`
 
 #[path = "../benches/support/beds.rs"]

@@ -5,7 +5,7 @@
 //! (built-in force laws; defaults 500 and 1000 steps, one thread). A
 //! checkpoint (`.ckpt`) in place of the scene starts from its state, as
 //! `spherodem resume` does: the paper's pours mid-run. For the sphere bed:
-//! `cargo run --release --example bed_scene -- ../shared/peers/beds/settled_8000.txt > bed.ron`
+//! `cargo run --release --example bed_scene -- benches/data/settled_8000.txt > bed.ron`
 //! first.
 
 use std::path::Path;

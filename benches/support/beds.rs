@@ -1,18 +1,18 @@
-//! Scenes for the speed comparisons: the peers' settled sphere beds
-//! (`../shared/peers/beds/settled_N.txt`, the model of
-//! `../shared/peers/common/params.txt`) and a settled bed of spherosegments.
+//! Scenes for the speed comparisons: the settled sphere beds of
+//! `benches/data/settled_N.txt` under the model of `benches/data/params.txt`,
+//! and a settled bed of spherosegments.
 
 use std::fmt::Write;
 use std::path::Path;
 
-/// The peers' model: LAMMPS gran/hooke/history with these constants.
+/// The beds' model: LAMMPS gran/hooke/history with these constants.
 const MODEL: &str = r#"time_step: Seconds(1e-5),
     max_overlap: 5e-5,
     force_law: "linear",
     materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, kt: 1428.5714285714287, gamma_n: 6970.0, gamma_t: 3485.0, friction: 0.5))],"#;
 
 /// A settled bed of N spheres of diameter 2 mm in a cylinder of diameter
-/// 20 mm sqrt(N/1000), read from the peers' positions.
+/// 20 mm sqrt(N/1000), read from `positions`.
 pub fn sphere_bed(positions: &Path, steps: u64) -> String {
     let text = std::fs::read_to_string(positions)
         .unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
