@@ -12,7 +12,8 @@
 //! magic "SPHDCKPT" | format version u32 | state length u64 | FNV-1a 64 of the state | state
 //! ```
 //!
-//! (little endian; the state is bincode). Any single changed byte changes
+//! (little endian; the state is postcard, serde's compact encoding, which
+//! keeps every float's bits). Any single changed byte changes
 //! the checksum, so a damaged file is refused, never half-read. Files are
 //! written to `PATH.tmp`, synced, and renamed over `PATH`: a run killed while
 //! writing leaves the previous checkpoint whole.
@@ -31,9 +32,9 @@ use crate::sim::{Simulation, SimulationBuilder, particle_bundle};
 use crate::systems::broad_phase::ActiveBroadPhase;
 use crate::systems::insert::Sources;
 
-/// The checkpoint format this build writes and reads (2 since the pair
-/// contacts stopped carrying their forces).
-pub const FORMAT_VERSION: u32 = 2;
+/// The checkpoint format this build writes and reads: 3 since the state
+/// is encoded with postcard (versions 1 and 2 were bincode).
+pub const FORMAT_VERSION: u32 = 3;
 
 const MAGIC: &[u8; 8] = b"SPHDCKPT";
 const HEADER: usize = 8 + 4 + 8 + 8;
@@ -108,7 +109,7 @@ impl Simulation {
             candidates: w.resource::<Candidates>().0.clone(),
             stats: w.resource::<Stats>().clone(),
         };
-        let payload = bincode::serialize(&state).expect("plain data encodes");
+        let payload = postcard::to_stdvec(&state).expect("plain data encodes");
         let mut out = Vec::with_capacity(HEADER + payload.len());
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
@@ -173,8 +174,14 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
     };
     let version = word(8, 4);
     if version != u64::from(FORMAT_VERSION) {
+        let why = if version < u64::from(FORMAT_VERSION) {
+            ", written by an older spherodem (versions 1 and 2 encoded the state with bincode); \
+             resume it with the spherodem that wrote it"
+        } else {
+            ", written by a newer spherodem"
+        };
         return Err(fail(format!(
-            "checkpoint format version {version}; this spherodem reads version {FORMAT_VERSION}"
+            "checkpoint format version {version}{why}; this spherodem reads version {FORMAT_VERSION}"
         )));
     }
     let (length, checksum) = (word(12, 8), word(20, 8));
@@ -190,7 +197,16 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
             "checksum mismatch: the file is damaged (a byte changed since it was written)".into(),
         ));
     }
-    bincode::deserialize(payload).map_err(|e| fail(format!("cannot decode the state: {e}")))
+    decode_all(payload).map_err(|e| fail(format!("cannot decode the state: {e}")))
+}
+
+/// Decode `bytes` as one `T` with nothing left over.
+pub(crate) fn decode_all<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    match postcard::take_from_bytes(bytes) {
+        Ok((value, [])) => Ok(value),
+        Ok((_, rest)) => Err(format!("{} bytes left over after the state", rest.len())),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// Read a checkpoint and rebuild its simulation, ready to step on. If

@@ -1,10 +1,9 @@
 //! What the machine gave a run: this process's CPU time, and the share of
 //! the machine's CPU time its hypervisor took (steal), read from Linux's
-//! `/proc`. On a shared VM a wall-clock timing means little without them:
-//! on this project's 2-core VM the host takes 3–13 % of the time of one
-//! busy virtual CPU and 8–46 % of each when both are busy, and the
-//! process's CPU time (user and system, what `../shared/peers/` reports for
-//! LAMMPS) leaves the stolen time out. Elsewhere every reading is `None`.
+//! `/proc`. On a shared virtual machine a wall-clock timing means little
+//! without them: the process's CPU time (user and system, the unit LAMMPS
+//! reports) leaves out the time the host took. Elsewhere every reading is
+//! `None`. The command line and the benches read it; the library does not.
 
 /// One reading of the process's CPU time and the machine's CPU ticks.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,17 +38,11 @@ impl CpuMark {
     }
 }
 
-/// Clock ticks per second of `/proc`'s counters (`sysconf(_SC_CLK_TCK)`).
+/// Clock ticks per second of `/proc`'s counters.
 #[cfg(target_os = "linux")]
 fn ticks_per_second() -> Option<f64> {
-    use std::ffi::{c_int, c_long};
-    unsafe extern "C" {
-        fn sysconf(name: c_int) -> c_long;
-    }
-    /// `_SC_CLK_TCK` in glibc and musl.
-    const SC_CLK_TCK: c_int = 2;
     // SAFETY: sysconf only reads a system constant.
-    let ticks = unsafe { sysconf(SC_CLK_TCK) };
+    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
     (ticks > 0).then_some(ticks as f64)
 }
 
@@ -84,29 +77,4 @@ fn machine_ticks() -> Option<(u64, u64)> {
     // where guest time is already counted in user time.
     let steal = *ticks.get(7)?;
     Some((steal, ticks.iter().take(8).sum()))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_busy_loop_reads_as_cpu_time_and_steal_stays_a_share() {
-        let before = CpuMark::now();
-        let start = std::time::Instant::now();
-        let mut x = 1.0f64;
-        while start.elapsed().as_secs_f64() < 0.3 {
-            x = std::hint::black_box(x * 1.000_000_1);
-        }
-        let after = CpuMark::now();
-        if cfg!(target_os = "linux") {
-            let cpu = after.cpu_seconds_since(&before).expect("Linux has /proc");
-            // Ticks are 10 ms; the host may take some of the 0.3 s.
-            assert!((0.05..0.5).contains(&cpu), "{cpu} s of CPU in a 0.3 s loop");
-            let steal = after.steal_since(&before).expect("Linux has /proc/stat");
-            assert!((0.0..=1.0).contains(&steal), "steal {steal}");
-        } else {
-            assert_eq!(after.cpu_seconds_since(&before), None);
-        }
-    }
 }

@@ -5,7 +5,6 @@ pub mod broad;
 pub mod checkpoint;
 pub mod components;
 pub mod contact;
-pub mod cpu;
 pub mod geometry;
 #[cfg(feature = "recording")]
 pub mod recording;

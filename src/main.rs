@@ -9,11 +9,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+mod cpu;
+
 use clap::{Parser, Subcommand};
+use cpu::CpuMark;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use spherodem::checkpoint::resume;
-use spherodem::cpu::CpuMark;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
@@ -475,17 +477,58 @@ fn run(
 /// Give the memory the build freed back to the system before the run.
 /// glibc keeps freed pages resident: the first large frees raise its mmap
 /// threshold, so the parsed scene and texts that follow live in the heap,
-/// and their pages stay after they are freed unless trimmed. On the
-/// 32000-sphere bed this, with the scene's text released, takes the peak
-/// from 1.03 to 0.86 kB per particle on one thread.
+/// and their pages stay after they are freed unless trimmed (on the
+/// 32000-sphere bed, with the scene's text released, a sixth of the peak).
 fn return_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
-        unsafe extern "C" {
-            fn malloc_trim(pad: usize) -> std::ffi::c_int;
-        }
         // SAFETY: malloc_trim only hands free pages of glibc's heap back to
         // the system; it touches no live allocation.
-        let _ = unsafe { malloc_trim(0) };
+        let _ = unsafe { libc::malloc_trim(0) };
+    }
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::cpu::CpuMark;
+
+    /// This process's user and system time from `getrusage`, the kernel's
+    /// other account of the counters `/proc` shows, in seconds.
+    fn rusage_seconds() -> f64 {
+        // SAFETY: getrusage fills the struct it is given.
+        let usage = unsafe {
+            let mut usage = std::mem::zeroed::<libc::rusage>();
+            assert_eq!(libc::getrusage(libc::RUSAGE_SELF, &mut usage), 0);
+            usage
+        };
+        let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        seconds(usage.ru_utime) + seconds(usage.ru_stime)
+    }
+
+    #[test]
+    fn cpu_time_agrees_with_getrusage_and_steal_is_a_share() {
+        let (before, from) = (CpuMark::now(), rusage_seconds());
+        // Work until getrusage has seen 0.2 s of CPU time, however long the
+        // host makes that take.
+        let mut x = 1.0f64;
+        while rusage_seconds() - from < 0.2 {
+            for _ in 0..10_000 {
+                x = std::hint::black_box(x * 1.000_000_1);
+            }
+        }
+        let (after, to) = (CpuMark::now(), rusage_seconds());
+        // SAFETY: sysconf only reads a system constant.
+        let tick = 1.0 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+        let cpu = after.cpu_seconds_since(&before).expect("Linux has /proc");
+        // /proc counts the same time in whole ticks: each reading is within
+        // a tick of getrusage's, so their differences within two.
+        assert!(
+            (cpu - (to - from)).abs() <= 2.0 * tick + 1e-3,
+            "/proc says {cpu} s, getrusage {} s",
+            to - from
+        );
+        if let Some(steal) = after.steal_since(&before) {
+            assert!((0.0..=1.0).contains(&steal), "steal {steal}");
+        }
     }
 }

@@ -12,10 +12,12 @@
 use std::path::Path;
 
 use glam::{DQuat, DVec3, Vec3};
-use rerun::{
-    Boxes3D, Capsules3D, Color, InstancePoses3D, LineStrips3D, Mesh3D, Points3D, Quaternion,
-    RecordingStream, RecordingStreamBuilder, Scalars, Transform3D,
+use re_sdk::{AsComponents, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::archetypes::{
+    Boxes3D, Capsules3D, InstancePoses3D, LineStrips3D, Mesh3D, Points3D, Scalars, Transform3D,
 };
+use re_sdk_types::components::Color;
+use re_sdk_types::datatypes::{Quaternion, Rgba32};
 
 use crate::components::{Motion, SpeciesData};
 use crate::geometry::Skeleton;
@@ -196,17 +198,13 @@ impl Recorder {
         self.frames
     }
 
-    fn log<A: rerun::AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
+    fn log<A: AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
         self.stream
             .log(path, value)
             .map_err(|e| RecordingError(e.to_string()))
     }
 
-    fn log_static<A: rerun::AsComponents>(
-        &self,
-        path: &str,
-        value: &A,
-    ) -> Result<(), RecordingError> {
+    fn log_static<A: AsComponents>(&self, path: &str, value: &A) -> Result<(), RecordingError> {
         self.stream
             .log_static(path, value)
             .map_err(|e| RecordingError(e.to_string()))
@@ -343,7 +341,7 @@ impl Recorder {
                 let c = PALETTE[k % PALETTE.len()];
                 let mesh = Mesh3D::new(points)
                     .with_triangle_indices(faces)
-                    .with_albedo_factor(rerun::datatypes::Rgba32::from_rgb(c[0], c[1], c[2]));
+                    .with_albedo_factor(Rgba32::from_rgb(c[0], c[1], c[2]));
                 self.log_static(&format!("particles/{}", s.name), &mesh)?;
             }
         }

@@ -931,8 +931,8 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
 /// Run `work`, which is made of short parallel loops with serial work
 /// between them, with the pool's other workers kept taking the loops' tasks
 /// (`rayon::yield_now`) instead of falling asleep between loops: waking a
-/// worker costs more than a short loop saves (on this kind of VM, tens of µs
-/// per loop). Only when called inside the pool (`ThreadPool::install`, as the
+/// worker costs more than a short loop saves (tens of µs per loop on a
+/// virtual machine). Only when called inside the pool (`ThreadPool::install`, as the
 /// CLI and the benches do) with more than one thread: calls from outside it,
 /// as several tests make at once, would nest in each other's loops. The
 /// kept workers spin until `work` ends.

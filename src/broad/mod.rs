@@ -58,12 +58,12 @@ pub trait BroadPhase: Send + Sync {
 
 /// Encode a broad phase's state.
 pub fn encode_state<T: serde::Serialize>(state: &T) -> Vec<u8> {
-    bincode::serialize(state).expect("plain data encodes")
+    postcard::to_stdvec(state).expect("plain data encodes")
 }
 
 /// Decode a broad phase's state.
 pub fn decode_state<T: serde::de::DeserializeOwned>(name: &str, bytes: &[u8]) -> Result<T, String> {
-    bincode::deserialize(bytes).map_err(|e| format!("{name} broad-phase state: {e}"))
+    crate::checkpoint::decode_all(bytes).map_err(|e| format!("{name} broad-phase state: {e}"))
 }
 
 /// Every pair of particles whose bounding spheres intersect: O(N²), the test
