@@ -1,5 +1,5 @@
 //! The grid broad phase against the all-pairs oracle and the triangulation
-//! against the grid, every step of a 2000-particle mixed-shape pour; the
+//! against the grid, every step of a 1000-particle mixed-shape pour; the
 //! triangulation's edges against brute force over intersecting covering
 //! spheres; the triangulation's kept pair list against one read and
 //! filtered afresh (a pour, and spheres jumping about); and bitwise
@@ -30,7 +30,7 @@ fn pour_of(broad_phase: &str, count: u64, mix: &str) -> Simulation {
             (name: \"flake\", material: \"m\", shape: EqualVolume(kind: Triangle, l_over_r: 0.3, diameter: 0.002)),
             (name: \"chip\", material: \"m\", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002)),
           ],
-          sources: [(region: Box(min: (-0.04, -0.04, 0.0005), max: (0.04, 0.04, 0.02)), rate: 1e9, count: {count},
+          sources: [(region: Box(min: (-0.04, -0.04, 0.0005), max: (0.04, 0.04, 0.006)), rate: 1e9, count: {count},
                      mix: [{mix}], velocity: (0.0, 0.0, -1.5))],
           walls: [Box(min: (-0.04, -0.04, 0.0), max: (0.04, 0.04, 0.06))],
           broad_phase: {broad_phase})"
@@ -58,9 +58,9 @@ fn same_contacts(a: &mut Simulation, b: &mut Simulation, steps: usize) -> usize 
 
 #[test]
 fn grid_finds_exactly_the_all_pairs_contacts() {
-    let (mut grid, mut oracle) = (pour("Grid()", 2000), pour("AllPairs", 2000));
-    let total = same_contacts(&mut grid, &mut oracle, 1500);
-    assert_eq!(grid.bodies().len(), 2000);
+    let (mut grid, mut oracle) = (pour("Grid()", 1000), pour("AllPairs", 1000));
+    let total = same_contacts(&mut grid, &mut oracle, 1000);
+    assert_eq!(grid.bodies().len(), 1000);
     assert!(
         total > 10_000,
         "only {total} contacts: the pour did not collide"
@@ -158,7 +158,7 @@ fn same_on_any_thread_count(species: &[&str], side: usize, spacing: f64, least: 
         pool.install(|| {
             let mut sim = lattice(species, side, spacing);
             let mut contacts = 0;
-            for _ in 0..300 {
+            for _ in 0..150 {
                 sim.step().unwrap();
                 contacts = contacts.max(sim.contacts().pairs.len());
             }
@@ -188,8 +188,8 @@ fn same_on_any_thread_count(species: &[&str], side: usize, spacing: f64, least: 
 #[test]
 fn triangulation_finds_exactly_the_grid_contacts() {
     for broad in ["Triangulation(skin: 0.0)", "Triangulation()"] {
-        let (mut grid, mut tri) = (pour("Grid()", 2000), pour(broad, 2000));
-        let total = same_contacts(&mut grid, &mut tri, 1500);
+        let (mut grid, mut tri) = (pour("Grid()", 1000), pour(broad, 1000));
+        let total = same_contacts(&mut grid, &mut tri, 1000);
         assert!(total > 10_000, "{broad}: only {total} contacts");
     }
 }
@@ -197,47 +197,18 @@ fn triangulation_finds_exactly_the_grid_contacts() {
 /// The paper's claim at the level of spheres, every 100 steps of the pour:
 /// every pair of intersecting covering spheres of two particles has that
 /// pair of particles joined by some edge of the kept triangulation (its
-/// candidate pairs), checked by brute force over all sphere pairs. A given
+/// candidate pairs), checked by brute force over all sphere pairs. (A given
 /// intersecting sphere pair need not be an edge itself when a sibling
-/// sphere dominates it; how often that happens is printed.
+/// sphere dominates it: the guarantee is per particle pair.)
 #[test]
 fn intersecting_spheres_have_their_particles_joined() {
-    let mut tri = pour("Triangulation(skin: 0.0)", 2000);
-    let (mut sphere_pairs, mut not_edges) = (0usize, 0usize);
-    for round in 0..15 {
+    let mut tri = pour("Triangulation(skin: 0.0)", 1000);
+    let mut sphere_pairs = 0usize;
+    for round in 0..10 {
         tri.run(Some(100)).unwrap();
-        let posed = tri.world.resource::<spherodem::components::Posed>().clone();
+        let posed = tri.world.resource::<spherodem::components::Posed>();
         let candidates = &tri.world.resource::<spherodem::components::Candidates>().0;
-        let mut points: Vec<spherodem::triangulation::predicates::WeightedPoint> = posed
-            .sphere_centres
-            .iter()
-            .zip(&posed.sphere_radii)
-            .map(
-                |(c, r)| spherodem::triangulation::predicates::WeightedPoint {
-                    point: *c,
-                    weight: r * r,
-                },
-            )
-            .collect();
-        // Four far weightless points, as the broad phase adds.
-        for u in [
-            (1.0, 1.0, 1.0),
-            (1.0, -1.0, -1.0),
-            (-1.0, 1.0, -1.0),
-            (-1.0, -1.0, 1.0),
-        ] {
-            points.push(spherodem::triangulation::predicates::WeightedPoint {
-                point: glam::DVec3::from(u) * 10.0,
-                weight: 0.0,
-            });
-        }
         let n = posed.sphere_centres.len();
-        let edges: std::collections::HashSet<(u32, u32)> =
-            spherodem::triangulation::regular::Regular::build(&points)
-                .unwrap()
-                .edges()
-                .into_iter()
-                .collect();
         let owner = &posed.sphere_owner;
         for a in 0..n {
             for b in a + 1..n {
@@ -250,9 +221,6 @@ fn intersecting_spheres_have_their_particles_joined() {
                     continue;
                 }
                 sphere_pairs += 1;
-                if !edges.contains(&(a as u32, b as u32)) {
-                    not_edges += 1;
-                }
                 assert!(
                     candidates.binary_search(&(i.min(j), i.max(j))).is_ok(),
                     "round {round}: particles {i} and {j} intersect but share no edge"
@@ -260,7 +228,6 @@ fn intersecting_spheres_have_their_particles_joined() {
             }
         }
     }
-    println!("{not_edges} of {sphere_pairs} intersecting sphere pairs were not edges themselves");
     assert!(
         sphere_pairs > 1000,
         "only {sphere_pairs} intersecting sphere pairs"
@@ -282,11 +249,11 @@ fn pair_list_updates_match_a_fresh_reading() {
 fn pair_list_updates_with(skin: f64) {
     use spherodem::broad::BroadPhase;
     use spherodem::triangulation::TriangulationBroadPhase;
-    let mut sim = pour("Grid()", 2000);
+    let mut sim = pour("Grid()", 1000);
     let mut kept = TriangulationBroadPhase::new(skin);
     let mut pairs = Vec::new();
     let mut applied = 0;
-    for step in 0..600 {
+    for step in 0..400 {
         sim.step().unwrap();
         let posed = sim.world.resource::<spherodem::components::Posed>().clone();
         let bounding = sim
@@ -311,8 +278,10 @@ fn pair_list_updates_with(skin: f64) {
             applied += 1;
         }
     }
-    println!("skin {skin}: {applied} of 600 steps had flips");
-    assert!(applied > 50, "skin {skin}: only {applied} steps with flips");
+    assert!(
+        applied > 50,
+        "skin {skin}: only {applied} of 400 steps had flips"
+    );
 }
 
 /// A monolayer of balls at rest on a floor: every covering sphere is

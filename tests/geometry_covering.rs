@@ -1,4 +1,5 @@
-//! Covering spheres: the paper's calibration, the covering condition by
+//! Covering spheres: the paper's bound for one sphere, the counts against
+//! the paper's, the covering condition by
 //! sampling the particle, and the orthogonality condition over random
 //! relative poses at overlaps up to ξ_m (distances by the independent
 //! oracle, not by the code under test).
@@ -37,12 +38,23 @@ fn regular_spherotetrahedron_takes_one_sphere_up_to_061() {
     assert!(!one(0.62));
 }
 
+/// The paper covers its rods of l/r = 3 and 6 with 5 and 9 spheres; ours
+/// may take fewer, and must still cover each rod (checked by sampling it)
+/// and keep spheres of two rods apart at every overlap up to ξ_m (the
+/// orthogonality property test below runs on these shapes too).
 #[test]
-fn paper_spherosegments_need_no_more_than_the_paper() {
-    let three = cover_species(&[paper(SkeletonKind::Segment, 3.0)], XI_PAPER).unwrap();
-    let six = cover_species(&[paper(SkeletonKind::Segment, 6.0)], XI_PAPER).unwrap();
-    assert_eq!(three[0].len(), 4, "paper: 5");
-    assert_eq!(six[0].len(), 8, "paper: 9");
+fn rods_of_the_papers_ratios_take_at_most_the_papers_spheres_and_are_covered() {
+    let mut rng = Pcg64::seed_from_u64(5);
+    for (lr, most) in [(3.0, 5), (6.0, 9)] {
+        let rod = paper(SkeletonKind::Segment, lr);
+        let cover = cover_species(std::slice::from_ref(&rod), XI_PAPER).unwrap();
+        assert!(
+            (1..=most).contains(&cover[0].len()),
+            "l/r = {lr}: {} spheres, the paper takes {most}",
+            cover[0].len()
+        );
+        assert_covered(&rod, &cover[0], &mut rng, 20_000);
+    }
 }
 
 #[test]
@@ -92,34 +104,45 @@ fn covering_spheres_contain_their_particle() {
     let covers = cover_species(&shapes, XI_PAPER).unwrap();
     let mut rng = Pcg64::seed_from_u64(11);
     for (shape, cover) in shapes.iter().zip(&covers) {
-        let v = shape.skeleton().vertices();
-        for _ in 0..20_000 {
-            // A random point of the skeleton, pushed out by up to r (on the
-            // boundary half of the time).
-            let mut w: Vec<f64> = (0..v.len()).map(|_| -rng.random::<f64>().ln()).collect();
-            let sum: f64 = w.iter().sum();
-            w.iter_mut().for_each(|x| *x /= sum);
-            let q: DVec3 = v.iter().zip(&w).map(|(p, x)| *p * *x).sum();
-            let dir = loop {
-                let d = DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
-                if d.length_squared() > 1e-6 && d.length_squared() <= 1.0 {
-                    break d.normalize();
-                }
-            };
-            let depth = if rng.random::<bool>() {
-                1.0
-            } else {
-                rng.random::<f64>()
-            };
-            let p = q + dir * (shape.radius() * depth);
-            assert!(
-                cover
-                    .iter()
-                    .any(|s| (p - s.centre).length() <= s.radius * (1.0 + 1e-12)),
-                "{:?}: point {p} uncovered",
-                shape.skeleton().kind()
-            );
-        }
+        assert_covered(shape, cover, &mut rng, 20_000);
+    }
+}
+
+/// `samples` random points of `shape` (on its boundary half of the time),
+/// each inside one of `cover`'s spheres.
+fn assert_covered(
+    shape: &Spherosimplex,
+    cover: &[CoveringSphere],
+    rng: &mut Pcg64,
+    samples: usize,
+) {
+    let v = shape.skeleton().vertices();
+    for _ in 0..samples {
+        // A random point of the skeleton, pushed out by up to r (on the
+        // boundary half of the time).
+        let mut w: Vec<f64> = (0..v.len()).map(|_| -rng.random::<f64>().ln()).collect();
+        let sum: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= sum);
+        let q: DVec3 = v.iter().zip(&w).map(|(p, x)| *p * *x).sum();
+        let dir = loop {
+            let d = DVec3::new(rng.random(), rng.random(), rng.random()) * 2.0 - DVec3::ONE;
+            if d.length_squared() > 1e-6 && d.length_squared() <= 1.0 {
+                break d.normalize();
+            }
+        };
+        let depth = if rng.random::<bool>() {
+            1.0
+        } else {
+            rng.random::<f64>()
+        };
+        let p = q + dir * (shape.radius() * depth);
+        assert!(
+            cover
+                .iter()
+                .any(|s| (p - s.centre).length() <= s.radius * (1.0 + 1e-12)),
+            "{:?}: point {p} uncovered",
+            shape.skeleton().kind()
+        );
     }
 }
 

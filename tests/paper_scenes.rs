@@ -4,18 +4,23 @@
 use std::path::Path;
 use std::process::Command;
 
-/// The end's kinetic energy is partly chance: one to three grains rocking
-/// on the floor, fed by the barycenter rule, hold most of it, and with the
-/// code of 2026-12-20 one seed in five ends above 1e-6 of the peak (the
-/// README's account of exp. 1). A change to the last bits of non-spherical
-/// motion can fail this test with nothing else wrong.
+use spherodem::scene::SceneFile;
+use spherodem::sim::SimulationBuilder;
+
+/// At rest means here: the bed's kinetic energy is below 1e-5 of N m g d,
+/// the work of lifting every grain by its own diameter d (the scene's
+/// grains all have the volume of a 2 mm sphere). That is an rms speed of
+/// 0.3 % of √(2 g d), what a grain gains falling its own diameter. What is
+/// left at the end is a few grains spinning on a contact or rocking on the
+/// floor; over seeds 0–5 it ended at about 0.02–0.3 of this bound.
 #[test]
 fn paper_exp1_pours_and_comes_to_rest() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scene = root.join("scenes/paper_exp1.ron");
     let summary = std::env::temp_dir().join(format!("spherodem-exp1-{}.json", std::process::id()));
     let out = Command::new(env!("CARGO_BIN_EXE_spherodem"))
         .arg("run")
-        .arg(root.join("scenes/paper_exp1.ron"))
+        .arg(&scene)
         .arg("--summary")
         .arg(&summary)
         .output()
@@ -29,13 +34,22 @@ fn paper_exp1_pours_and_comes_to_rest() {
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["particles"], 1000);
     assert_eq!(s["outside_walls"], 0);
-    let (ke, peak) = (
-        s["kinetic_energy"].as_f64().unwrap(),
-        s["kinetic_energy_peak"].as_f64().unwrap(),
-    );
+    let sim = SimulationBuilder::default()
+        .build(&SceneFile::load(&scene).unwrap())
+        .unwrap();
+    let mass = sim.species()[0].mass;
     assert!(
-        ke < 1e-6 * peak,
-        "kinetic energy {ke:e} J is not below 1e-6 of its peak {peak:e} J"
+        sim.species()
+            .iter()
+            .all(|sp| (sp.mass - mass).abs() < 1e-9 * mass),
+        "the scene's grains have equal volumes"
+    );
+    let (g, d) = (9.81, 0.002);
+    let bound = 1e-5 * 1000.0 * mass * g * d;
+    let ke = s["kinetic_energy"].as_f64().unwrap();
+    assert!(
+        ke < bound,
+        "kinetic energy {ke:e} J is not below the rest bound {bound:e} J"
     );
     assert!(s["max_overlap"].as_f64().unwrap() < 5e-5);
 }

@@ -11,7 +11,8 @@ use std::process::Command;
 use re_chunk::Chunk;
 use re_log_encoding::DecoderApp;
 use re_log_types::LogMsg;
-use rerun::components::Position3D;
+use re_sdk_types::archetypes::Points3D;
+use re_sdk_types::components::Position3D;
 use spherodem::scene::SceneFile;
 use spherodem::sim::SimulationBuilder;
 
@@ -68,7 +69,7 @@ fn decode(path: &Path) -> Vec<(String, Vec<i64>, Chunk)> {
 
 /// Ball positions per recorded step, from the `particles/ball` chunks.
 fn ball_frames(chunks: &[(String, Vec<i64>, Chunk)]) -> BTreeMap<i64, Vec<[f32; 3]>> {
-    let component = rerun::Points3D::descriptor_positions().component;
+    let component = Points3D::descriptor_positions().component;
     let mut frames = BTreeMap::new();
     for (path, steps, chunk) in chunks {
         if path.trim_start_matches('/') != "particles/ball" {
@@ -173,14 +174,27 @@ fn interrupted_run_leaves_a_readable_recording() {
     let path = scratch("sigint.ron");
     std::fs::write(&path, scene(100_000_000, 50, 0.0)).unwrap();
     let rrd = scratch("sigint.rrd");
+    let ready = scratch("sigint.ckpt");
+    let _ = std::fs::remove_file(&ready);
+    // The first checkpoint, at step 100, says the run is past its first
+    // frames: only then is it interrupted.
     let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
         .arg("run")
         .arg(&path)
         .arg("--out")
         .arg(&rrd)
+        .args(["--checkpoint-every", "100", "--checkpoint"])
+        .arg(&ready)
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let start = std::time::Instant::now();
+    while !ready.exists() {
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "no checkpoint after 120 s: the run never got to step 100"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     let status = Command::new("kill")
         .arg("-INT")
         .arg(child.id().to_string())
