@@ -36,7 +36,8 @@ use crate::systems::insert::Sources;
 /// is encoded with postcard (versions 1 and 2 were bincode).
 pub const FORMAT_VERSION: u32 = 3;
 
-const MAGIC: &[u8; 8] = b"SPHDCKPT";
+/// The first bytes of every checkpoint file.
+pub const MAGIC: &[u8; 8] = b"SPHDCKPT";
 const HEADER: usize = 8 + 4 + 8 + 8;
 
 /// Why a checkpoint was refused: the file and what is wrong with it.
@@ -138,12 +139,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    {
-        let mut f = File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let written = File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
+        .and_then(|_| std::fs::rename(&tmp, path));
+    if let Err(e) = written {
+        // A full disk or a vanished folder leaves no partial file behind.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
     }
-    std::fs::rename(&tmp, path)?;
     // Make the rename itself durable.
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,

@@ -85,9 +85,13 @@ struct RunArgs {
     checkpoint_every: Option<u64>,
 }
 
-/// Exit codes: bad input, and a run stopped by a numerical failure.
-const BAD_INPUT: u8 = 2;
+/// Exit code of a run stopped by the dynamics (a numerical failure), by a
+/// signal, or by an internal error.
 const FAILED_RUN: u8 = 1;
+/// Exit code of input refused before the first step: nothing was written.
+const BAD_INPUT: u8 = 2;
+/// Exit code of a run whose outputs could not be written while it ran.
+const IO_FAILURE: u8 = 3;
 
 fn load(path: &Path) -> Result<(SceneFile, Simulation), String> {
     let file = SceneFile::load(path).map_err(|e| e.to_string())?;
@@ -104,9 +108,24 @@ fn create(path: &Path) -> Result<BufWriter<File>, String> {
 }
 
 fn main() -> ExitCode {
+    // A panic is a bug: it is reported as one, and the code that catches it
+    // (a step, a scene or checkpoint being loaded) decides the exit code.
+    std::panic::set_hook(Box::new(|info| {
+        let at = info
+            .location()
+            .map_or(String::new(), |l| format!(" at {}:{}", l.file(), l.line()));
+        let message = info.payload_as_str().unwrap_or("no message");
+        eprintln!("error: internal error{at}: {message}");
+    }));
     let cli = Cli::parse();
+    std::panic::catch_unwind(|| command(cli)).unwrap_or(ExitCode::from(FAILED_RUN))
+}
+
+fn command(cli: Cli) -> ExitCode {
     match cli.command {
-        Command::Check { scene } => match load(&scene) {
+        Command::Check { scene } => match std::panic::catch_unwind(|| load(&scene))
+            .unwrap_or_else(|_| Err("the scene could not be loaded (reported above)".into()))
+        {
             Ok((_, sim)) => {
                 let c = sim.clock();
                 let mut report = format!(
@@ -135,15 +154,20 @@ fn main() -> ExitCode {
                 ExitCode::from(BAD_INPUT)
             }
         },
-        Command::Run { scene, args } => execute(args, || load(&scene)),
-        Command::Resume { from, scene, args } => execute(args, || {
-            let expected = match &scene {
-                Some(p) => Some(SceneFile::load(p).map_err(|e| e.to_string())?),
-                None => None,
-            };
-            resume(&SimulationBuilder::default(), &from, expected.as_ref())
-                .map_err(|e| e.to_string())
-        }),
+        Command::Run { scene, args } => {
+            execute(args, std::slice::from_ref(&scene), || load(&scene))
+        }
+        Command::Resume { from, scene, args } => {
+            let inputs: Vec<PathBuf> = std::iter::once(from.clone()).chain(scene.clone()).collect();
+            execute(args, &inputs, || {
+                let expected = match &scene {
+                    Some(p) => Some(SceneFile::load(p).map_err(|e| e.to_string())?),
+                    None => None,
+                };
+                resume(&SimulationBuilder::default(), &from, expected.as_ref())
+                    .map_err(|e| e.to_string())
+            })
+        }
     }
 }
 
@@ -151,11 +175,18 @@ fn main() -> ExitCode {
 /// input is checked before anything is written.
 fn execute(
     args: RunArgs,
+    inputs: &[PathBuf],
     open: impl FnOnce() -> Result<(SceneFile, Simulation), String>,
 ) -> ExitCode {
     if args.threads == Some(0) {
         eprintln!("error: --threads must be at least 1");
         return ExitCode::from(BAD_INPUT);
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if let Some(n) = args.threads.filter(|&n| n > cores) {
+        eprintln!(
+            "warning: --threads {n} on {cores} cores: the threads take turns, which is slower than {cores}"
+        );
     }
     if args.checkpoint_every == Some(0) {
         eprintln!("error: --checkpoint-every must be at least 1");
@@ -173,10 +204,16 @@ fn execute(
             return ExitCode::from(FAILED_RUN);
         }
     };
-    let (file, mut sim) = match open() {
-        Ok(x) => x,
-        Err(e) => {
+    // A panic while loading (a checkpoint whose state is not one) refuses
+    // the input like any other error.
+    let (file, mut sim) = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(open)) {
+        Ok(Ok(x)) => x,
+        Ok(Err(e)) => {
             eprintln!("error: {e}");
+            return ExitCode::from(BAD_INPUT);
+        }
+        Err(_) => {
+            eprintln!("error: the input could not be loaded (reported above)");
             return ExitCode::from(BAD_INPUT);
         }
     };
@@ -200,7 +237,20 @@ fn execute(
     let recording = args
         .out
         .clone()
-        .or_else(|| file.scene.output.recording.as_ref().map(PathBuf::from));
+        .or_else(|| file.scene.output.recording.as_ref().map(PathBuf::from))
+        .filter(|_| !args.connect);
+    let mut written: Vec<(&str, &Path)> = Vec::new();
+    written.extend(args.trace.as_deref().map(|p| ("--trace", p)));
+    written.extend(args.summary.as_deref().map(|p| ("--summary", p)));
+    written.extend(recording.as_deref().map(|p| ("the recording", p)));
+    if let Err(e) = check_outputs(
+        inputs,
+        &written,
+        checkpoint.as_ref().map(|c| c.path.as_path()),
+    ) {
+        eprintln!("error: {e}");
+        return ExitCode::from(BAD_INPUT);
+    }
     let record = match Recording::start(&file, &sim, recording.as_deref(), args.connect) {
         Ok(r) => r,
         Err(e) => {
@@ -222,17 +272,122 @@ fn execute(
         sim.release_scene_text();
     }
     return_freed_memory();
-    match pool.install(|| run(&mut sim, args.steps, outputs, record)) {
-        Ok(None) => ExitCode::SUCCESS,
-        Ok(Some(failure)) => {
-            eprintln!("error: run stopped: {failure}");
-            ExitCode::from(FAILED_RUN)
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(BAD_INPUT)
-        }
+    let ended = pool.install(|| run(&mut sim, args.steps, outputs, record));
+    if let Some(failure) = &ended.failure {
+        eprintln!("error: run stopped: {failure}");
     }
+    for e in &ended.io {
+        eprintln!("error: {e}");
+    }
+    if !ended.io.is_empty() {
+        ExitCode::from(IO_FAILURE)
+    } else if ended.failure.is_some() {
+        ExitCode::from(FAILED_RUN)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// `path` made absolute with its folder's links resolved (the file itself
+/// need not exist), or `None` when its folder does not exist.
+fn resolved(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = path.canonicalize() {
+        return Some(p);
+    }
+    let folder = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    Some(folder.canonicalize().ok()?.join(path.file_name()?))
+}
+
+/// Every output can be written before the first step, and none destroys an
+/// input, another output or anything that is not a file: each names a file
+/// in a folder that exists and is writable, is no directory, device or
+/// pipe, and is neither the scene, the checkpoint resumed from, nor another
+/// output. A checkpoint replaces only a checkpoint (it may be the one
+/// resumed from, to carry on writing it).
+fn check_outputs(
+    inputs: &[PathBuf],
+    outputs: &[(&str, &Path)],
+    checkpoint: Option<&Path>,
+) -> Result<(), String> {
+    let temporary = checkpoint.map(|c| {
+        let mut t = c.as_os_str().to_owned();
+        t.push(".tmp");
+        PathBuf::from(t)
+    });
+    let mut all: Vec<(&str, &Path)> = outputs.to_vec();
+    all.extend(checkpoint.map(|c| ("the checkpoint", c)));
+    all.extend(
+        temporary
+            .as_deref()
+            .map(|t| ("the checkpoint's temporary file", t)),
+    );
+    let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::new();
+    for (what, path) in all {
+        let shown = path.display();
+        let Some(full) = resolved(path) else {
+            return Err(format!("{shown} ({what}): its folder does not exist"));
+        };
+        let folder = full.parent().unwrap_or(Path::new("/"));
+        if !writable(folder) {
+            return Err(format!(
+                "{shown} ({what}): cannot write in {}",
+                folder.display()
+            ));
+        }
+        if let Ok(meta) = std::fs::metadata(path) {
+            if meta.is_dir() {
+                return Err(format!("{shown} ({what}) is a directory"));
+            }
+            if !meta.is_file() {
+                return Err(format!(
+                    "{shown} ({what}) is not a regular file (a device, socket or pipe): refusing to write to it"
+                ));
+            }
+            if Some(path) == checkpoint && !is_checkpoint(path) {
+                return Err(format!(
+                    "{shown} exists and is not a spherodem checkpoint: refusing to replace it"
+                ));
+            }
+        }
+        for input in inputs {
+            let resumed = Some(path) == checkpoint && is_checkpoint(input);
+            if resolved(input).as_ref() == Some(&full) && !resumed {
+                return Err(format!(
+                    "{shown} ({what}) is the input {}: refusing to overwrite it",
+                    input.display()
+                ));
+            }
+        }
+        if let Some((other, other_path, _)) = seen.iter().find(|(_, _, p)| *p == full) {
+            return Err(format!(
+                "{shown} ({what}) and {} ({other}) are the same file",
+                other_path.display()
+            ));
+        }
+        seen.push((what, path, full));
+    }
+    Ok(())
+}
+
+/// Whether this process may create files in `folder`.
+fn writable(folder: &Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(c) = std::ffi::CString::new(folder.as_os_str().as_bytes()) else {
+        return false;
+    };
+    // SAFETY: access only reads the path it is given.
+    unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) == 0 }
+}
+
+/// Whether `path` holds a spherodem checkpoint (its magic bytes).
+fn is_checkpoint(path: &Path) -> bool {
+    let mut head = [0u8; 8];
+    File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok_and(|_| &head == spherodem::checkpoint::MAGIC)
 }
 
 /// Peak resident memory of this process (Linux VmHWM), bytes.
@@ -333,28 +488,40 @@ impl Recording {
     }
 }
 
-/// Run to the end; `Ok(Some(..))` when a numerical failure (or Ctrl-C)
-/// stopped it. The recording is flushed in every case.
-fn run(
-    sim: &mut Simulation,
-    steps: Option<u64>,
-    paths: Outputs,
-    mut record: Recording,
-) -> Result<Option<String>, String> {
+/// How a run ended: what stopped it early (the dynamics, a signal or an
+/// internal error), and the outputs that could not be written.
+struct Ended {
+    failure: Option<String>,
+    io: Vec<String>,
+}
+
+/// Run to the end, or until the dynamics, a signal or an output fails.
+/// Whatever stopped it, every output that can still be written is: the
+/// trace and the recording flushed, the summary written, and a final
+/// checkpoint unless the state is broken.
+fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Recording) -> Ended {
     let (trace, summary) = (paths.trace, paths.summary);
     let checkpoints = paths.checkpoint;
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
-        // Only one handler per process can be installed; failing to install
-        // one only leaves Ctrl-C its default.
+        // Ctrl-C, SIGTERM and SIGHUP (how batch schedulers and terminals
+        // stop a job). Only one handler per process can be installed;
+        // failing to install one only leaves the signals their default.
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
-    record.frame(sim, 0.0, true)?;
+    let mut io = Vec::new();
+    if let Err(e) = record.frame(sim, 0.0, true) {
+        io.push(e);
+    }
     if let Some(path) = trace {
-        sim.set_trace_output(Box::new(create(path)?))
-            .map_err(|e| e.to_string())?;
-        sim.write_trace();
+        match create(path).and_then(|out| {
+            sim.set_trace_output(Box::new(out))
+                .map_err(|e| format!("{}: {e}", path.display()))
+        }) {
+            Ok(()) => sim.write_trace(),
+            Err(e) => io.push(e),
+        }
     }
     let total = steps.unwrap_or_else(|| sim.end_step().saturating_sub(sim.clock().step));
     let bar = if std::io::stderr().is_terminal() {
@@ -377,28 +544,55 @@ fn run(
     let mut peak_contacts = 0usize;
     let mut peak_energy = sim.kinetic_energy();
     let mut failure = None;
+    // Whether the state can still be checkpointed.
+    let mut sound = true;
     let mut last = Instant::now();
     // The step of the last checkpoint written.
     let mut written = u64::MAX;
-    while sim.clock().step - first < total {
+    while io.is_empty() && sim.clock().step - first < total {
         particle_steps += sim.bodies().len() as u64;
-        if let Err(f) = sim.step() {
-            // The state is broken: the last checkpoint stays as it is.
-            failure = Some(f.to_string());
-            break;
+        let step = sim.clock().step + 1;
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.step())) {
+            Ok(Ok(())) => {}
+            Ok(Err(f)) => {
+                // The state is broken: the last checkpoint stays as it is.
+                failure = Some(f.to_string());
+                sound = false;
+                break;
+            }
+            Err(_) => {
+                failure = Some(format!("internal error at step {step} (reported above)"));
+                sound = false;
+                break;
+            }
         }
         if let Some(c) = &checkpoints
             && c.every.is_some_and(|k| sim.clock().step.is_multiple_of(k))
         {
-            c.write(sim)?;
-            written = sim.clock().step;
+            match c.write(sim) {
+                Ok(()) => written = sim.clock().step,
+                Err(e) => {
+                    io.push(format!("step {}: {e}", sim.clock().step));
+                    // Not tried again at the end: it would fail the same way.
+                    written = sim.clock().step;
+                }
+            }
+        }
+        if let Some(e) = sim.trace_error() {
+            io.push(format!(
+                "step {}: {}: {e}",
+                sim.clock().step,
+                trace.map_or("trace".into(), |p| p.display().to_string())
+            ));
         }
         if interrupted.load(Ordering::SeqCst) {
             failure = Some(format!("interrupted at step {}", sim.clock().step));
             break;
         }
         let now = Instant::now();
-        record.frame(sim, (now - last).as_secs_f64(), false)?;
+        if let Err(e) = record.frame(sim, (now - last).as_secs_f64(), false) {
+            io.push(format!("step {}: {e}", sim.clock().step));
+        }
         last = now;
         let c = sim.contacts();
         peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
@@ -415,15 +609,34 @@ fn run(
         let end = CpuMark::now();
         (end.cpu_seconds_since(&mark), end.steal_since(&mark))
     };
-    if let Some(c) = &checkpoints
-        && (failure.is_none() || interrupted.load(Ordering::SeqCst))
-        && written != sim.clock().step
-    {
-        c.write(sim)?;
+    let energy = sim.kinetic_energy();
+    if failure.is_none() && !energy.is_finite() {
+        // Every state is finite, and yet its energy overflows: no number
+        // of such a run can be trusted.
+        failure = Some(format!(
+            "step {}: the kinetic energy overflows ({energy}): velocities or masses beyond f64",
+            sim.clock().step
+        ));
+        sound = false;
     }
-    record.frame(sim, 0.0, true)?;
-    record.finish()?;
-    sim.finish_trace().map_err(|e| format!("trace: {e}"))?;
+    if let Some(c) = &checkpoints
+        && sound
+        && written != sim.clock().step
+        && let Err(e) = c.write(sim)
+    {
+        io.push(e);
+    }
+    if let Err(e) = record.frame(sim, 0.0, true).and_then(|_| record.finish()) {
+        io.push(e);
+    }
+    if sim.trace_error().is_none()
+        && let Err(e) = sim.finish_trace()
+    {
+        io.push(format!(
+            "{}: {e}",
+            trace.map_or("trace".into(), |p| p.display().to_string())
+        ));
+    }
     if let Some(path) = summary {
         let done = sim.clock().step - first;
         let stats = sim.stats();
@@ -444,7 +657,7 @@ fn run(
                 "mean": (stats.contacts_total - contacts_before) as f64 / done.max(1) as f64,
                 "peak": peak_contacts,
             },
-            "kinetic_energy": sim.kinetic_energy(),
+            "kinetic_energy": energy,
             "kinetic_energy_peak": peak_energy,
             "outside_walls": sim.particles_outside_walls().len(),
             "max_overlap": stats.max_overlap_run,
@@ -461,17 +674,18 @@ fn run(
             },
             "peak_rss_bytes": peak_rss_bytes(),
             "failure": failure,
+            "output_errors": io,
         });
-        let mut out = create(path)?;
-        writeln!(
-            out,
-            "{}",
-            serde_json::to_string_pretty(&report).expect("json of plain values")
-        )
-        .and_then(|_| out.flush())
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = serde_json::to_string_pretty(&report).expect("json of plain values");
+        if let Err(e) = create(path).and_then(|mut out| {
+            writeln!(out, "{text}")
+                .and_then(|_| out.flush())
+                .map_err(|e| format!("{}: {e}", path.display()))
+        }) {
+            io.push(e);
+        }
     }
-    Ok(failure)
+    Ended { failure, io }
 }
 
 /// Give the memory the build freed back to the system before the run.

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use bevy_ecs::prelude::*;
-use glam::{DQuat, DVec3};
+use glam::{DQuat, DVec3, DVec4};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
@@ -249,11 +249,52 @@ fn positive(file: &SceneFile, field: &str, v: f64) -> Result<(), SceneError> {
 }
 
 /// `v` normalised, or an error if it is not a finite non-zero vector.
+/// Divided by its largest component first, so that no square overflows
+/// or vanishes, whatever its length.
 fn unit(file: &SceneFile, field: &str, v: DVec3) -> Result<DVec3, SceneError> {
-    if v.is_finite() && v.length() > 0.0 && v.normalize().is_finite() {
-        Ok(v.normalize())
+    let scale = v.abs().max_element();
+    if !(v.is_finite() && scale > 0.0) {
+        return Err(file.error(field, "must be a finite non-zero vector"));
+    }
+    // Vectors of ordinary length are normalised as they are, to the bit.
+    Ok(if v.length().is_normal() {
+        v.normalize()
     } else {
-        Err(file.error(field, "must be a finite non-zero vector"))
+        (v / scale).normalize()
+    })
+}
+
+/// The largest coordinate or length a scene may hold, m. Far beyond it the
+/// power test's products of coordinates leave f64's range, and well
+/// before it a millimetre grain's position has no digits left for its
+/// contacts (f64 spaces numbers near 1e15 m by 0.125 m).
+pub const MAX_COORDINATE: f64 = 1e15;
+
+/// The most steps an `end: Time(t)` may ask for (a century of steps at a
+/// million a second): beyond it a time step is surely mistaken.
+pub const MAX_STEPS: f64 = 1e15;
+
+/// A point of the scene: finite and within [`MAX_COORDINATE`].
+fn coordinate(file: &SceneFile, field: &str, v: DVec3) -> Result<(), SceneError> {
+    if v.is_finite() && v.abs().max_element() <= MAX_COORDINATE {
+        Ok(())
+    } else {
+        Err(file.error(
+            field,
+            format!("must be finite and within {MAX_COORDINATE:e} m of the origin, got {v}"),
+        ))
+    }
+}
+
+/// A length of the scene: finite, > 0 and at most [`MAX_COORDINATE`].
+fn extent(file: &SceneFile, field: &str, v: f64) -> Result<(), SceneError> {
+    if v.is_finite() && v > 0.0 && v <= MAX_COORDINATE {
+        Ok(())
+    } else {
+        Err(file.error(
+            field,
+            format!("must be finite, > 0 and at most {MAX_COORDINATE:e} m, got {v}"),
+        ))
     }
 }
 
@@ -261,18 +302,19 @@ fn unit(file: &SceneFile, field: &str, v: DVec3) -> Result<DVec3, SceneError> {
 fn checked_motion(file: &SceneFile, field: &str, m: Motion) -> Result<Motion, SceneError> {
     match m {
         Motion::Spin { centre, axis, rate } => {
-            finite(file, &format!("{field}.centre"), centre)?;
-            unit(file, &format!("{field}.axis"), axis)?;
+            coordinate(file, &format!("{field}.centre"), centre)?;
+            let axis = unit(file, &format!("{field}.axis"), axis)?;
             if !rate.is_finite() {
                 return Err(file.error(format!("{field}.rate"), "must be finite"));
             }
+            Ok(Motion::Spin { centre, axis, rate })
         }
         Motion::Shake {
             direction,
             amplitude,
             frequency,
         } => {
-            unit(file, &format!("{field}.direction"), direction)?;
+            let direction = unit(file, &format!("{field}.direction"), direction)?;
             for (name, v) in [("amplitude", amplitude), ("frequency", frequency)] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(file.error(
@@ -281,9 +323,19 @@ fn checked_motion(file: &SceneFile, field: &str, m: Motion) -> Result<Motion, Sc
                     ));
                 }
             }
+            if amplitude > MAX_COORDINATE {
+                return Err(file.error(
+                    format!("{field}.amplitude"),
+                    format!("must be at most {MAX_COORDINATE:e} m, got {amplitude}"),
+                ));
+            }
+            Ok(Motion::Shake {
+                direction,
+                amplitude,
+                frequency,
+            })
         }
     }
-    Ok(m.normalised())
 }
 
 fn finite(file: &SceneFile, field: &str, v: DVec3) -> Result<(), SceneError> {
@@ -434,10 +486,29 @@ impl SimulationBuilder {
         for (k, ((s, shape), cover)) in sc.species.iter().zip(shapes).zip(covers).enumerate() {
             let material = find_material(format!("species[{k}].material"), &s.material)?;
             let density = sc.materials[material].density;
+            let (mass, inertia) = (
+                density * shape.volume(),
+                shape.principal_inertia() * density,
+            );
+            // A huge density or a tiny shape can take the inertia past
+            // f64's range, where every later number would be inf or 0.
+            if !(mass.is_finite()
+                && mass > 0.0
+                && inertia.is_finite()
+                && inertia.min_element() > 0.0)
+            {
+                return Err(file.error(
+                    format!("species[{k}]"),
+                    format!(
+                        "mass {mass:e} kg and principal moments {inertia} kg m² (density {density:e} of `{}`): each must be finite and > 0",
+                        s.material
+                    ),
+                ));
+            }
             table.push(SpeciesData {
                 name: s.name.clone(),
-                mass: density * shape.volume(),
-                inertia: shape.principal_inertia() * density,
+                mass,
+                inertia,
                 bounding_radius: shape.bounding_radius(),
                 covering_weights: cover
                     .iter()
@@ -467,7 +538,7 @@ impl SimulationBuilder {
                     normal,
                     motion,
                 } => {
-                    finite(file, &format!("{field}.point"), point)?;
+                    coordinate(file, &format!("{field}.point"), point)?;
                     let normal = unit(file, &format!("{field}.normal"), normal)?;
                     walls.push(Wall::Plane { point, normal });
                     motion
@@ -478,7 +549,12 @@ impl SimulationBuilder {
                     floor,
                     motion,
                 } => {
-                    positive(file, &format!("{field}.radius"), radius)?;
+                    extent(file, &format!("{field}.radius"), radius)?;
+                    coordinate(
+                        file,
+                        &format!("{field}.centre"),
+                        DVec3::new(centre.0, centre.1, floor.unwrap_or(0.0)),
+                    )?;
                     walls.push(Wall::Cylinder {
                         centre: DVec3::new(centre.0, centre.1, 0.0),
                         axis: DVec3::Z,
@@ -498,9 +574,9 @@ impl SimulationBuilder {
                     radius,
                     motion,
                 } => {
-                    finite(file, &format!("{field}.point"), point)?;
+                    coordinate(file, &format!("{field}.point"), point)?;
                     let axis = unit(file, &format!("{field}.axis"), axis)?;
-                    positive(file, &format!("{field}.radius"), radius)?;
+                    extent(file, &format!("{field}.radius"), radius)?;
                     walls.push(Wall::Cylinder {
                         centre: point,
                         axis,
@@ -516,7 +592,7 @@ impl SimulationBuilder {
                     height,
                     motion,
                 } => {
-                    finite(file, &format!("{field}.outlet"), outlet)?;
+                    coordinate(file, &format!("{field}.outlet"), outlet)?;
                     let axis = unit(file, &format!("{field}.axis"), axis)?;
                     if !(outlet_radius.is_finite() && outlet_radius >= 0.0) {
                         return Err(file.error(
@@ -524,8 +600,8 @@ impl SimulationBuilder {
                             format!("must be finite and >= 0, got {outlet_radius}"),
                         ));
                     }
-                    positive(file, &format!("{field}.top_radius"), top_radius)?;
-                    positive(file, &format!("{field}.height"), height)?;
+                    extent(file, &format!("{field}.top_radius"), top_radius)?;
+                    extent(file, &format!("{field}.height"), height)?;
                     walls.push(Wall::Funnel {
                         outlet,
                         axis,
@@ -536,7 +612,9 @@ impl SimulationBuilder {
                     motion
                 }
                 WallSpec::Box { min, max, motion } => {
-                    if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
+                    coordinate(file, &format!("{field}.min"), min)?;
+                    coordinate(file, &format!("{field}.max"), max)?;
+                    if !min.cmplt(max).all() {
                         return Err(file.error(
                             format!("{field}.max"),
                             "box needs finite min < max on every axis",
@@ -610,9 +688,30 @@ impl SimulationBuilder {
             }
             TimeStep::Critical(f) => f * report.critical_dt,
         };
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(file.error(
+                "time_step",
+                format!(
+                    "gives a step of {dt:e} s (the scene's critical step is {:e} s): a step must be finite and > 0; \
+                     check the materials' densities and stiffnesses and the shapes' sizes",
+                    report.critical_dt
+                ),
+            ));
+        }
         let end_step = match sc.end {
             End::Steps(n) => n,
-            End::Time(t) => (t / dt).ceil() as u64,
+            End::Time(t) => {
+                let steps = (t / dt).ceil();
+                if !(t.is_finite() && t >= 0.0 && steps <= MAX_STEPS) {
+                    return Err(file.error(
+                        "end",
+                        format!(
+                            "Time({t:e}) is {steps:e} steps of {dt:e} s: the end must be finite, >= 0 and at most {MAX_STEPS:e} steps"
+                        ),
+                    ));
+                }
+                steps as u64
+            }
         };
         // Sources.
         let mut sources = Vec::new();
@@ -670,6 +769,12 @@ impl SimulationBuilder {
             ));
         }
         for (k, id) in sc.output.trace.iter().enumerate() {
+            if let Some(first) = sc.output.trace[..k].iter().position(|i| i == id) {
+                return Err(file.error(
+                    format!("output.trace[{k}]"),
+                    format!("particle {id} is traced already, by output.trace[{first}]"),
+                ));
+            }
             if *id >= total_particles {
                 return Err(file.error(
                     format!("output.trace[{k}]"),
@@ -749,7 +854,7 @@ impl SimulationBuilder {
             for (k, p) in sc.particles.iter().enumerate() {
                 let field = format!("particles[{k}]");
                 let kind = find_species(format!("{field}.species"), &p.species)?;
-                finite(file, &format!("{field}.position"), p.position)?;
+                coordinate(file, &format!("{field}.position"), p.position)?;
                 finite(file, &format!("{field}.velocity"), p.velocity)?;
                 finite(
                     file,
@@ -758,10 +863,32 @@ impl SimulationBuilder {
                 )?;
                 let (w, x, y, z) = p.orientation;
                 let q = DQuat::from_xyzw(x, y, z, w);
-                if !(q.is_finite() && q.length() > 0.0) {
+                // One whose squared length overflows or vanishes is divided
+                // by its largest component first.
+                let scale = DVec4::from(q).abs().max_element();
+                let q = if q.length().is_normal() || !(scale > 0.0 && scale.is_finite()) {
+                    q
+                } else {
+                    DQuat::from_vec4(DVec4::from(q) / scale)
+                };
+                if !(q.is_finite() && scale > 0.0) {
                     return Err(file.error(
                         format!("{field}.orientation"),
                         "must be a finite non-zero quaternion (w, x, y, z)",
+                    ));
+                }
+                // Finite speeds whose energy overflows (a spin of 1e200
+                // rad/s) would make every energy of the run infinite.
+                let s = &table[kind as usize];
+                let w = q.normalize().inverse() * p.angular_velocity;
+                let energy = 0.5 * (s.mass * p.velocity.length_squared() + (s.inertia * w).dot(w));
+                if !energy.is_finite() {
+                    return Err(file.error(
+                        field,
+                        format!(
+                            "its kinetic energy overflows ({energy}): velocity {} m/s, angular velocity {} rad/s",
+                            p.velocity, p.angular_velocity
+                        ),
                     ));
                 }
                 let _ = spawn_particle(
@@ -803,6 +930,8 @@ fn check_region(
 ) -> Result<(), SceneError> {
     let points: Vec<DVec3> = match *region {
         Region::Box { min, max } => {
+            coordinate(file, &format!("{field}.min"), min)?;
+            coordinate(file, &format!("{field}.max"), max)?;
             if !(min.is_finite()
                 && max.is_finite()
                 && (max - min).cmpgt(DVec3::splat(2.0 * reach)).all())
@@ -831,7 +960,14 @@ fn check_region(
             bottom,
             top,
         } => {
-            if !(radius.is_finite() && radius > reach && top - bottom > 2.0 * reach) {
+            coordinate(
+                file,
+                &format!("{field}.centre"),
+                DVec3::new(centre.0, centre.1, bottom),
+            )?;
+            coordinate(file, &format!("{field}.top"), DVec3::new(0.0, 0.0, top))?;
+            extent(file, &format!("{field}.radius"), radius)?;
+            if !(radius > reach && top - bottom > 2.0 * reach) {
                 return Err(file.error(
                     field,
                     format!(
@@ -935,8 +1071,16 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
 /// virtual machine). Only when called inside the pool (`ThreadPool::install`, as the
 /// CLI and the benches do) with more than one thread: calls from outside it,
 /// as several tests make at once, would nest in each other's loops. The
-/// kept workers spin until `work` ends.
+/// kept workers spin until `work` ends, returning or panicking: the panic
+/// then reaches the caller once they have stopped.
 pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
+    /// Tells the kept workers to stop when dropped, on a panic too.
+    struct Release<'a>(&'a AtomicBool);
+    impl Drop for Release<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
     let threads = rayon::current_num_threads();
     if threads == 1 || rayon::current_thread_index().is_none() {
         return work();
@@ -952,9 +1096,8 @@ pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
                 }
             });
         }
-        let out = work();
-        done.store(true, Ordering::Release);
-        out
+        let _release = Release(&done);
+        work()
     })
 }
 
@@ -1094,6 +1237,12 @@ impl Simulation {
         self.world.resource_scope(|world, mut trace: Mut<Trace>| {
             crate::systems::record::write_rows(&mut trace, world.resource::<Bodies>(), &clock);
         });
+    }
+
+    /// The trace's first write error so far, if any (the step goes on; the
+    /// runner decides whether to stop).
+    pub fn trace_error(&self) -> Option<&str> {
+        self.world.resource::<Trace>().error.as_deref()
     }
 
     /// Flush the trace and report its first write error.

@@ -95,7 +95,10 @@ pub fn pour(
         if clock.time < src.start || src.inserted >= src.count {
             continue;
         }
-        let due = (((clock.time - src.start) * src.rate).floor() as u64 + 1).min(src.count);
+        // In floating point up to the count, so that a rate of 1e25/s does
+        // not wrap the integer.
+        let due =
+            (((clock.time - src.start) * src.rate).floor() + 1.0).min(src.count as f64) as u64;
         if src.inserted >= due {
             continue;
         }

@@ -253,7 +253,9 @@ pub fn rotate(
                 if orient {
                     *q = rotors[*k as usize].turn(*q, *l, dt);
                 }
-                sound &= l.element_sum().is_finite();
+                // A quaternion's components are at most 1: their sum is
+                // finite unless one is not.
+                sound &= (l.element_sum() + (q.x + q.y) + (q.z + q.w)).is_finite();
             }
             sound
         })
@@ -261,12 +263,21 @@ pub fn rotate(
     if sound {
         return;
     }
-    let ids = non_finite(&b.angular_momentum);
-    if !ids.is_empty() && halt.0.is_none() {
-        halt.0 = Some(Failure::NonFinite {
-            step: clock.step,
-            ids,
-            what: "angular momentum",
-        });
+    let turned: Vec<u32> = (0..b.len())
+        .filter(|&i| !b.orientation[i].is_finite())
+        .take(16)
+        .map(|i| i as u32)
+        .collect();
+    for (what, ids) in [
+        ("angular momentum", non_finite(&b.angular_momentum)),
+        ("orientation", turned),
+    ] {
+        if !ids.is_empty() && halt.0.is_none() {
+            halt.0 = Some(Failure::NonFinite {
+                step: clock.step,
+                ids,
+                what,
+            });
+        }
     }
 }

@@ -349,3 +349,132 @@ fn corpus_replays() {
     }
     assert!(n > 0, "no corpus in {}", dir.display());
 }
+
+/// Where the numbers of `text` are: byte ranges of the tokens that start
+/// with a digit (or a sign and a digit), outside comments.
+fn numbers(text: &str) -> Vec<(usize, usize)> {
+    let b = text.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'/' && b.get(i + 1) == Some(&b'/') {
+            while i < b.len() && b[i] != b'\n' {
+                i += 1;
+            }
+            continue;
+        }
+        let starts =
+            b[i].is_ascii_digit() || (b[i] == b'-' && b.get(i + 1).is_some_and(u8::is_ascii_digit));
+        let inside_word = i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+        if starts && !inside_word {
+            let start = i;
+            i += 1;
+            while i < b.len()
+                && (b[i].is_ascii_digit()
+                    || matches!(b[i], b'.' | b'e' | b'E' | b'_')
+                    || (matches!(b[i], b'-' | b'+') && matches!(b[i - 1], b'e' | b'E')))
+            {
+                i += 1;
+            }
+            out.push((start, i));
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// Every number of every shipped scene, one at a time, set to each
+/// extreme: the scene is refused with a located error, or it builds and
+/// its first steps end in a reported failure or in a finite state with a
+/// finite energy. Never a panic, a hang or a quiet overflow.
+#[test]
+fn every_number_at_every_extreme() {
+    const EXTREMES: [&str; 13] = [
+        "0.0",
+        "-0.0",
+        "1e-300",
+        "-1e-300",
+        "1e154",
+        "-1e154",
+        "1e200",
+        "1e308",
+        "-1e308",
+        "inf",
+        "NaN",
+        "18446744073709551615",
+        "1e25",
+    ];
+    let (mut tried, mut ran, mut refused) = (0, 0, 0);
+    for seed in seeds() {
+        for (start, end) in numbers(&seed) {
+            for value in EXTREMES {
+                let text = format!("{}{value}{}", &seed[..start], &seed[end..]);
+                tried += 1;
+                let outcome = run_briefly(text.clone(), Duration::from_secs(30));
+                match outcome {
+                    Ok(Some(message)) => {
+                        refused += 1;
+                        assert!(
+                            located(&message) || message.starts_with("step "),
+                            "unlocated error {message:?} with {value} at {start}:\n{text}"
+                        );
+                    }
+                    Ok(None) => ran += 1,
+                    Err(what) => panic!("{what} with {value} at byte {start} of:\n{text}"),
+                }
+            }
+        }
+    }
+    println!("{tried} scenes: {ran} ran, {refused} refused or stopped with a message");
+    assert!(
+        tried > 1000 && ran > 0 && refused > 0,
+        "{tried} cases, {ran} ran"
+    );
+}
+
+/// Build `text` and run it 3 steps on another thread: `Ok(Some(message))`
+/// for a scene error or a run's failure, `Ok(None)` for a run that ended
+/// with a finite state and energy, `Err` for a panic, a hang or a finite
+/// run with non-finite numbers.
+fn run_briefly(text: String, limit: Duration) -> Result<Option<String>, String> {
+    let (tx, rx) = mpsc::channel();
+    let _ = std::thread::spawn(move || {
+        let outcome = std::panic::catch_unwind(|| {
+            let file = match SceneFile::parse(Path::new("fuzz.ron"), &text) {
+                Err(e) => return Ok(Some(e.to_string())),
+                Ok(f) => f,
+            };
+            let mut sim = match SimulationBuilder::default().build(&file) {
+                Err(e) => return Ok(Some(e.to_string())),
+                Ok(s) => s,
+            };
+            if let Err(f) = sim.run(Some(3)) {
+                return Ok(Some(f.to_string()));
+            }
+            let b = sim.bodies();
+            let finite = b.position.iter().all(|x| x.is_finite())
+                && b.velocity.iter().all(|v| v.is_finite())
+                && b.angular_velocity.iter().all(|w| w.is_finite())
+                && sim.kinetic_energy().is_finite();
+            if finite {
+                Ok(None)
+            } else {
+                Err("a run ended without failure on a non-finite state or energy".to_string())
+            }
+        });
+        let _ = tx.send(outcome);
+    });
+    match rx.recv_timeout(limit) {
+        Ok(Ok(outcome)) => outcome,
+        Ok(Err(panic)) => Err(format!(
+            "panicked: {}",
+            panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        )),
+        Err(_) => Err(format!("no answer within {limit:?}: a hang")),
+    }
+}

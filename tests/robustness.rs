@@ -1,0 +1,373 @@
+//! Hostile and careless input: a panic in a step ends the run on any
+//! thread count; outputs never destroy an input, another output or a
+//! non-file; bad output paths are refused before the first step; SIGTERM
+//! stops a run as Ctrl-C does; an output that fails mid-run exits 3 with
+//! the summary still written; numbers whose use overflows are refused with
+//! a located error.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use glam::DVec3;
+use spherodem::contact::{ContactContext, ForceLaw, PairContext};
+use spherodem::scene::SceneFile;
+use spherodem::sim::{ForceLawPlugin, SimulationBuilder};
+
+/// Two balls falling onto a floor, then resting there for `steps` steps.
+fn scene(steps: u64, law: &str) -> String {
+    format!(
+        r#"(
+    time_step: Critical(0.2),
+    end: Steps({steps}),
+    max_overlap: 5e-5,
+    force_law: "{law}",
+    materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, restitution: 0.5))],
+    species: [(name: "ball", material: "glass", shape: Sphere(radius: 0.001))],
+    particles: [
+        (species: "ball", position: (0.0, 0.0, 0.00101)),
+        (species: "ball", position: (0.003, 0.0, 0.00101)),
+    ],
+    walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+)"#
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("spherodem-robust-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn spherodem(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The faulty law's material: the linear law's stiffness (its other
+/// parameters are passed over).
+#[derive(Debug, Clone, serde::Deserialize)]
+struct FaultyMaterial {
+    kn: f64,
+}
+
+/// A law that panics on its first contact, as a bug would.
+struct Faulty;
+
+impl ForceLaw for Faulty {
+    const NAME: &'static str = "faulty";
+    type Material = FaultyMaterial;
+    type Pair = f64;
+
+    fn validate(_: &Self::Material) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn pair(a: &Self::Material, _: &Self::Material, _: &PairContext) -> f64 {
+        a.kn
+    }
+
+    fn critical_time_step(kn: &f64, c: &PairContext) -> f64 {
+        2.0 / (kn / c.effective_mass_rotating).sqrt()
+    }
+
+    fn uses_tangential_history(_: &f64) -> bool {
+        false
+    }
+
+    fn force(_: &f64, _: &ContactContext, _: &mut DVec3) -> DVec3 {
+        panic!("an injected fault")
+    }
+}
+
+/// A panic inside a step reaches the caller, on one thread and on two
+/// (where the idle worker spins between the step's loops and must stop).
+#[test]
+fn a_panic_in_a_step_ends_the_run_on_any_thread_count() {
+    for threads in [1, 2] {
+        let (send, receive) = mpsc::channel();
+        std::thread::spawn(move || {
+            let text = scene(1000, "faulty");
+            let file = SceneFile::parse(Path::new("faulty.ron"), &text).unwrap();
+            let mut sim = SimulationBuilder::default()
+                .add_plugin(ForceLawPlugin::<Faulty>::default())
+                .build(&file)
+                .unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let outcome = pool.install(|| {
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.run(None)))
+            });
+            let _ = send.send(outcome.is_err());
+        });
+        let panicked = receive
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("{threads} thread(s): the run hung after a panic"));
+        assert!(panicked, "{threads} thread(s): the injected panic was lost");
+    }
+}
+
+/// Every output that would destroy an input, another output or a
+/// non-file, or that cannot be created, is refused with exit code 2 before
+/// anything is written.
+#[test]
+fn outputs_never_overwrite_inputs_or_each_other() {
+    let ron = scratch("collide.ron");
+    let text = scene(50, "linear");
+    std::fs::write(&ron, &text).unwrap();
+    let other = scratch("notes.txt");
+    std::fs::write(&other, "the user's notes").unwrap();
+    let summary = scratch("collide.json");
+    let trace = scratch("collide.csv");
+    let missing = scratch("no-such-folder").join("s.json");
+    let dir = scratch("");
+    let cases: Vec<(Vec<&std::ffi::OsStr>, &str)> = vec![
+        (vec!["--summary".as_ref(), ron.as_os_str()], "is the input"),
+        (vec!["--trace".as_ref(), ron.as_os_str()], "is the input"),
+        (
+            vec!["--checkpoint".as_ref(), ron.as_os_str()],
+            "not a spherodem checkpoint",
+        ),
+        (
+            vec![
+                "--trace".as_ref(),
+                trace.as_os_str(),
+                "--summary".as_ref(),
+                trace.as_os_str(),
+            ],
+            "the same file",
+        ),
+        (
+            vec![
+                "--summary".as_ref(),
+                summary.as_os_str(),
+                "--checkpoint".as_ref(),
+                summary.as_os_str(),
+            ],
+            "the same file",
+        ),
+        (
+            vec!["--checkpoint".as_ref(), other.as_os_str()],
+            "not a spherodem checkpoint",
+        ),
+        (
+            vec!["--summary".as_ref(), missing.as_os_str()],
+            "folder does not exist",
+        ),
+        (
+            vec!["--summary".as_ref(), dir.as_os_str()],
+            "is a directory",
+        ),
+        (
+            vec!["--trace".as_ref(), "/dev/null".as_ref()],
+            "not a regular file",
+        ),
+    ];
+    for (extra, says) in cases {
+        let _ = std::fs::remove_file(&summary);
+        let _ = std::fs::remove_file(&trace);
+        let mut args: Vec<&std::ffi::OsStr> = vec!["run".as_ref(), ron.as_os_str()];
+        args.extend(extra.iter().copied());
+        let o = spherodem(&args);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{extra:?}: {}", stderr(&o));
+        assert_eq!(std::fs::read_to_string(&ron).unwrap(), text, "{extra:?}");
+        assert_eq!(std::fs::read_to_string(&other).unwrap(), "the user's notes");
+        assert!(
+            !summary.exists() && !trace.exists(),
+            "{extra:?} wrote an output"
+        );
+    }
+    // A checkpoint may carry on in the file it was resumed from.
+    let ckpt = scratch("carry.ckpt");
+    let o = spherodem(&[
+        "run".as_ref(),
+        ron.as_os_str(),
+        "--checkpoint".as_ref(),
+        ckpt.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = spherodem(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--steps".as_ref(),
+        "10".as_ref(),
+        "--checkpoint".as_ref(),
+        ckpt.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // But the summary may not replace it.
+    let o = spherodem(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--summary".as_ref(),
+        ckpt.as_os_str(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// Wait (at most two minutes) until `path` exists: the run got that far.
+fn wait_for(path: &Path) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "{} never appeared",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// SIGTERM, as a batch scheduler sends, stops a run as Ctrl-C does: exit
+/// code 1, the summary written, a final checkpoint that resumes.
+#[test]
+fn sigterm_stops_a_run_with_its_outputs() {
+    let ron = scratch("term.ron");
+    std::fs::write(&ron, scene(100_000_000, "linear")).unwrap();
+    let (ckpt, summary) = (scratch("term.ckpt"), scratch("term.json"));
+    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&ron)
+        .args(["--checkpoint-every", "1000", "--checkpoint"])
+        .arg(&ckpt)
+        .arg("--summary")
+        .arg(&summary)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&ckpt);
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let failure = report["failure"].as_str().unwrap_or_default();
+    assert!(failure.contains("interrupted"), "{report}");
+    let o = spherodem(&[
+        "resume".as_ref(),
+        ckpt.as_os_str(),
+        "--steps".as_ref(),
+        "10".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// A checkpoint folder that vanishes mid-run: the run stops at the next
+/// checkpoint with exit code 3, names the step, leaves no temporary file
+/// and still writes its summary.
+#[test]
+fn an_output_failing_mid_run_exits_3_with_the_summary() {
+    let ron = scratch("vanish.ron");
+    std::fs::write(&ron, scene(100_000_000, "linear")).unwrap();
+    let folder = scratch("vanishing");
+    std::fs::create_dir_all(&folder).unwrap();
+    let (ckpt, summary) = (folder.join("v.ckpt"), scratch("vanish.json"));
+    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&ron)
+        .args(["--checkpoint-every", "2000", "--checkpoint"])
+        .arg(&ckpt)
+        .arg("--summary")
+        .arg(&summary)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&ckpt);
+    std::fs::remove_dir_all(&folder).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(stderr(&out).contains("step "), "{}", stderr(&out));
+    assert!(!folder.exists(), "a temporary file was left behind");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(
+        report["output_errors"].as_array().map(Vec::len),
+        Some(1),
+        "{report}"
+    );
+}
+
+/// Numbers whose use overflows (a density whose mass rounds to 0, a time
+/// that needs 1e30 steps, a domain beyond the coordinates the predicates
+/// can square) and repeated trace ids are refused by `check`, located.
+#[test]
+fn overflowing_numbers_are_refused_with_a_located_error() {
+    let good = scene(50, "linear");
+    let cases = [
+        ("density: 2500.0", "density: 1e-320", "species[0]"),
+        ("end: Steps(50)", "end: Time(1e30)", "end"),
+        (
+            "walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))]",
+            "walls: [Box(min: (-1.0, -1.0, 0.0), max: (1e62, 1.0, 1.0))]",
+            "walls[0].max",
+        ),
+        (
+            "(species: \"ball\", position: (0.0, 0.0, 0.00101))",
+            "(species: \"ball\", position: (0.0, 0.0, 0.00101), orientation: (1e200, 0.0, 0.0, 0.0))",
+            "",
+        ),
+        (
+            "end: Steps(50),",
+            "end: Steps(50), output: (trace: [1, 0, 1]),",
+            "output.trace[2]",
+        ),
+    ];
+    for (from, to, field) in cases {
+        let text = good.replacen(from, to, 1);
+        assert_ne!(text, good, "{from}");
+        let ron = scratch("overflow.ron");
+        std::fs::write(&ron, &text).unwrap();
+        let o = spherodem(&["check".as_ref(), ron.as_os_str()]);
+        if field.is_empty() {
+            // A huge but finite quaternion is only a scale: accepted.
+            assert!(o.status.success(), "{to}: {}", stderr(&o));
+        } else {
+            assert_eq!(o.status.code(), Some(2), "{to}: {}", stderr(&o));
+            assert!(stderr(&o).contains(field), "{to}: {}", stderr(&o));
+        }
+    }
+}
+
+/// A direction of any finite length means its direction: a floor whose
+/// normal is 1e200 long holds the balls exactly as a unit normal does.
+#[test]
+fn huge_direction_vectors_keep_their_direction() {
+    let run = |normal: &str| {
+        let text = scene(300, "linear").replace("normal: (0.0, 0.0, 1.0)", normal);
+        let file = SceneFile::parse(Path::new("dir.ron"), &text).unwrap();
+        let mut sim = SimulationBuilder::default().build(&file).unwrap();
+        sim.run(None).unwrap();
+        sim.bodies().position.clone()
+    };
+    assert_eq!(
+        run("normal: (0.0, 0.0, 1e200)"),
+        run("normal: (0.0, 0.0, 1.0)")
+    );
+}
+
+/// A pour rate past the integers' range pours its whole count, not one.
+#[test]
+fn a_huge_pour_rate_pours_the_count() {
+    let text = scene(3, "linear").replace(
+        "walls:",
+        "sources: [(region: Box(min: (-0.01, -0.01, 0.004), max: (0.01, 0.01, 0.02)), rate: 1e30, count: 6, mix: [(\"ball\", 1.0)])],\n    walls:",
+    );
+    let file = SceneFile::parse(Path::new("rate.ron"), &text).unwrap();
+    let mut sim = SimulationBuilder::default().build(&file).unwrap();
+    sim.run(None).unwrap();
+    assert_eq!(sim.bodies().len(), 2 + 6);
+}
