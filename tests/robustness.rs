@@ -371,3 +371,55 @@ fn a_huge_pour_rate_pours_the_count() {
     sim.run(None).unwrap();
     assert_eq!(sim.bodies().len(), 2 + 6);
 }
+
+/// What the parser reads the locator reads alike: a raw-string material
+/// name holding quotes and brackets, and a nested block comment, leave a
+/// later error located at its field; a byte-order mark is passed over; a
+/// byte that is not UTF-8 is named at its line and column.
+#[test]
+fn the_locator_reads_what_the_parser_reads() {
+    let text = scene(10, "linear")
+        .replace("name: \"glass\"", "name: r#\"glass \"(A)\" /* x\"#")
+        .replace("material: \"glass\"", "material: r#\"glass \"(A)\" /* x\"#")
+        .replace(
+            "    species:",
+            "    /* a comment /* nested */ radius: 1.0, */\n    species:",
+        )
+        .replace("Sphere(radius: 0.001)", "Sphere(radius: -0.001)");
+    let ron = scratch("raw.ron");
+    std::fs::write(&ron, &text).unwrap();
+    let o = spherodem(&["check".as_ref(), ron.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let line = 1 + text[..text.find("radius: -0.001").unwrap()]
+        .matches('\n')
+        .count();
+    let want = format!("raw.ron:{line}:");
+    assert!(
+        stderr(&o).contains(&want) && stderr(&o).contains("species[0].shape"),
+        "{}",
+        stderr(&o)
+    );
+
+    let bom = scratch("bom.ron");
+    let mut bytes = b"\xEF\xBB\xBF".to_vec();
+    bytes.extend_from_slice(scene(10, "linear").as_bytes());
+    std::fs::write(&bom, &bytes).unwrap();
+    let o = spherodem(&["check".as_ref(), bom.as_os_str()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let latin = scratch("latin.ron");
+    let mut bytes = scene(10, "linear").into_bytes();
+    let at = bytes.iter().position(|&b| b == b'g').unwrap();
+    bytes[at] = 0xE9;
+    std::fs::write(&latin, &bytes).unwrap();
+    let o = spherodem(&["check".as_ref(), latin.as_os_str()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let before = &bytes[..at];
+    let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+    let col = 1 + before.iter().rev().take_while(|&&b| b != b'\n').count();
+    assert!(
+        stderr(&o).contains(&format!("latin.ron:{line}:{col}:")) && stderr(&o).contains("0xE9"),
+        "{}",
+        stderr(&o)
+    );
+}

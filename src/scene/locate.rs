@@ -103,6 +103,9 @@ pub fn field_at(text: &str, at: (usize, usize)) -> Option<String> {
     last
 }
 
+/// The deepest nesting whose paths are recorded.
+const MAX_DEPTH: usize = 64;
+
 /// Visit every field name and list element of a RON text in document order
 /// with its path and position, until `visit` returns false.
 fn walk(text: &str, mut visit: impl FnMut(String, (usize, usize)) -> bool) {
@@ -134,12 +137,25 @@ fn walk(text: &str, mut visit: impl FnMut(String, (usize, usize)) -> bool) {
             continue;
         }
         if c == b'/' && chars.get(i + 1) == Some(&b'*') {
-            while i < chars.len() && !(chars[i] == b'*' && chars.get(i + 1) == Some(&b'/')) {
-                advance(chars[i], &mut line, &mut col);
-                i += 1;
+            // Block comments nest in RON.
+            let mut depth = 0usize;
+            while i < chars.len() {
+                let pair = (chars[i], chars.get(i + 1).copied());
+                if pair == (b'/', Some(b'*')) {
+                    depth += 1;
+                } else if pair == (b'*', Some(b'/')) {
+                    depth -= 1;
+                } else {
+                    advance(chars[i], &mut line, &mut col);
+                    i += 1;
+                    continue;
+                }
+                i += 2;
+                col += 2;
+                if depth == 0 {
+                    break;
+                }
             }
-            i += 2;
-            col += 2;
             continue;
         }
         let pos = (line, col);
@@ -163,6 +179,29 @@ fn walk(text: &str, mut visit: impl FnMut(String, (usize, usize)) -> bool) {
             }
             let word = String::from_utf8_lossy(&chars[start..i]).into_owned();
             col += i - start;
+            // A raw string, r"…" or r#"…"#: no escapes, and it ends only at
+            // a quote followed by as many #.
+            if (word == "r" || word == "br") && matches!(chars.get(i), Some(b'"' | b'#')) {
+                let hashes = chars[i..].iter().take_while(|&&h| h == b'#').count();
+                if chars.get(i + hashes) == Some(&b'"') {
+                    i += hashes + 1;
+                    col += hashes + 1;
+                    while i < chars.len() {
+                        let closes = chars[i] == b'"'
+                            && chars
+                                .get(i + 1..i + 1 + hashes)
+                                .is_some_and(|h| h.iter().all(|&b| b == b'#'));
+                        if closes {
+                            i += hashes + 1;
+                            col += hashes + 1;
+                            break;
+                        }
+                        advance(chars[i], &mut line, &mut col);
+                        i += 1;
+                    }
+                    continue;
+                }
+            }
             // Look ahead for ':' (a field name) past spaces.
             let mut j = i;
             while j < chars.len() && chars[j] == b' ' {
@@ -205,6 +244,9 @@ fn walk(text: &str, mut visit: impl FnMut(String, (usize, usize)) -> bool) {
             b'(' | b'[' | b'{' => {
                 let path = match stack.last() {
                     None => String::new(),
+                    // No scene nests this deep: past it paths stop growing,
+                    // so that a text of brackets costs linear time.
+                    Some(_) if stack.len() >= MAX_DEPTH => "…".to_string(),
                     Some(top) if top.named => top.field.clone().unwrap_or_default(),
                     Some(top) => format!("{}[{}]", top.path, top.index),
                 };
@@ -333,5 +375,28 @@ mod tests {
         let (a, b) = value_span(text, l, c).unwrap();
         assert_eq!(&text[a..b], "-1.0");
         assert_eq!(position_of(text, a), (5, 20));
+    }
+
+    /// What the parser skips the scanner skips too: raw strings holding
+    /// quotes, brackets and comment marks, and nested block comments.
+    #[test]
+    fn raw_strings_and_nested_comments_are_skipped() {
+        let text = "(\n  name: r#\"a \"(quoted\" [ /* name\"#,\n  /* outer /* inner */ still: 1, */\n  b: r\"x\\\",\n  c: 2,\n)";
+        let loc = Locations::scan(text);
+        assert_eq!(loc.find("name"), (2, 3));
+        assert_eq!(loc.find("b"), (4, 3));
+        assert_eq!(loc.find("c"), (5, 3));
+        assert_eq!(loc.find("still"), (1, 1), "a field inside a comment");
+        assert_eq!(find(text, "c"), (5, 3));
+    }
+
+    /// Deep nesting records paths of bounded length, so that a text of
+    /// brackets costs time and memory linear in its length.
+    #[test]
+    fn deep_nesting_keeps_paths_short() {
+        let text = format!("(a: {}{})", "[".repeat(40_000), "]".repeat(40_000));
+        let loc = Locations::scan(&text);
+        let longest = loc.order.iter().map(|(_, p)| p.len()).max().unwrap();
+        assert!(longest < 8 * MAX_DEPTH, "a path of {longest} bytes");
     }
 }

@@ -443,6 +443,10 @@ fn options() -> ron::Options {
     ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
 }
 
+/// The largest scene file read, bytes: ten million explicit particles at
+/// about 80 bytes each.
+pub const MAX_SCENE_BYTES: u64 = 1 << 30;
+
 /// A parsed scene with the text positions of its fields.
 #[derive(Debug, Clone)]
 pub struct SceneFile {
@@ -458,13 +462,41 @@ pub struct SceneFile {
 impl SceneFile {
     /// Read and parse a scene file (syntax, types, unknown and missing
     /// fields). Semantic checks happen when a simulation is built from it.
+    ///
+    /// At most [`MAX_SCENE_BYTES`] are read, so that a device or a pipe
+    /// that never ends is refused; a UTF-8 byte-order mark is passed over,
+    /// and a byte that is not UTF-8 is reported at its line and column.
     pub fn load(path: &Path) -> Result<SceneFile, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+        use std::io::Read;
+        let fail = |line, col, message: String| SceneError {
             file: path.to_path_buf(),
-            line: 0,
-            col: 0,
+            line,
+            col,
             field: String::new(),
-            message: format!("cannot read: {e}"),
+            message,
+        };
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_SCENE_BYTES + 1).read_to_end(&mut bytes))
+            .map_err(|e| fail(0, 0, format!("cannot read: {e}")))?;
+        if bytes.len() as u64 > MAX_SCENE_BYTES {
+            return Err(fail(
+                0,
+                0,
+                format!("larger than {MAX_SCENE_BYTES} bytes: not a scene"),
+            ));
+        }
+        let body = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+        let text = std::str::from_utf8(body).map_err(|e| {
+            let good = &body[..e.valid_up_to()];
+            let text = std::str::from_utf8(good).expect("valid up to here");
+            let line = 1 + text.matches('\n').count();
+            let col = 1 + text.rsplit('\n').next().map_or(0, |l| l.chars().count());
+            fail(
+                line,
+                col,
+                format!("byte 0x{:02X} is not UTF-8 text", body[e.valid_up_to()]),
+            )
         })?;
         SceneFile::parse_shared(path, text.into())
     }
