@@ -500,3 +500,78 @@ fn nan_stops_the_run_with_ids_and_the_last_checkpoint_replays_it() {
     let replayed = again.run(None).unwrap_err();
     assert_eq!(replayed, failure);
 }
+
+/// FNV-1a 64, the checkpoint's checksum, written again here.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// Checkpoints of a triangulation pour whose state bytes are changed with
+/// the checksum recomputed, as a hand-edited or buggy file would be: the
+/// resume refuses or accepts them and never panics; an accepted one runs on
+/// or stops, within a time bound. Most changes hit the triangulation, the
+/// largest part of the state.
+#[test]
+fn edited_checkpoints_are_refused_or_run_never_panic_on_resume() {
+    let text = pour(100_000, "Triangulation()", "");
+    let sim = on_threads(1, || {
+        let mut sim = build(&text);
+        sim.run(Some(150)).unwrap();
+        sim
+    });
+    let good = sim.checkpoint().expect("the scene's text is kept");
+    drop(sim);
+    let header = 8 + 4 + 8 + 8;
+    let mut seed = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let (mut refused, mut resumed, mut broke) = (0, 0, 0);
+    for case in 0..60 {
+        let mut bytes = good.clone();
+        for _ in 0..1 + next() % 3 {
+            let at = header + (next() as usize) % (bytes.len() - header);
+            bytes[at] ^= 1 << (next() % 8);
+        }
+        let sum = fnv1a(&bytes[header..]);
+        bytes[20..28].copy_from_slice(&sum.to_le_bytes());
+        let path = scratch(&format!("edited-{case}.ckpt"));
+        std::fs::write(&path, &bytes).unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let loaded = std::panic::catch_unwind(|| {
+                resume(&SimulationBuilder::default(), &path, None).map(|(_, sim)| sim)
+            });
+            let outcome = match loaded {
+                Err(_) => Err("resume panicked"),
+                Ok(Err(_)) => Ok(None),
+                Ok(Ok(mut sim)) => {
+                    // A step may still find the edited state broken: only a
+                    // hang is a defect here.
+                    let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        let _ = sim.run(Some(3));
+                    }));
+                    Ok(Some(stepped.is_ok()))
+                }
+            };
+            let _ = tx.send(outcome);
+        });
+        match rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(Ok(Some(true))) => resumed += 1,
+            Ok(Ok(Some(false))) => broke += 1,
+            Ok(Ok(None)) => refused += 1,
+            Ok(Err(what)) => panic!("case {case}: {what}"),
+            Err(_) => panic!("case {case}: no answer within 60 s"),
+        }
+    }
+    println!("{refused} refused, {resumed} resumed, {broke} broke a step");
+    assert!(
+        refused > 0 && resumed > 0,
+        "{refused} refused, {resumed} resumed"
+    );
+}

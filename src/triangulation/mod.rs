@@ -588,6 +588,10 @@ impl BroadPhase for TriangulationBroadPhase {
                 self.skin
             ));
         }
+        if let Some(t) = &self.triangulation {
+            t.check_structure()
+                .map_err(|e| format!("triangulation broad-phase state: {e}"))?;
+        }
         // The caller's pair list is not known to be this one's: read it
         // afresh at the next step.
         self.synced = false;

@@ -706,6 +706,99 @@ impl Regular {
         last
     }
 
+    /// Whether this triangulation, read back from a checkpoint, is one the
+    /// operations can work on without indexing past an array or walking in
+    /// circles: its per-point and per-tetrahedron arrays have matching
+    /// lengths, every live tetrahedron names existing points (or the
+    /// infinite one), has no finite vertex twice, is not turned over, and
+    /// has live neighbours that name it back across the same three
+    /// vertices; the free list holds dead slots once each; each vertex's
+    /// incident tetrahedron is a live one holding it. An error names the
+    /// first flaw.
+    pub fn check_structure(&self) -> Result<(), String> {
+        let n = self.points.len();
+        for (what, len) in [
+            ("incident", self.incident.len()),
+            ("hidden", self.hidden.len()),
+            ("removed", self.removed.len()),
+            ("reference", self.reference.len()),
+            ("budget", self.budget.len()),
+        ] {
+            if len != n {
+                return Err(format!("{len} {what} entries for {n} points"));
+            }
+        }
+        let t = self.tets.len();
+        if self.alive.len() != t || self.mark.len() != t {
+            return Err(format!(
+                "{} liveness and {} mark entries for {t} tetrahedra",
+                self.alive.len(),
+                self.mark.len()
+            ));
+        }
+        if let Some(p) = self
+            .points
+            .iter()
+            .position(|p| !(p.point.is_finite() && p.weight.is_finite()))
+        {
+            return Err(format!("point {p} is not finite"));
+        }
+        let mut freed = vec![false; t];
+        for &k in &self.free {
+            let k = k as usize;
+            if k >= t || self.alive[k] || std::mem::replace(&mut freed[k], true) {
+                return Err(format!(
+                    "free slot {k} is out of range, live or listed twice"
+                ));
+            }
+        }
+        let live = |k: u32| (k as usize) < t && self.alive[k as usize];
+        for (k, tet) in self.tets.iter().enumerate().filter(|(k, _)| self.alive[*k]) {
+            for (f, &v) in tet.v.iter().enumerate() {
+                if v != INFINITE && (v as usize >= n || tet.v[..f].contains(&v)) {
+                    return Err(format!(
+                        "tetrahedron {k} has vertex {v} out of range or twice"
+                    ));
+                }
+            }
+            if tet.v.iter().filter(|&&v| v == INFINITE).count() > 1 {
+                return Err(format!("tetrahedron {k} has two infinite vertices"));
+            }
+            if !tet.is_infinite() {
+                let p = |v: u32| self.points[v as usize].point;
+                if orient3d(p(tet.v[0]), p(tet.v[1]), p(tet.v[2]), p(tet.v[3])) < 0 {
+                    return Err(format!("tetrahedron {k} is turned over"));
+                }
+            }
+            for f in 0..4 {
+                let u = tet.n[f];
+                if !live(u) {
+                    return Err(format!(
+                        "tetrahedron {k} has a dead or missing neighbour {u}"
+                    ));
+                }
+                let other = &self.tets[u as usize];
+                let shared = (0..4)
+                    .filter(|&g| g != f)
+                    .all(|g| other.v.contains(&tet.v[g]));
+                if !shared || !other.n.contains(&(k as u32)) {
+                    return Err(format!(
+                        "tetrahedra {k} and {u} are not neighbours across a face"
+                    ));
+                }
+            }
+        }
+        for (v, &k) in self.incident.iter().enumerate() {
+            let vertex = !self.hidden[v] && !self.removed[v];
+            if vertex && !(live(k) && self.tets[k as usize].v.contains(&(v as u32))) {
+                return Err(format!(
+                    "vertex {v}'s incident tetrahedron {k} does not hold it"
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The input points.
     pub fn points(&self) -> &[WeightedPoint] {
         &self.points
