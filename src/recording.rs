@@ -10,6 +10,7 @@
 //! `sources/<k>`, and `plots/<name>` for scalars.
 
 use std::path::Path;
+use std::time::Duration;
 
 use glam::{DQuat, DVec3, Vec3};
 use re_sdk::{AsComponents, RecordingStream, RecordingStreamBuilder};
@@ -45,7 +46,13 @@ pub struct Recorder {
     last_step: Option<u64>,
     /// Walls that move: (entity index, motion), posed every frame.
     moving: Vec<(usize, Motion)>,
+    /// How long the last flush may wait: unbounded for a file, a few
+    /// seconds for a viewer that may never answer.
+    flush_wait: Duration,
 }
+
+/// How long a recording streamed to a viewer waits for it at the end.
+pub const VIEWER_WAIT: Duration = Duration::from_secs(10);
 
 /// Why a recording could not start or write.
 #[derive(Debug, thiserror::Error)]
@@ -171,10 +178,15 @@ impl Recorder {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .save(path)
             .map_err(|e| RecordingError(format!("{}: {e}", path.display())))?;
-        Ok(Recorder::over(stream, every, coloring))
+        Ok(Recorder::over(stream, every, coloring, Duration::MAX))
     }
 
-    fn over(stream: RecordingStream, every: u64, coloring: Coloring) -> Recorder {
+    fn over(
+        stream: RecordingStream,
+        every: u64,
+        coloring: Coloring,
+        flush_wait: Duration,
+    ) -> Recorder {
         Recorder {
             stream,
             every,
@@ -182,6 +194,7 @@ impl Recorder {
             frames: 0,
             last_step: None,
             moving: Vec::new(),
+            flush_wait,
         }
     }
 
@@ -190,7 +203,7 @@ impl Recorder {
         let stream = RecordingStreamBuilder::new(APP_ID)
             .connect_grpc()
             .map_err(|e| RecordingError(e.to_string()))?;
-        Ok(Recorder::over(stream, every, coloring))
+        Ok(Recorder::over(stream, every, coloring, VIEWER_WAIT))
     }
 
     /// Frames written so far.
@@ -466,7 +479,7 @@ impl Recorder {
     /// Flush everything written so far to its sink.
     pub fn flush(&self) -> Result<(), RecordingError> {
         self.stream
-            .flush_blocking()
+            .flush_with_timeout(self.flush_wait)
             .map_err(|e| RecordingError(e.to_string()))
     }
 }

@@ -423,3 +423,21 @@ fn the_locator_reads_what_the_parser_reads() {
         stderr(&o)
     );
 }
+
+/// `--connect` with no viewer listening gives up within seconds, with exit
+/// code 3 and the reason, instead of waiting on a flush for ever.
+#[cfg(feature = "recording")]
+#[test]
+fn connect_without_a_viewer_gives_up() {
+    let ron = scratch("connect.ron");
+    std::fs::write(&ron, scene(200, "linear")).unwrap();
+    let start = Instant::now();
+    let o = spherodem(&["run".as_ref(), ron.as_os_str(), "--connect".as_ref()]);
+    assert!(
+        start.elapsed() < Duration::from_secs(60),
+        "took {:?}",
+        start.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(stderr(&o).contains("recording"), "{}", stderr(&o));
+}
