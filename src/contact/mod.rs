@@ -189,9 +189,14 @@ pub fn damping_ratio(restitution: f64) -> f64 {
 }
 
 /// Coulomb cap shared by the built-in laws: the tangential force
-/// f_⊥ = −k_t ξ_⊥ − c_t v_⊥ with |f_⊥| ≤ μ max(f_n, 0); when it slides the
-/// history is reset to the spring that gives the capped force (LAMMPS
-/// gran/hooke/history, LIGGGHTS).
+/// f_⊥ = −k_t ξ_⊥ − c_t v_⊥ with |f_⊥| ≤ μ max(f_n, 0). When it slides, the
+/// spring alone is reset to carry the capped force, ξ_⊥ = −f_⊥ / k_t
+/// (Cundall & Strack 1979's rule, as Yade's Cundall–Strack law keeps it).
+/// LAMMPS' gran/hooke/history leaves the dashpot's share out of the spring,
+/// ξ_⊥ = −(f_⊥ + c_t v_⊥) / k_t: where the dashpot alone passes the limit
+/// (a contact's first steps at high slip, e < 1) that spring points along
+/// the slip, and as k_t grows faster than c_t (Hertz–Mindlin: ξ^½ against
+/// ξ^¼) the next steps' friction pushes the grains along the slip.
 #[inline]
 pub fn capped_tangential(
     history: &mut DVec3,
@@ -211,7 +216,7 @@ pub fn capped_tangential(
     let len = len2.sqrt();
     let capped = if len > 0.0 { f * (limit / len) } else { f };
     if k_t > 0.0 {
-        *history = -(capped + tangential_velocity * c_t) / k_t;
+        *history = -capped / k_t;
     }
     capped
 }
