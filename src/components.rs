@@ -167,7 +167,7 @@ pub struct Settings {
     pub on_overlap: OverlapPolicy,
     /// Whether contacts can exert torques (friction, or any non-sphere).
     pub spin: bool,
-    /// Whether orientations evolve (any non-sphere).
+    /// Whether orientations evolve (any non-sphere, or a traced particle).
     pub orient: bool,
     /// Whether contacts keep a tangential history.
     pub history: bool,

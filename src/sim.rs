@@ -672,7 +672,9 @@ impl SimulationBuilder {
         };
         let report = law.install(file, &setup, &mut world)?;
         let rolling = rolling(&sc.materials, &table, wall_material);
-        needs.spin = report.history || any_shape || rolling.is_some();
+        // A traced particle's orientation is reported, so it is integrated
+        // even where nothing depends on it (a sphere's).
+        needs.spin = report.history || any_shape || rolling.is_some() || needs.trace;
         if let Some(r) = rolling {
             world.insert_resource(r);
         }
@@ -807,7 +809,7 @@ impl SimulationBuilder {
             max_overlap: sc.max_overlap,
             on_overlap: sc.on_overlap,
             spin: needs.spin,
-            orient: any_shape,
+            orient: any_shape || needs.trace,
             history: report.history,
         };
         world.insert_resource(SpeciesTable(table));
@@ -1235,7 +1237,12 @@ impl Simulation {
     pub fn write_trace(&mut self) {
         let clock = self.clock();
         self.world.resource_scope(|world, mut trace: Mut<Trace>| {
-            crate::systems::record::write_rows(&mut trace, world.resource::<Bodies>(), &clock);
+            crate::systems::record::write_rows(
+                &mut trace,
+                world.resource::<Bodies>(),
+                world.resource::<SpeciesTable>(),
+                &clock,
+            );
         });
     }
 

@@ -482,3 +482,82 @@ fn hertz_head_on_impact() {
     let (ratio, _, _) = run(0.7);
     assert!((ratio - 0.7).abs() < 0.05, "restitution {ratio}");
 }
+
+/// A trace row is one state: its angular velocity is the one of the step's
+/// angular momentum and orientation, not the step before's. A tumbling rod
+/// (asymmetric spin) and a ball whose spin the floor's friction changes
+/// every step, traced every step.
+#[test]
+fn trace_rows_hold_one_state() {
+    use std::io::Write;
+    use std::sync::{Arc, Mutex};
+    #[derive(Clone, Default)]
+    struct Shared(Arc<Mutex<Vec<u8>>>);
+    impl Write for Shared {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let mut sim = build(
+        "(time_step: Critical(0.2), end: Steps(400), max_overlap: 5e-5, force_law: \"linear\",
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 5000.0, restitution: 0.5, friction: 0.5))],
+          species: [(name: \"ball\", material: \"m\", shape: Sphere(radius: 0.001)),
+                    (name: \"rod\", material: \"m\", shape: Regular(kind: Segment, l: 0.002, radius: 0.0005))],
+          particles: [(species: \"ball\", position: (0.0, 0.0, 0.00101), velocity: (0.0, 0.0, -0.3), angular_velocity: (0.0, 300.0, 0.0)),
+                      (species: \"rod\", position: (0.01, 0.0, 0.01), angular_velocity: (3.0, 50.0, 7.0))],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          output: (every: 1, trace: [0, 1]))",
+    );
+    let out = Shared::default();
+    sim.set_trace_output(Box::new(out.clone())).unwrap();
+    for _ in 0..200 {
+        sim.step().unwrap();
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        let rows: Vec<&str> = text.lines().rev().take(2).collect();
+        for row in rows {
+            let f: Vec<f64> = row.split(',').map(|x| x.parse().unwrap()).collect();
+            let (step, id) = (f[0] as u64, f[2] as usize);
+            assert_eq!(step, sim.clock().step);
+            let b = sim.bodies();
+            let (q, l) = (b.orientation[id], b.angular_momentum[id]);
+            let inertia = sim.species()[usize::from(b.species[id])].inertia;
+            let want = q * ((q.inverse() * l) / inertia);
+            let got = DVec3::new(f[13], f[14], f[15]);
+            assert!(
+                (got - want).length() <= 1e-12 * want.length(),
+                "step {step}, particle {id}: traced ω {got}, the state's {want}"
+            );
+            let traced_q = DQuat::from_xyzw(f[7], f[8], f[9], f[6]);
+            assert!(
+                traced_q.dot(q).abs() > 1.0 - 1e-12,
+                "step {step}: orientation"
+            );
+        }
+    }
+}
+
+/// A traced sphere's orientation turns with its spin, though nothing else
+/// in a scene of spheres depends on it: a frictionless ball spinning at
+/// 100 rad/s about z for 1000 steps has turned by 100 t rad.
+#[test]
+fn a_traced_sphere_turns() {
+    let mut sim = build(
+        "(time_step: Seconds(1e-5), end: Steps(1000), max_overlap: 5e-5, force_law: \"linear\", gravity: (0.0, 0.0, 0.0),
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 5000.0, restitution: 0.5))],
+          species: [(name: \"ball\", material: \"m\", shape: Sphere(radius: 0.001))],
+          particles: [(species: \"ball\", position: (0.0, 0.0, 0.01), angular_velocity: (0.0, 0.0, 100.0))],
+          output: (every: 100, trace: [0]))",
+    );
+    sim.run(None).unwrap();
+    let (axis, angle) = sim.bodies().orientation[0].to_axis_angle();
+    let t = sim.clock().time;
+    assert!(
+        (angle - 100.0 * t).abs() < 1e-9,
+        "turned {angle} rad in {t} s"
+    );
+    assert!((axis - DVec3::Z).length() < 1e-9, "about {axis}");
+}
