@@ -609,6 +609,16 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
         let end = CpuMark::now();
         (end.cpu_seconds_since(&mark), end.steal_since(&mark))
     };
+    let poured = sim.poured();
+    if failure.is_none() && sim.clock().step >= sim.end_step() {
+        for (k, &(n, count)) in poured.iter().enumerate() {
+            if n < count {
+                eprintln!(
+                    "warning: sources[{k}] poured {n} of its {count} particles by the scene's end: its region is too crowded or its rate too low"
+                );
+            }
+        }
+    }
     let energy = sim.kinetic_energy();
     if failure.is_none() && !energy.is_finite() {
         // Every state is finite, and yet its energy overflows: no number
@@ -660,6 +670,7 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
             "kinetic_energy": energy,
             "kinetic_energy_peak": peak_energy,
             "outside_walls": sim.particles_outside_walls().len(),
+            "sources": poured.iter().map(|&(n, count)| json!({"poured": n, "count": count})).collect::<Vec<_>>(),
             "max_overlap": stats.max_overlap_run,
             "broad_phase": {
                 "name": sim.broad_phase_name(),

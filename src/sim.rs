@@ -1246,6 +1246,16 @@ impl Simulation {
         });
     }
 
+    /// Each pouring source's particles poured so far and its count.
+    pub fn poured(&self) -> Vec<(u64, u64)> {
+        self.world
+            .resource::<crate::systems::insert::Sources>()
+            .0
+            .iter()
+            .map(|s| (s.inserted, s.count))
+            .collect()
+    }
+
     /// The trace's first write error so far, if any (the step goes on; the
     /// runner decides whether to stop).
     pub fn trace_error(&self) -> Option<&str> {

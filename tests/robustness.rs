@@ -441,3 +441,31 @@ fn connect_without_a_viewer_gives_up() {
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(stderr(&o).contains("recording"), "{}", stderr(&o));
 }
+
+/// A source whose region cannot hold its count by the scene's end says so
+/// on stderr and in the summary.
+#[test]
+fn a_source_short_of_its_count_says_so() {
+    let text = scene(200, "linear").replace(
+        "walls:",
+        "sources: [(region: Box(min: (-0.0025, -0.0025, 0.004), max: (0.0025, 0.0025, 0.0065)), rate: 1e6, count: 50, mix: [(\"ball\", 1.0)])],\n    walls:",
+    );
+    let (ron, summary) = (scratch("short.ron"), scratch("short.json"));
+    std::fs::write(&ron, text).unwrap();
+    let o = spherodem(&[
+        "run".as_ref(),
+        ron.as_os_str(),
+        "--summary".as_ref(),
+        summary.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("sources[0] poured"), "{}", stderr(&o));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let poured = report["sources"][0]["poured"].as_u64().unwrap();
+    assert!(
+        poured < 50 && report["sources"][0]["count"] == 50,
+        "{report}"
+    );
+    assert_eq!(report["particles"].as_u64(), Some(2 + poured));
+}
