@@ -272,16 +272,19 @@ fn check(text: String, limit: Duration) -> Result<Option<String>, String> {
     });
     match rx.recv_timeout(limit) {
         Ok(Ok(outcome)) => Ok(outcome),
-        Ok(Err(panic)) => Err(format!(
-            "panicked: {}",
-            panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default()
-        )),
+        Ok(Err(panic)) => Err(panicked(panic.as_ref())),
         Err(_) => Err(format!("no answer within {limit:?}: a hang")),
     }
+}
+
+/// What a caught panic said.
+fn panicked(panic: &(dyn std::any::Any + Send)) -> String {
+    let message = panic
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_default();
+    format!("panicked: {message}")
 }
 
 /// Every error names the file, a line and a column.
@@ -467,14 +470,7 @@ fn run_briefly(text: String, limit: Duration) -> Result<Option<String>, String> 
     });
     match rx.recv_timeout(limit) {
         Ok(Ok(outcome)) => outcome,
-        Ok(Err(panic)) => Err(format!(
-            "panicked: {}",
-            panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default()
-        )),
+        Ok(Err(panic)) => Err(panicked(panic.as_ref())),
         Err(_) => Err(format!("no answer within {limit:?}: a hang")),
     }
 }
