@@ -215,37 +215,40 @@ fn outputs_never_overwrite_inputs_or_each_other() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
 
-/// Wait (at most two minutes) until `path` exists: the run got that far.
-fn wait_for(path: &Path) {
+/// A run of the two balls that would go on for ever, checkpointing every
+/// 1000 steps to `ckpt` and summarising to `summary`, returned once its
+/// first checkpoint is written (within two minutes).
+fn endless_run(name: &str, ckpt: &Path, summary: &Path) -> std::process::Child {
+    let ron = scratch(&format!("{name}.ron"));
+    std::fs::write(&ron, scene(100_000_000, "linear")).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("run")
+        .arg(&ron)
+        .args(["--checkpoint-every", "1000", "--checkpoint"])
+        .arg(ckpt)
+        .arg("--summary")
+        .arg(summary)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     let start = Instant::now();
-    while !path.exists() {
+    while !ckpt.exists() {
         assert!(
             start.elapsed() < Duration::from_secs(120),
             "{} never appeared",
-            path.display()
+            ckpt.display()
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    child
 }
 
 /// SIGTERM, as a batch scheduler sends, stops a run as Ctrl-C does: exit
 /// code 1, the summary written, a final checkpoint that resumes.
 #[test]
 fn sigterm_stops_a_run_with_its_outputs() {
-    let ron = scratch("term.ron");
-    std::fs::write(&ron, scene(100_000_000, "linear")).unwrap();
     let (ckpt, summary) = (scratch("term.ckpt"), scratch("term.json"));
-    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
-        .arg("run")
-        .arg(&ron)
-        .args(["--checkpoint-every", "1000", "--checkpoint"])
-        .arg(&ckpt)
-        .arg("--summary")
-        .arg(&summary)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for(&ckpt);
+    let child = endless_run("term", &ckpt, &summary);
     let status = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -271,22 +274,10 @@ fn sigterm_stops_a_run_with_its_outputs() {
 /// and still writes its summary.
 #[test]
 fn an_output_failing_mid_run_exits_3_with_the_summary() {
-    let ron = scratch("vanish.ron");
-    std::fs::write(&ron, scene(100_000_000, "linear")).unwrap();
     let folder = scratch("vanishing");
     std::fs::create_dir_all(&folder).unwrap();
     let (ckpt, summary) = (folder.join("v.ckpt"), scratch("vanish.json"));
-    let child = Command::new(env!("CARGO_BIN_EXE_spherodem"))
-        .arg("run")
-        .arg(&ron)
-        .args(["--checkpoint-every", "2000", "--checkpoint"])
-        .arg(&ckpt)
-        .arg("--summary")
-        .arg(&summary)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for(&ckpt);
+    let child = endless_run("vanish", &ckpt, &summary);
     std::fs::remove_dir_all(&folder).unwrap();
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
