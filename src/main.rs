@@ -126,7 +126,7 @@ fn command(cli: Cli) -> ExitCode {
         Command::Check { scene } => match std::panic::catch_unwind(|| load(&scene))
             .unwrap_or_else(|_| Err("the scene could not be loaded (reported above)".into()))
         {
-            Ok((_, sim)) => {
+            Ok((file, sim)) => {
                 let c = sim.clock();
                 let mut report = format!(
                     "{}: ok ({} steps of {:e} s; critical step {:e} s)\n",
@@ -144,6 +144,20 @@ fn command(cli: Cli) -> ExitCode {
                         s.mass,
                         s.covering.len()
                     );
+                }
+                let sc = &file.scene;
+                if !sc.walls.is_empty() {
+                    report += &match (&sc.rigid_walls, &sc.wall_material) {
+                        (Some(r), _) => format!(
+                            "  walls: rigid, friction {}, restitution {}\n",
+                            r.friction, r.restitution
+                        ),
+                        (None, Some(m)) => format!("  walls: of material `{m}`, not rigid\n"),
+                        (None, None) => format!(
+                            "  walls: of material `{}` (the first; set rigid_walls for walls that do not deform)\n",
+                            sc.materials[0].name
+                        ),
+                    };
                 }
                 // A closed pipe (`| head`) is the reader's choice, not an error.
                 let _ = std::io::stdout().write_all(report.as_bytes());

@@ -69,6 +69,7 @@ struct LawReport {
 struct LawSetup<'a> {
     species: &'a [SpeciesData],
     wall_material: Option<usize>,
+    rigid_walls: Option<crate::scene::RigidWalls>,
     max_overlap: f64,
 }
 
@@ -156,8 +157,17 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
                 effective_radius: a.shape.radius(),
                 max_overlap: setup.max_overlap,
             };
-            let p = L::pair(&materials[a.material as usize], &materials[wm], &ctx);
-            if setup.wall_material.is_some() {
+            let p = match &setup.rigid_walls {
+                Some(rigid) => L::rigid_wall(&materials[a.material as usize], rigid, &ctx)
+                    .ok_or_else(|| {
+                        file.error(
+                            "rigid_walls",
+                            format!("the `{}` force law has no rigid walls", L::NAME),
+                        )
+                    })?,
+                None => L::pair(&materials[a.material as usize], &materials[wm], &ctx),
+            };
+            if setup.wall_material.is_some() || setup.rigid_walls.is_some() {
                 critical = critical.min(L::critical_time_step(&p, &ctx));
                 history |= L::uses_tangential_history(&p);
             }
@@ -638,9 +648,28 @@ impl SimulationBuilder {
                 moving.extend((first..walls.len()).map(|i| (i, walls[i], m)));
             }
         }
+        if let Some(rigid) = &sc.rigid_walls {
+            if sc.wall_material.is_some() {
+                return Err(
+                    file.error("rigid_walls", "give wall_material or rigid_walls, not both")
+                );
+            }
+            if !(rigid.friction.is_finite() && rigid.friction >= 0.0) {
+                return Err(file.error(
+                    "rigid_walls.friction",
+                    format!("must be finite and >= 0, got {}", rigid.friction),
+                ));
+            }
+            if !(rigid.restitution > 0.0 && rigid.restitution <= 1.0) {
+                return Err(file.error(
+                    "rigid_walls.restitution",
+                    format!("must be in (0, 1], got {}", rigid.restitution),
+                ));
+            }
+        }
         let wall_material = match &sc.wall_material {
             Some(name) => Some(find_material("wall_material".into(), name)?),
-            None if walls.is_empty() => None,
+            None if walls.is_empty() || sc.rigid_walls.is_some() => None,
             None => Some(0),
         };
         // The force law.
@@ -661,6 +690,7 @@ impl SimulationBuilder {
         let setup = LawSetup {
             species: &table,
             wall_material,
+            rigid_walls: sc.rigid_walls.filter(|_| !walls.is_empty()),
             max_overlap: sc.max_overlap,
         };
         let mut needs = Needs {

@@ -561,3 +561,56 @@ fn a_traced_sphere_turns() {
     );
     assert!((axis - DVec3::Z).length() < 1e-9, "about {axis}");
 }
+
+/// A ball dropped on a rigid floor with Hertz–Mindlin, e = 1, no gravity:
+/// the peak overlap and the contact time are Hertz's for E* = E/(1 − ν²)
+/// and m* = m, R* = R (δ = (15 m v² / (16 E* √R))^(2/5),
+/// t_c = 2.8683 (m² / (E*² R v))^(1/5)), at `Critical(0.2)`. A floor of the
+/// grain's own material is half as stiff: its contact lasts 2^(2/5) longer.
+#[test]
+fn hertz_ball_on_a_rigid_floor_matches_the_closed_form() {
+    let (r, v, young, nu, density) = (0.001, 0.5, 1e8, 0.3, 2500.0);
+    let drop = |walls: &str| {
+        let mut sim = build(&format!(
+            "(time_step: Critical(0.2), end: Steps(1000000), max_overlap: 5e-5, force_law: \"hertz_mindlin\",
+              gravity: (0.0, 0.0, 0.0),
+              materials: [(name: \"m\", density: {density}, law: (young: {young}, poisson: {nu}, restitution: 1.0, friction: 0.0))],
+              species: [(name: \"ball\", material: \"m\", shape: Sphere(radius: {r}))],
+              particles: [(species: \"ball\", position: (0.0, 0.0, {}), velocity: (0.0, 0.0, {}))],
+              walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))], {walls})",
+            r * 1.0001,
+            -v
+        ));
+        let (mut peak, mut steps, mut touched) = (0.0f64, 0u64, false);
+        loop {
+            sim.step().unwrap();
+            let overlap = r - sim.bodies().position[0].z;
+            if overlap > 0.0 {
+                touched = true;
+                steps += 1;
+                peak = peak.max(overlap);
+            } else if touched {
+                return (peak, steps as f64 * sim.clock().dt, sim.clock().dt);
+            }
+        }
+    };
+    let m = density * 4.0 / 3.0 * PI * r.powi(3);
+    let e_star = young / (1.0 - nu * nu);
+    let peak = (15.0 * m * v * v / (16.0 * e_star * r.sqrt())).powf(0.4);
+    let time = 2.8683 * (m * m / (e_star * e_star * r * v)).powf(0.2);
+    let (got_peak, got_time, dt) = drop("rigid_walls: Some((friction: 0.0, restitution: 1.0))");
+    assert!(
+        (got_peak / peak - 1.0).abs() < 1e-3,
+        "peak overlap {got_peak:e} m, Hertz's {peak:e}"
+    );
+    // The contact is counted in whole steps.
+    assert!(
+        (got_time / time - 1.0).abs() < 1e-3 + dt / time,
+        "contact time {got_time:e} s, Hertz's {time:e}"
+    );
+    let (_, soft_time, _) = drop("");
+    assert!(
+        (soft_time / got_time / 2f64.powf(0.4) - 1.0).abs() < 0.05,
+        "a floor of the grain's material: {soft_time:e} s against rigid {got_time:e} s"
+    );
+}

@@ -460,3 +460,21 @@ fn a_source_short_of_its_count_says_so() {
     );
     assert_eq!(report["particles"].as_u64(), Some(2 + poured));
 }
+
+/// A law that does not say how it meets a rigid wall refuses a scene that
+/// asks for rigid walls, naming the field.
+#[test]
+fn rigid_walls_need_a_law_that_has_them() {
+    let text = scene(10, "faulty").replace(
+        "    walls:",
+        "    rigid_walls: Some((friction: 0.3, restitution: 0.8)),\n    walls:",
+    );
+    let file = SceneFile::parse(Path::new("rigid.ron"), &text).unwrap();
+    let err = SimulationBuilder::default()
+        .add_plugin(ForceLawPlugin::<Faulty>::default())
+        .build(&file)
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("rigid_walls"), "{err}");
+    assert!(err.to_string().contains("no rigid walls"), "{err}");
+}

@@ -97,6 +97,24 @@ impl ForceLaw for HertzMindlin {
         }
     }
 
+    /// Against a rigid wall only the grain deforms: E* = E/(1 − ν²) and
+    /// G* = E / (2 (2 − ν)(1 + ν)).
+    fn rigid_wall(
+        a: &HertzMaterial,
+        wall: &crate::scene::RigidWalls,
+        c: &PairContext,
+    ) -> Option<HertzPair> {
+        let l = wall.restitution.ln();
+        Some(HertzPair {
+            e_star: a.young / (1.0 - a.poisson * a.poisson),
+            g_star: a.young / (2.0 * (2.0 - a.poisson) * (1.0 + a.poisson)),
+            r_star: c.effective_radius,
+            m_star: c.effective_mass,
+            beta: l / (l * l + std::f64::consts::PI.powi(2)).sqrt(),
+            friction: wall.friction,
+        })
+    }
+
     fn critical_time_step(p: &HertzPair, c: &PairContext) -> f64 {
         let root = (p.r_star * c.max_overlap).sqrt();
         let k = (2.0 * p.e_star * root).max(8.0 * p.g_star * root);

@@ -133,6 +133,26 @@ impl ForceLaw for Linear {
         }
     }
 
+    /// A grain's spring against a rigid wall is its own half of a contact
+    /// between two grains of its material, in series with nothing: twice
+    /// that contact's stiffness, the limit of [`harmonic`] as the wall's
+    /// stiffness grows.
+    fn rigid_wall(
+        a: &LinearMaterial,
+        wall: &crate::scene::RigidWalls,
+        c: &PairContext,
+    ) -> Option<LinearPair> {
+        let kn = 2.0 * a.kn;
+        let m = c.effective_mass;
+        Some(LinearPair {
+            kn,
+            kt: 2.0 * a.kt.unwrap_or(a.kn * 2.0 / 7.0),
+            cn: 2.0 * damping_ratio(wall.restitution) * (m * kn).sqrt(),
+            ct: m * a.gamma_t,
+            friction: wall.friction,
+        })
+    }
+
     fn critical_time_step(p: &LinearPair, c: &PairContext) -> f64 {
         let m = c.effective_mass_rotating;
         let k = p.kn.max(p.kt);

@@ -65,6 +65,18 @@ pub trait ForceLaw: Send + Sync + 'static {
     /// `b` is the wall's material and the context is the particle's.
     fn pair(a: &Self::Material, b: &Self::Material, context: &PairContext) -> Self::Pair;
 
+    /// The pair of a body of material `a` and a rigid wall (infinitely stiff
+    /// and massive) with the wall's own friction and restitution; the
+    /// context is the body's. `None`, the default, for a law without rigid
+    /// walls: a scene that asks for them is then refused.
+    fn rigid_wall(
+        _a: &Self::Material,
+        _wall: &crate::scene::RigidWalls,
+        _context: &PairContext,
+    ) -> Option<Self::Pair> {
+        None
+    }
+
     /// The largest stable time step for this pair with the engine's
     /// integrator (symplectic Euler), s.
     fn critical_time_step(pair: &Self::Pair, context: &PairContext) -> f64;

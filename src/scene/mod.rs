@@ -427,9 +427,13 @@ pub struct Scene {
     /// Walls.
     #[serde(default)]
     pub walls: Vec<WallSpec>,
-    /// Material of the walls (default: the first material).
+    /// Material of the walls (default: each grain's own).
     #[serde(default)]
     pub wall_material: Option<String>,
+    /// Rigid walls, infinitely stiff and massive, with their own friction
+    /// and restitution (instead of `wall_material`).
+    #[serde(default)]
+    pub rigid_walls: Option<RigidWalls>,
     /// Broad phase.
     #[serde(default)]
     pub broad_phase: BroadPhaseSpec,
@@ -441,6 +445,17 @@ pub struct Scene {
 /// RON options of scenes: `Some(x)` may be written `x`.
 fn options() -> ron::Options {
     ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+}
+
+/// Walls that do not deform: a grain's contact with one is as stiff as its
+/// own half of a contact between two grains of its material.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigidWalls {
+    /// Coulomb friction μ of a grain on the walls.
+    pub friction: f64,
+    /// Normal restitution e of a grain on the walls, in (0, 1].
+    pub restitution: f64,
 }
 
 /// The largest scene file read, bytes: ten million explicit particles at
