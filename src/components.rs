@@ -69,6 +69,10 @@ pub struct SpeciesData {
     pub material: u16,
     /// Radius of the smallest ball about the mass centre holding the shape.
     pub bounding_radius: f64,
+    /// Whether its particles are held in place: infinitely massive, never
+    /// moved by the integrator (a species' fixed explicit particles are a
+    /// twin species of their own).
+    pub fixed: bool,
 }
 
 impl SpeciesData {

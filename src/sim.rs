@@ -128,12 +128,14 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
         let mut pairs = Vec::with_capacity(n * n);
         let mut critical = f64::INFINITY;
         let mut history = false;
+        // A fixed body is infinitely massive: its partner's mass is the pair's.
+        let inverse = |s: &SpeciesData, m: f64| if s.fixed { 0.0 } else { 1.0 / m };
         for a in sp {
             for b in sp {
                 let ctx = PairContext {
-                    effective_mass: a.mass * b.mass / (a.mass + b.mass),
+                    effective_mass: 1.0 / (inverse(a, a.mass) + inverse(b, b.mass)),
                     effective_mass_rotating: 1.0
-                        / (1.0 / rotating_mass(a) + 1.0 / rotating_mass(b)),
+                        / (inverse(a, rotating_mass(a)) + inverse(b, rotating_mass(b))),
                     effective_radius: a.shape.radius() * b.shape.radius()
                         / (a.shape.radius() + b.shape.radius()),
                     max_overlap: setup.max_overlap,
@@ -143,8 +145,11 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
                     &materials[b.material as usize],
                     &ctx,
                 );
-                critical = critical.min(L::critical_time_step(&p, &ctx));
-                history |= L::uses_tangential_history(&p);
+                // Two fixed bodies never move each other.
+                if !(a.fixed && b.fixed) {
+                    critical = critical.min(L::critical_time_step(&p, &ctx));
+                    history |= L::uses_tangential_history(&p);
+                }
                 pairs.push(p);
             }
         }
@@ -528,7 +533,22 @@ impl SimulationBuilder {
                 material: material as u16,
                 skeleton: Arc::new(*shape.skeleton()),
                 shape,
+                fixed: false,
             });
+        }
+        // A species' fixed particles are a twin species of its own, so that
+        // the pair tables treat them as infinitely massive.
+        let mut fixed_twin: Vec<Option<u16>> = vec![None; table.len()];
+        for p in sc.particles.iter().filter(|p| p.fixed) {
+            if let Some(&k) = species_index.get(p.species.as_str())
+                && fixed_twin[k].is_none()
+            {
+                let mut twin = table[k].clone();
+                twin.name = format!("{}_fixed", twin.name);
+                twin.fixed = true;
+                fixed_twin[k] = Some(table.len() as u16);
+                table.push(twin);
+            }
         }
         let find_species = |field: String, name: &str| {
             species_index
@@ -885,7 +905,17 @@ impl SimulationBuilder {
             let table = &world.resource::<SpeciesTable>().0;
             for (k, p) in sc.particles.iter().enumerate() {
                 let field = format!("particles[{k}]");
-                let kind = find_species(format!("{field}.species"), &p.species)?;
+                let mut kind = find_species(format!("{field}.species"), &p.species)?;
+                if p.fixed {
+                    if p.velocity != DVec3::ZERO || p.angular_velocity != DVec3::ZERO {
+                        return Err(file.error(
+                            format!("{field}.fixed"),
+                            "a fixed particle is held in place: give it no velocity or angular velocity",
+                        ));
+                    }
+                    kind = fixed_twin[kind as usize]
+                        .expect("a twin for each fixed particle's species");
+                }
                 coordinate(file, &format!("{field}.position"), p.position)?;
                 finite(file, &format!("{field}.velocity"), p.velocity)?;
                 finite(

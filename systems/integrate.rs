@@ -59,6 +59,9 @@ pub fn translate(
             let mut sound = true;
             for ((v, x), (f, k)) in vs.iter_mut().zip(xs).zip(fs.iter().zip(ks)) {
                 let s = &table[*k as usize];
+                if s.fixed {
+                    continue;
+                }
                 *v += (*f / s.mass + g) * dt;
                 let step = *v * dt;
                 *x += step;
@@ -233,6 +236,7 @@ pub fn rotate(
     let dt = clock.dt;
     let b = &mut *bodies;
     let rotors: Vec<Rotor> = species.0.iter().map(|s| Rotor::of(s.inertia)).collect();
+    let held: Vec<bool> = species.0.iter().map(|s| s.fixed).collect();
     let orient = settings.orient;
     let (torque, kind) = (&b.torque, &b.species);
     assert_eq!(torque.len(), kind.len(), "a torque per body");
@@ -249,6 +253,9 @@ pub fn rotate(
         .map(|((ls, qs), (ts, ks))| {
             let mut sound = true;
             for ((l, q), (t, k)) in ls.iter_mut().zip(qs).zip(ts.iter().zip(ks)) {
+                if held[*k as usize] {
+                    continue;
+                }
                 *l += *t * dt;
                 if orient {
                     *q = rotors[*k as usize].turn(*q, *l, dt);

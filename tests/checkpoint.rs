@@ -575,3 +575,33 @@ fn edited_checkpoints_are_refused_or_run_never_panic_on_resume() {
         "{refused} refused, {resumed} resumed"
     );
 }
+
+/// A fixed particle stays fixed across a checkpoint: a pour onto a held
+/// ball, stopped and resumed, ends in the bits of the straight run, the
+/// ball where it was.
+#[test]
+fn resume_keeps_fixed_particles() {
+    let text = pour(100_000, "Grid()", "").replace(
+        "particles: [(species: \"rod\",",
+        "particles: [(species: \"ball\", position: (0.004, 0.0, 0.0011), fixed: true), (species: \"rod\",",
+    );
+    assert!(text.contains("fixed: true"));
+    let whole = straight_run(&text, 4000, 1);
+    assert!(split_run(&text, (2500, 1500), (1, 2), false) == whole);
+    let mut sim = build(&text);
+    let mut hits = 0;
+    for _ in 0..4000 {
+        sim.step().unwrap();
+        hits += sim
+            .contacts()
+            .pairs
+            .iter()
+            .filter(|c| c.i == 0 || c.j == 0)
+            .count();
+    }
+    assert_eq!(
+        sim.bodies().position[0],
+        glam::DVec3::new(0.004, 0.0, 0.0011)
+    );
+    assert!(hits > 0, "nothing reached the fixed ball");
+}

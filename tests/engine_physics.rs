@@ -614,3 +614,54 @@ fn hertz_ball_on_a_rigid_floor_matches_the_closed_form() {
         "a floor of the grain's material: {soft_time:e} s against rigid {got_time:e} s"
     );
 }
+
+/// A small ball dropped on a fixed big one bounces as off a rigid obstacle
+/// of the big one's material: exactly as off a floor of that material (the
+/// same law, stiffness and effective mass, the small ball's), at the
+/// rebound e v; and the fixed ball does not move, to the bit.
+#[test]
+fn a_ball_bounces_off_a_fixed_ball_as_off_a_floor() {
+    let (r, big, v, e) = (0.0005, 0.005, 0.3, 0.5);
+    let run = |obstacle: &str, walls: &str| {
+        let mut sim = build(&format!(
+            "(time_step: Critical(0.1), end: Steps(1000000), max_overlap: 5e-5, force_law: \"linear\",
+              gravity: (0.0, 0.0, 0.0),
+              materials: [(name: \"m\", density: 2500.0, law: (kn: 5000.0, restitution: {e}, friction: 0.3))],
+              species: [(name: \"small\", material: \"m\", shape: Sphere(radius: {r})),
+                        (name: \"big\", material: \"m\", shape: Sphere(radius: {big}))],
+              particles: [(species: \"small\", position: (0.0, 0.0, {}), velocity: (0.0, 0.0, {})), {obstacle}],
+              walls: [{walls}],
+              output: (trace: [0]))",
+            r * 1.001,
+            -v
+        ));
+        let start = sim.bodies().clone();
+        let mut touched = false;
+        loop {
+            sim.step().unwrap();
+            let c = sim.contacts();
+            let touching = !c.pairs.is_empty() || !c.walls.is_empty();
+            touched |= touching;
+            if touched && !touching {
+                return (sim.bodies().velocity[0], start, sim.bodies().clone());
+            }
+        }
+    };
+    let (off_ball, before, after) = run(
+        "(species: \"big\", position: (0.0, 0.0, -0.005), fixed: true)",
+        "",
+    );
+    let (off_floor, _, _) = run("", "Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))");
+    assert_eq!(after.position[1], before.position[1]);
+    assert_eq!(after.orientation[1], before.orientation[1]);
+    assert_eq!(after.velocity[1], DVec3::ZERO);
+    assert!(
+        (off_ball - off_floor).length() <= 1e-9 * v,
+        "off the fixed ball {off_ball}, off the floor {off_floor}"
+    );
+    assert!(
+        (off_ball.z / (e * v) - 1.0).abs() < 0.02,
+        "rebound {}",
+        off_ball.z
+    );
+}

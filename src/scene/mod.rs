@@ -150,6 +150,10 @@ pub struct ParticleSpec {
     /// Angular velocity, rad/s.
     #[serde(default)]
     pub angular_velocity: DVec3,
+    /// Held in place: infinitely massive, never moved, other grains bounce
+    /// off it as off a wall of its shape (velocities must then be zero).
+    #[serde(default)]
+    pub fixed: bool,
 }
 
 fn identity() -> (f64, f64, f64, f64) {
