@@ -278,7 +278,17 @@ fn an_output_failing_mid_run_exits_3_with_the_summary() {
     std::fs::create_dir_all(&folder).unwrap();
     let (ckpt, summary) = (folder.join("v.ckpt"), scratch("vanish.json"));
     let child = endless_run("vanish", &ckpt, &summary);
-    std::fs::remove_dir_all(&folder).unwrap();
+    // The run may be writing its next checkpoint into the folder meanwhile:
+    // take it away until it stays away.
+    let start = Instant::now();
+    while folder.exists() {
+        let _ = std::fs::remove_dir_all(&folder);
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "cannot remove {}",
+            folder.display()
+        );
+    }
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
     assert!(stderr(&out).contains("step "), "{}", stderr(&out));
