@@ -338,6 +338,10 @@ fn check_outputs(
             .as_deref()
             .map(|t| ("the checkpoint's temporary file", t)),
     );
+    let inputs: Vec<(&PathBuf, Option<PathBuf>, bool)> = inputs
+        .iter()
+        .map(|i| (i, resolved(i), is_checkpoint(i)))
+        .collect();
     let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::new();
     for (what, path) in all {
         let shown = path.display();
@@ -366,9 +370,9 @@ fn check_outputs(
                 ));
             }
         }
-        for input in inputs {
-            let resumed = Some(path) == checkpoint && is_checkpoint(input);
-            if resolved(input).as_ref() == Some(&full) && !resumed {
+        for (input, at, holds_checkpoint) in &inputs {
+            let resumed = Some(path) == checkpoint && *holds_checkpoint;
+            if at.as_ref() == Some(&full) && !resumed {
                 return Err(format!(
                     "{shown} ({what}) is the input {}: refusing to overwrite it",
                     input.display()

@@ -483,10 +483,11 @@ fn hertz_head_on_impact() {
     assert!((ratio - 0.7).abs() < 0.05, "restitution {ratio}");
 }
 
-/// A trace row is one state: its angular velocity is the one of the step's
-/// angular momentum and orientation, not the step before's. A tumbling rod
-/// (asymmetric spin) and a ball whose spin the floor's friction changes
-/// every step, traced every step.
+/// A trace row is one state: its angular velocity is the one the dynamics
+/// derive from that step's angular momentum and orientation (the bodies'
+/// `angular_velocity` after the next step's posing), not the step
+/// before's. A tumbling rod (asymmetric spin) and a ball whose spin the
+/// floor's friction changes every step, traced every step.
 #[test]
 fn trace_rows_hold_one_state() {
     use std::io::Write;
@@ -514,30 +515,48 @@ fn trace_rows_hold_one_state() {
     );
     let out = Shared::default();
     sim.set_trace_output(Box::new(out.clone())).unwrap();
+    let mut changed = 0;
+    let mut last: Option<(Vec<Vec<f64>>, Vec<DQuat>)> = None;
     for _ in 0..200 {
+        let before = sim.bodies().angular_velocity.clone();
         sim.step().unwrap();
-        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
-        let rows: Vec<&str> = text.lines().rev().take(2).collect();
-        for row in rows {
-            let f: Vec<f64> = row.split(',').map(|x| x.parse().unwrap()).collect();
-            let (step, id) = (f[0] as u64, f[2] as usize);
-            assert_eq!(step, sim.clock().step);
-            let b = sim.bodies();
-            let (q, l) = (b.orientation[id], b.angular_momentum[id]);
-            let inertia = sim.species()[usize::from(b.species[id])].inertia;
-            let want = q * ((q.inverse() * l) / inertia);
-            let got = DVec3::new(f[13], f[14], f[15]);
-            assert!(
-                (got - want).length() <= 1e-12 * want.length(),
-                "step {step}, particle {id}: traced ω {got}, the state's {want}"
-            );
-            let traced_q = DQuat::from_xyzw(f[7], f[8], f[9], f[6]);
-            assert!(
-                traced_q.dot(q).abs() > 1.0 - 1e-12,
-                "step {step}: orientation"
-            );
+        let b = sim.bodies();
+        if let Some((rows, orientations)) = last.take() {
+            // This step posed the last step's state: its angular velocity is
+            // what the last rows should hold, and what its forces used.
+            for row in &rows {
+                let (id, q) = (row[2] as usize, orientations[row[2] as usize]);
+                let got = DVec3::new(row[13], row[14], row[15]);
+                let want = b.angular_velocity[id];
+                assert!(
+                    (got - want).length() <= 1e-12 * want.length(),
+                    "step {}, particle {id}: traced ω {got}, the dynamics' {want}",
+                    row[0]
+                );
+                let traced = DQuat::from_xyzw(row[7], row[8], row[9], row[6]);
+                assert!(
+                    traced.dot(q).abs() > 1.0 - 1e-12,
+                    "step {}: orientation",
+                    row[0]
+                );
+                changed += usize::from(want != before[id]);
+            }
         }
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        let mut rows: Vec<Vec<f64>> = text
+            .lines()
+            .rev()
+            .take(2)
+            .map(|r| r.split(',').map(|x| x.parse().unwrap()).collect())
+            .collect();
+        rows.reverse();
+        assert!(rows.iter().all(|r| r[0] as u64 == sim.clock().step));
+        last = Some((rows, b.orientation.clone()));
     }
+    assert!(
+        changed > 100,
+        "the angular velocities changed only {changed} times"
+    );
 }
 
 /// A traced sphere's orientation turns with its spin, though nothing else
