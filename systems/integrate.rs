@@ -40,6 +40,13 @@ pub fn translate(
     let g = settings.gravity;
     let b = &mut *bodies;
     let table = &species.0;
+    // Each species' kick step: 0 for fixed particles, whose velocity then
+    // stays exactly 0 and position exactly where it is, without a branch
+    // in the loop (dt · 1 is dt, so moving particles keep their bits).
+    let kick: Vec<f64> = table
+        .iter()
+        .map(|s| if s.fixed { 0.0 } else { dt })
+        .collect();
     let (force, kind) = (&b.force, &b.species);
     assert_eq!(force.len(), kind.len(), "a force per body");
     // The update reports whether all it wrote is finite and no particle
@@ -59,10 +66,7 @@ pub fn translate(
             let mut sound = true;
             for ((v, x), (f, k)) in vs.iter_mut().zip(xs).zip(fs.iter().zip(ks)) {
                 let s = &table[*k as usize];
-                if s.fixed {
-                    continue;
-                }
-                *v += (*f / s.mass + g) * dt;
+                *v += (*f / s.mass + g) * kick[*k as usize];
                 let step = *v * dt;
                 *x += step;
                 let r = s.shape.radius();
@@ -236,7 +240,13 @@ pub fn rotate(
     let dt = clock.dt;
     let b = &mut *bodies;
     let rotors: Vec<Rotor> = species.0.iter().map(|s| Rotor::of(s.inertia)).collect();
-    let held: Vec<bool> = species.0.iter().map(|s| s.fixed).collect();
+    // As in `translate`: a fixed particle's torque kick is 0, and it is
+    // not turned.
+    let kick: Vec<f64> = species
+        .0
+        .iter()
+        .map(|s| if s.fixed { 0.0 } else { dt })
+        .collect();
     let orient = settings.orient;
     let (torque, kind) = (&b.torque, &b.species);
     assert_eq!(torque.len(), kind.len(), "a torque per body");
@@ -253,16 +263,15 @@ pub fn rotate(
         .map(|((ls, qs), (ts, ks))| {
             let mut sound = true;
             for ((l, q), (t, k)) in ls.iter_mut().zip(qs).zip(ts.iter().zip(ks)) {
-                if held[*k as usize] {
-                    continue;
-                }
-                *l += *t * dt;
-                if orient {
+                let kick = kick[*k as usize];
+                *l += *t * kick;
+                if orient && kick > 0.0 {
                     *q = rotors[*k as usize].turn(*q, *l, dt);
+                    // A quaternion's components are at most 1: their sum
+                    // is finite unless one is not.
+                    sound &= (q.x + q.y + (q.z + q.w)).is_finite();
                 }
-                // A quaternion's components are at most 1: their sum is
-                // finite unless one is not.
-                sound &= (l.element_sum() + (q.x + q.y) + (q.z + q.w)).is_finite();
+                sound &= l.element_sum().is_finite();
             }
             sound
         })
