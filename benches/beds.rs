@@ -55,7 +55,7 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
             sim.run(Some(500)).unwrap_or_else(|f| panic!("{f}"));
             sim
         });
-        let n = sim.bodies().len() as u64;
+        let n = sim.particle_count() as u64;
         group.throughput(Throughput::Elements(n));
         group.bench_function(format!("{name}/{threads}thread"), |b| {
             b.iter_custom(|iters| {

@@ -67,7 +67,7 @@ fn experiment(root: &Path, n: u32, iterations: u64) -> Vec<Point> {
     let mut points = Vec::new();
     let mut next = 100;
     while next <= total {
-        while sim.bodies().len() < next {
+        while sim.particle_count() < next {
             sim.step().unwrap_or_else(|e| panic!("exp. {n}: {e}"));
         }
         swap(&mut sim, Box::new(TriangulationBroadPhase::default()));
@@ -77,7 +77,7 @@ fn experiment(root: &Path, n: u32, iterations: u64) -> Vec<Point> {
         let start = Instant::now();
         for _ in 0..iterations {
             sim.step().unwrap_or_else(|e| panic!("exp. {n}: {e}"));
-            let b = sim.bodies();
+            let b = sim.particles();
             particles += b.len() as f64;
             spheres += b
                 .species

@@ -95,7 +95,7 @@ fn impact(law: &str, fraction: f64) -> f64 {
         }
         seen |= touching;
     }
-    let v = &sim.bodies().velocity;
+    let v = &sim.particles().velocity;
     // Separation speed over the approach speed of 1 m/s.
     v[1].x - v[0].x
 }
@@ -140,7 +140,7 @@ const SPECIES: &str = r#"(name: "sphere", material: "glass", shape: Sphere(radiu
 
 /// Every particle of `sim` as an explicit RON particle (pose, velocities).
 fn particles_of(sim: &Simulation) -> String {
-    let b = sim.bodies();
+    let b = sim.particles();
     let v = |x: glam::DVec3| format!("({:e}, {:e}, {:e})", x.x, x.y, x.z);
     let mut out = String::new();
     for i in 0..b.len() {
@@ -212,7 +212,7 @@ fn run_bed(text: &str, threads: usize, core: Core) -> BedResult {
         let start = Instant::now();
         sim.run(None).unwrap_or_else(|e| panic!("{e}"));
         let seconds = start.elapsed().as_secs_f64();
-        let b = sim.bodies();
+        let b = sim.particles();
         let particle_steps = b.len() as f64 * sim.clock().step as f64;
         let solid: f64 = (0..b.len())
             .filter(|&i| {

@@ -120,7 +120,7 @@ fn record(sim: &mut Simulation, steps: usize) -> Recorded {
     for _ in 0..steps {
         sim.step().unwrap_or_else(|e| panic!("{e}"));
         posed.push(sim.world.resource::<Posed>().clone());
-        centres.push(sim.bodies().position.clone());
+        centres.push(sim.particles().position.clone());
     }
     let skin = 0.1
         * sim
@@ -131,7 +131,7 @@ fn record(sim: &mut Simulation, steps: usize) -> Recorded {
     Recorded {
         posed,
         bounding: sim.world.resource::<Bounding>().0.clone(),
-        particles: sim.bodies().len(),
+        particles: sim.particle_count(),
         centres,
         skin,
     }
@@ -231,7 +231,7 @@ fn whole_step(c: &mut Criterion, name: &str, sim: &mut Simulation, skin: f64) {
         .sample_size(10)
         .measurement_time(Duration::from_secs(10))
         .warm_up_time(Duration::from_secs(1));
-    let n = sim.bodies().len();
+    let n = sim.particle_count();
     group.throughput(Throughput::Elements(n as u64));
     let mut us = Vec::new();
     for label in ["grid", "triangulation", "triangulation_skin"] {
@@ -281,7 +281,7 @@ fn per_step_beds(c: &mut Criterion) {
     let text = std::fs::read_to_string(&path).unwrap();
     let mut drum = build(&path, &text);
     // Past the fill (800 grains) and half a turn of the drum.
-    while drum.bodies().len() < 800 {
+    while drum.particle_count() < 800 {
         drum.step().unwrap_or_else(|e| panic!("{e}"));
     }
     drum.run(Some(20_000)).unwrap_or_else(|e| panic!("{e}"));

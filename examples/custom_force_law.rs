@@ -87,7 +87,7 @@ fn main() {
     if let Err(failure) = sim.run(None) {
         panic!("{failure}");
     }
-    let b = sim.bodies();
+    let b = sim.particles();
     let gap = (b.position[1] - b.position[0]).length() - 0.001;
     println!(
         "after {} steps the grains overlap by {:e} m: cohesion holds them together",

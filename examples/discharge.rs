@@ -44,7 +44,7 @@ fn main() {
         let done = sim.clock().step >= sim.end_step();
         let t = sim.clock().time;
         if t >= next || done {
-            let b = sim.bodies();
+            let b = sim.particles();
             let below = b.position.iter().filter(|p| p.z < height).count();
             let flow = (below - before.min(below)) as f64 / interval;
             println!("{t:.3},{},{below},{flow:.0}", b.len());

@@ -44,11 +44,12 @@ fn main() {
     // Each grain as the balls of radius r swept along sample points of its
     // skeleton (vertices, edge points and face points): its silhouette.
     let mut grains: Vec<(Vec<DVec3>, f64, usize)> = Vec::new();
-    let b = sim.bodies();
+    let b = sim.particles();
     for i in 0..b.len() {
         let species = &sim.species()[usize::from(b.species[i])];
         let v: Vec<DVec3> = species
-            .skeleton
+            .shape
+            .skeleton()
             .vertices()
             .iter()
             .map(|x| b.position[i] + b.orientation[i] * *x)

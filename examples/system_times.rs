@@ -81,7 +81,7 @@ fn main() {
         let mut seconds = vec![0.0; systems.len()];
         let mut particle_steps = 0.0;
         for _ in 0..steps {
-            particle_steps += sim.bodies().len() as f64;
+            particle_steps += sim.particle_count() as f64;
             keep_workers(|| {
                 for (k, (_, s)) in systems.iter_mut().enumerate() {
                     let start = Instant::now();

@@ -26,9 +26,11 @@ use bevy_ecs::prelude::*;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::components::{Bodies, Candidates, Clock, Contacts, SpeciesTable, Stats, Walls};
+use crate::components::{
+    Candidates, Clock, Contacts, NextId, ParticleId, Settings, SpeciesTable, Stats, Walls,
+};
 use crate::scene::SceneFile;
-use crate::sim::{Simulation, SimulationBuilder, particle_bundle};
+use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_particle};
 use crate::systems::broad_phase::ActiveBroadPhase;
 use crate::systems::insert::Sources;
 
@@ -59,7 +61,8 @@ struct State {
     broad_phase: String,
     broad_state: Vec<u8>,
     clock: Clock,
-    bodies: Bodies,
+    particles: Vec<Saved>,
+    next_id: u32,
     sources: Vec<(u64, Pcg64)>,
     contacts: Contacts,
     candidates: Vec<(u32, u32)>,
@@ -67,6 +70,17 @@ struct State {
 }
 
 /// FNV-1a, 64 bits: every single-byte change changes it.
+/// One particle's state, in its row's place.
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    id: u32,
+    species: u16,
+    position: glam::DVec3,
+    orientation: glam::DQuat,
+    velocity: glam::DVec3,
+    angular_momentum: glam::DVec3,
+}
+
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
         (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
@@ -90,7 +104,20 @@ impl Simulation {
             broad_phase: self.broad_phase_name().into(),
             broad_state: w.resource::<ActiveBroadPhase>().0.save_state(),
             clock: *w.resource::<Clock>(),
-            bodies: w.resource::<Bodies>().clone(),
+            particles: {
+                let p = Particles::of(w);
+                (0..p.len())
+                    .map(|i| Saved {
+                        id: p.id[i],
+                        species: p.species[i],
+                        position: p.position[i],
+                        orientation: p.orientation[i],
+                        velocity: p.velocity[i],
+                        angular_momentum: p.angular_momentum[i],
+                    })
+                    .collect()
+            },
+            next_id: w.resource::<NextId>().0,
             sources: w
                 .resource::<Sources>()
                 .0
@@ -261,30 +288,16 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         ));
     }
     let world = &mut sim.world;
-    let b = &state.bodies;
-    let n = b.species.len();
-    let lengths = [
-        b.position.len(),
-        b.orientation.len(),
-        b.velocity.len(),
-        b.angular_momentum.len(),
-        b.angular_velocity.len(),
-        b.force.len(),
-        b.torque.len(),
-    ];
-    if lengths.iter().any(|&l| l != n) {
-        return Err(format!(
-            "particle arrays of unequal lengths {lengths:?} for {n} particles"
-        ));
-    }
+    let saved = &state.particles;
+    let n = saved.len();
     let species = world.resource::<SpeciesTable>().0.len();
-    if let Some(i) = b.species.iter().position(|&k| k as usize >= species) {
+    if let Some(p) = saved.iter().find(|p| p.species as usize >= species) {
         return Err(format!(
-            "particle {i} has species {} of {species}",
-            b.species[i]
+            "particle {} has species {} of {species}",
+            p.id, p.species
         ));
     }
-    let explicit = world.resource::<Bodies>().len();
+    let explicit = world.resource::<NextId>().0;
     let sources = &world.resource::<Sources>().0;
     if state.sources.len() != sources.len() {
         return Err(format!(
@@ -294,15 +307,24 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         ));
     }
     let poured: u64 = state.sources.iter().map(|s| s.0).sum();
-    if explicit as u64 + poured != n as u64
+    if u64::from(explicit) + poured != u64::from(state.next_id)
+        || n as u64 > u64::from(state.next_id)
         || sources
             .iter()
             .zip(&state.sources)
             .any(|(s, c)| c.0 > s.count)
     {
         return Err(format!(
-            "{n} particles do not match {explicit} explicit and {poured} poured ones"
+            "{n} particles and {} ids given do not match {explicit} explicit and {poured} poured ones",
+            state.next_id
         ));
+    }
+    let mut seen = vec![false; state.next_id as usize];
+    for p in saved {
+        match seen.get_mut(p.id as usize) {
+            Some(s) if !*s => *s = true,
+            _ => return Err(format!("particle id {} repeated or never given", p.id)),
+        }
     }
     let in_range = |i: u32| (i as usize) < n;
     if let Some(c) = state
@@ -336,18 +358,36 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         .resource_mut::<ActiveBroadPhase>()
         .0
         .restore_state(&state.broad_state)?;
-    // Entities for the poured particles; explicit ones exist already.
-    let mut entities = world.resource::<Bodies>().entity.clone();
-    for id in explicit..n {
-        let bundle = {
-            let table = &world.resource::<SpeciesTable>().0;
-            particle_bundle(table, b.species[id], id as u32)
-        };
-        entities.push(world.spawn(bundle).id());
+    // The particles anew, in their rows' order: the scene's explicit ones
+    // go, as some may have been removed since.
+    let built: Vec<Entity> = world
+        .query_filtered::<Entity, With<ParticleId>>()
+        .iter(world)
+        .collect();
+    for e in built {
+        let _ = world.despawn(e);
     }
-    let mut bodies = state.bodies;
-    bodies.entity = entities;
-    world.insert_resource(bodies);
+    {
+        let settings = *world.resource::<Settings>();
+        let mut queue = bevy_ecs::world::CommandQueue::default();
+        let mut commands = Commands::new(&mut queue, world);
+        for p in saved {
+            spawn_particle(
+                &mut commands,
+                &settings,
+                p.id,
+                NewParticle {
+                    kind: p.species,
+                    position: p.position,
+                    orientation: p.orientation,
+                    velocity: p.velocity,
+                    angular_momentum: p.angular_momentum,
+                },
+            );
+        }
+        queue.apply(world);
+    }
+    world.insert_resource(NextId(state.next_id));
     world.insert_resource(state.clock);
     for (s, (inserted, rng)) in world
         .resource_mut::<Sources>()

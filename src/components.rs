@@ -1,50 +1,114 @@
-//! ECS components of a particle and the resources of a simulation. Every
-//! particle is one entity in one archetype; its dynamic state lives in the
-//! dense arrays of [`Bodies`], indexed by [`ParticleId`], so that hot loops run
-//! over contiguous slices and never query entities one by one.
+//! ECS components of a particle and the resources of a simulation. A
+//! particle is one entity; its state lives in its components ([`Position`],
+//! [`Orientation`], [`Velocity`], [`AngularMomentum`], the [`Force`] and
+//! [`Torque`] accumulators, its [`SpeciesId`] and [`ParticleId`]), and what
+//! its species shares lives once in [`SpeciesTable`]. Every particle sits
+//! in one table of bevy's columnar storage, so that a system reads a
+//! component of all particles as one dense slice, indexed by the
+//! particle's row (`Query::contiguous_iter`): the hot loops run over
+//! contiguous slices and never query entities one by one. The per-step
+//! arrays they also need ([`Posed`], [`Contacts`]) are caches that named
+//! systems derive from the components each step.
 
 use std::sync::Arc;
 
-use bevy_ecs::prelude::{Component, Entity, Resource};
+use bevy_ecs::prelude::{Component, Resource};
 use glam::{DQuat, DVec3};
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{self, CoveringSphere, Spherosimplex};
 use crate::scene::OverlapPolicy;
 
-/// Dense index of a particle: its id in traces, and its row in [`Bodies`].
-#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct ParticleId(pub u32);
-
-/// The skeleton s, in the body frame (mass centre at the origin, principal
-/// axes), shared by the particles of a species.
-#[derive(Component, Debug, Clone, PartialEq)]
-pub struct Skeleton(pub Arc<geometry::Skeleton>);
-
-/// The radius r.
-#[derive(Component, Debug, Clone, Copy, PartialEq)]
-pub struct Radius(pub f64);
-
-/// The covering spheres Σ, in the body frame.
-#[derive(Component, Debug, Clone, PartialEq)]
-pub struct CoveringSpheres(pub Arc<[CoveringSphere]>);
-
-/// Mass and principal moments of inertia.
-#[derive(Component, Debug, Clone, Copy, PartialEq)]
-pub struct RigidBody {
-    /// Mass, kg.
-    pub mass: f64,
-    /// Principal moments of inertia, kg m², about the body axes.
-    pub inertia: DVec3,
+/// One-field components whose column the hot loops read as a plain slice
+/// of their values ([`values`], [`values_mut`]).
+///
+/// # Safety
+/// The type must be `#[repr(transparent)]` over [`Column::Value`].
+pub unsafe trait Column: Component + Sized {
+    /// The one field's type.
+    type Value;
 }
 
-/// Index of the particle's species in [`SpeciesTable`].
-#[derive(Component, Debug, Clone, Copy, PartialEq, Eq)]
+/// A column of components as a slice of their values.
+#[inline]
+pub fn values<C: Column>(column: &[C]) -> &[C::Value] {
+    // SAFETY: `C` is `repr(transparent)` over `C::Value` (the trait's
+    // contract): same size, alignment and bit validity.
+    unsafe { std::slice::from_raw_parts(column.as_ptr().cast(), column.len()) }
+}
+
+/// A mutable column of components as a slice of their values.
+#[inline]
+pub fn values_mut<C: Column>(column: &mut [C]) -> &mut [C::Value] {
+    // SAFETY: as in [`values`], and the borrow is the column's.
+    unsafe { std::slice::from_raw_parts_mut(column.as_mut_ptr().cast(), column.len()) }
+}
+
+macro_rules! column {
+    ($(#[$doc:meta])* $name:ident($value:ty)) => {
+        $(#[$doc])*
+        #[derive(Component, Debug, Clone, Copy, PartialEq, Default)]
+        #[repr(transparent)]
+        pub struct $name(pub $value);
+
+        // SAFETY: `repr(transparent)` over its one field.
+        unsafe impl Column for $name {
+            type Value = $value;
+        }
+    };
+}
+
+/// A particle's id: stable for its life (traces, checkpoints and failures
+/// name it), where its row in the particles' table changes when another
+/// particle is removed.
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+#[repr(transparent)]
+pub struct ParticleId(pub u32);
+
+// SAFETY: `repr(transparent)` over its one field.
+unsafe impl Column for ParticleId {
+    type Value = u32;
+}
+
+/// The particle's species: its row of [`SpeciesTable`], which holds what a
+/// species' particles share (skeleton, radius, covering spheres, mass and
+/// inertia, material) once.
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[repr(transparent)]
 pub struct SpeciesId(pub u16);
 
-/// Index of the particle's material.
-#[derive(Component, Debug, Clone, Copy, PartialEq, Eq)]
-pub struct MaterialId(pub u16);
+// SAFETY: `repr(transparent)` over its one field.
+unsafe impl Column for SpeciesId {
+    type Value = u16;
+}
+
+column!(
+    /// Mass centre, m.
+    Position(DVec3)
+);
+column!(
+    /// Body-to-world rotation.
+    Orientation(DQuat)
+);
+column!(
+    /// Velocity of the mass centre, m/s.
+    Velocity(DVec3)
+);
+column!(
+    /// Angular momentum about the mass centre, world frame, kg m²/s.
+    AngularMomentum(DVec3)
+);
+column!(
+    /// Force on the particle this step, N: the contact forces' sum, which
+    /// the force law's system writes first in [`Stage::Forces`](crate::systems::Stage),
+    /// then the body forces (gravity, a user's drag) add theirs.
+    Force(DVec3)
+);
+column!(
+    /// Torque about the mass centre this step, N m (only in scenes whose
+    /// contacts can turn a particle).
+    Torque(DVec3)
+);
 
 /// Everything fixed about a species, shared by its particles.
 #[derive(Debug, Clone)]
@@ -53,8 +117,6 @@ pub struct SpeciesData {
     pub name: String,
     /// Shape in the body frame.
     pub shape: Spherosimplex,
-    /// Its skeleton, for the particles' [`Skeleton`] components.
-    pub skeleton: Arc<geometry::Skeleton>,
     /// Mass, kg.
     pub mass: f64,
     /// Principal moments of inertia, kg m².
@@ -93,60 +155,6 @@ impl SpeciesData {
 #[derive(Resource, Debug, Clone, Default)]
 pub struct SpeciesTable(pub Vec<SpeciesData>);
 
-/// Dynamic state of every particle, by [`ParticleId`]. Checkpoints carry all
-/// of it but the entities, which a resumed run spawns anew.
-#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
-pub struct Bodies {
-    /// The particle's entity.
-    #[serde(skip)]
-    pub entity: Vec<Entity>,
-    /// Species index.
-    pub species: Vec<u16>,
-    /// Mass centre, m.
-    pub position: Vec<DVec3>,
-    /// Body-to-world rotation.
-    pub orientation: Vec<DQuat>,
-    /// Velocity, m/s.
-    pub velocity: Vec<DVec3>,
-    /// Angular momentum about the mass centre, world frame, kg m²/s.
-    pub angular_momentum: Vec<DVec3>,
-    /// Angular velocity, rad/s, derived from the angular momentum each step.
-    pub angular_velocity: Vec<DVec3>,
-    /// Contact force accumulated this step, N.
-    pub force: Vec<DVec3>,
-    /// Contact torque about the mass centre accumulated this step, N m.
-    pub torque: Vec<DVec3>,
-}
-
-impl Bodies {
-    /// Room for `n` particles in every array, exactly (a scene's explicit
-    /// particles are counted before they are spawned, where growing by
-    /// doubling can leave up to half of each array unused).
-    pub fn with_capacity(n: usize) -> Bodies {
-        Bodies {
-            entity: Vec::with_capacity(n),
-            species: Vec::with_capacity(n),
-            position: Vec::with_capacity(n),
-            orientation: Vec::with_capacity(n),
-            velocity: Vec::with_capacity(n),
-            angular_momentum: Vec::with_capacity(n),
-            angular_velocity: Vec::with_capacity(n),
-            force: Vec::with_capacity(n),
-            torque: Vec::with_capacity(n),
-        }
-    }
-
-    /// Number of particles.
-    pub fn len(&self) -> usize {
-        self.position.len()
-    }
-
-    /// Whether there is no particle.
-    pub fn is_empty(&self) -> bool {
-        self.position.is_empty()
-    }
-}
-
 /// Step counter, simulated time and time step.
 #[derive(Resource, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Clock {
@@ -163,8 +171,6 @@ pub struct Clock {
 /// Scene-wide settings the systems read.
 #[derive(Resource, Debug, Clone, Copy, PartialEq)]
 pub struct Settings {
-    /// Gravity, m/s².
-    pub gravity: DVec3,
     /// ξ_m, m.
     pub max_overlap: f64,
     /// Beyond ξ_m: stop or warn.
@@ -299,6 +305,9 @@ pub struct Posed {
     pub sphere_owner: Vec<u32>,
     /// Particle i's spheres are `first[i]..first[i + 1]`.
     pub first: Vec<u32>,
+    /// Every particle's angular velocity ω = R I⁻¹ Rᵀ L, rad/s, from its
+    /// [`AngularMomentum`] and [`Orientation`] at the start of the step.
+    pub angular_velocity: Vec<DVec3>,
 }
 
 impl Posed {
@@ -603,3 +612,8 @@ pub enum Failure {
 /// The first failure of the run, if any; systems set it, the runner stops.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct Halt(pub Option<Failure>);
+
+/// The id the next particle gets: ids are never reused, so a removed
+/// particle's id names no other.
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NextId(pub u32);

@@ -568,7 +568,7 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
     // The step of the last checkpoint written.
     let mut written = u64::MAX;
     while io.is_empty() && sim.clock().step - first < total {
-        particle_steps += sim.bodies().len() as u64;
+        particle_steps += sim.particle_count() as u64;
         let step = sim.clock().step + 1;
         match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.step())) {
             Ok(Ok(())) => {}
@@ -670,7 +670,7 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
         let stats = sim.stats();
         let c = sim.contacts();
         let report = json!({
-            "particles": sim.bodies().len(),
+            "particles": sim.particle_count(),
             "steps": done,
             "simulated_time": sim.clock().time,
             "time_step": sim.clock().dt,

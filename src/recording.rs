@@ -227,7 +227,7 @@ impl Recorder {
     /// rounded mesh (posed per frame).
     pub fn log_scene(&mut self, scene: &Scene, sim: &Simulation) -> Result<(), RecordingError> {
         let extent = sim
-            .bodies()
+            .particles()
             .position
             .iter()
             .map(|p| p.abs().max_element())
@@ -389,7 +389,7 @@ impl Recorder {
                 &Transform3D::from_translation_rotation(v3(t), quat(turn)),
             )?;
         }
-        let b = sim.bodies();
+        let b = sim.particles();
         let species = sim.species();
         let top_speed = b.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);
         for (k, s) in species.iter().enumerate() {
@@ -444,7 +444,7 @@ impl Recorder {
         sim: &Simulation,
         colors: Vec<Color>,
     ) -> Result<(), RecordingError> {
-        let b = sim.bodies();
+        let b = sim.particles();
         let r = s.shape.radius() as f32;
         match s.shape.skeleton() {
             Skeleton::Point(_) => {

@@ -26,9 +26,10 @@ use crate::scene::{
 use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
 use crate::systems::forces::{PairTable, forces};
 use crate::systems::insert::{SourceState, Sources};
+use crate::systems::integrate::Gravity;
 use crate::systems::narrow_phase::{PairChecks, WallChecks, pair_geometry, wall_distance};
-use crate::systems::record::Trace;
-use crate::systems::{Needs, Stage, schedule};
+use crate::systems::record::{Trace, TraceQuery};
+use crate::systems::{ContactForces, Needs, schedule};
 use crate::triangulation::TriangulationBroadPhase;
 
 /// An extension of the simulation builder: registers force laws (and, later,
@@ -187,7 +188,7 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
             critical_dt: critical,
             history,
             add_system: |s| {
-                s.add_systems(forces::<L>.in_set(Stage::Forces));
+                s.add_systems(forces::<L>.in_set(ContactForces));
             },
         })
     }
@@ -207,52 +208,60 @@ impl Default for SimulationBuilder {
     }
 }
 
-/// The components of particle `id` of species `kind`.
-pub fn particle_bundle(table: &[SpeciesData], kind: u16, id: u32) -> impl Bundle + use<> {
-    let s = &table[kind as usize];
-    (
-        ParticleId(id),
-        Skeleton(s.skeleton.clone()),
-        Radius(s.shape.radius()),
-        CoveringSpheres(s.covering.clone()),
-        RigidBody {
-            mass: s.mass,
-            inertia: s.inertia,
-        },
-        SpeciesId(kind),
-        MaterialId(s.material),
-    )
+/// A particle's state when it enters the simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NewParticle {
+    /// Its species' row in [`SpeciesTable`].
+    pub kind: u16,
+    /// Mass centre, m.
+    pub position: DVec3,
+    /// Body-to-world rotation.
+    pub orientation: DQuat,
+    /// Velocity, m/s.
+    pub velocity: DVec3,
+    /// Angular momentum about the mass centre, world frame, kg m²/s.
+    pub angular_momentum: DVec3,
 }
 
-/// Spawn one particle: an entity with its components, and a row of
-/// [`Bodies`]. Its id is the row.
-#[allow(clippy::too_many_arguments)]
-pub fn spawn_particle(
-    commands: &mut Commands,
-    bodies: &mut Bodies,
-    table: &[SpeciesData],
-    kind: u16,
-    x: DVec3,
-    q: DQuat,
-    v: DVec3,
-    w: DVec3,
-) -> u32 {
-    let s = &table[kind as usize];
-    let id = bodies.len() as u32;
-    let entity = commands.spawn(particle_bundle(table, kind, id)).id();
-    bodies.entity.push(entity);
-    bodies.species.push(kind);
-    bodies.position.push(x);
-    bodies.orientation.push(q);
-    bodies.velocity.push(v);
-    // L = R I Rᵀ ω.
-    bodies
-        .angular_momentum
-        .push(q * (s.inertia * (q.inverse() * w)));
-    bodies.angular_velocity.push(w);
-    bodies.force.push(DVec3::ZERO);
-    bodies.torque.push(DVec3::ZERO);
-    id
+impl NewParticle {
+    /// A particle turning at angular velocity `w` (rad/s, world frame):
+    /// its angular momentum is L = R I Rᵀ ω.
+    pub fn spinning(
+        table: &[SpeciesData],
+        kind: u16,
+        position: DVec3,
+        orientation: DQuat,
+        velocity: DVec3,
+        w: DVec3,
+    ) -> NewParticle {
+        let inertia = table[kind as usize].inertia;
+        NewParticle {
+            kind,
+            position,
+            orientation,
+            velocity,
+            angular_momentum: orientation * (inertia * (orientation.inverse() * w)),
+        }
+    }
+}
+
+/// Spawn particle `id`: an entity with every component a particle has in
+/// this scene (a torque only where contacts can turn particles).
+pub fn spawn_particle(commands: &mut Commands, settings: &Settings, id: u32, p: NewParticle) {
+    let state = (
+        ParticleId(id),
+        SpeciesId(p.kind),
+        Position(p.position),
+        Orientation(p.orientation),
+        Velocity(p.velocity),
+        AngularMomentum(p.angular_momentum),
+        Force::default(),
+    );
+    if settings.spin {
+        let _ = commands.spawn((state, Torque::default()));
+    } else {
+        let _ = commands.spawn(state);
+    }
 }
 
 fn positive(file: &SceneFile, field: &str, v: f64) -> Result<(), SceneError> {
@@ -531,7 +540,6 @@ impl SimulationBuilder {
                     .collect(),
                 covering: Arc::from(cover),
                 material: material as u16,
-                skeleton: Arc::new(*shape.skeleton()),
                 shape,
                 fixed: false,
             });
@@ -719,6 +727,7 @@ impl SimulationBuilder {
             moving_walls: !moving.is_empty(),
             spin: false,
             trace: !sc.output.trace.is_empty(),
+            gravity: sc.gravity != DVec3::ZERO,
         };
         let report = law.install(file, &setup, &mut world)?;
         let rolling = rolling(&sc.materials, &table, wall_material);
@@ -855,7 +864,6 @@ impl SimulationBuilder {
         };
         let broad_name = broad.name();
         let settings = Settings {
-            gravity: sc.gravity,
             max_overlap: sc.max_overlap,
             on_overlap: sc.on_overlap,
             spin: needs.spin,
@@ -863,7 +871,7 @@ impl SimulationBuilder {
             history: report.history,
         };
         world.insert_resource(SpeciesTable(table));
-        world.insert_resource(Bodies::default());
+        world.insert_resource(Gravity(sc.gravity));
         world.insert_resource(Clock {
             step: 0,
             time: 0.0,
@@ -898,7 +906,6 @@ impl SimulationBuilder {
         // entity of its own, in a sparse set as long as the largest entity
         // index holding it, so resources made after 32 000 particles took
         // 64 bytes per particle.
-        let mut bodies = Bodies::with_capacity(sc.particles.len());
         {
             let mut queue = bevy_ecs::world::CommandQueue::default();
             let mut commands = Commands::new(&mut queue, &world);
@@ -953,20 +960,23 @@ impl SimulationBuilder {
                         ),
                     ));
                 }
-                let _ = spawn_particle(
+                spawn_particle(
                     &mut commands,
-                    &mut bodies,
-                    table,
-                    kind,
-                    p.position,
-                    q.normalize(),
-                    p.velocity,
-                    p.angular_velocity,
+                    &settings,
+                    k as u32,
+                    NewParticle::spinning(
+                        table,
+                        kind,
+                        p.position,
+                        q.normalize(),
+                        p.velocity,
+                        p.angular_velocity,
+                    ),
                 );
             }
             queue.apply(&mut world);
         }
-        *world.resource_mut::<Bodies>() = bodies;
+        world.insert_resource(NextId(sc.particles.len() as u32));
         check_initial_overlaps(file, &mut world)?;
         let mut schedule = schedule(needs);
         (report.add_system)(&mut schedule);
@@ -1076,7 +1086,7 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
     let mut s = Schedule::default();
     s.add_systems(pose);
     s.run(world);
-    let bodies = world.resource::<Bodies>();
+    let bodies = Particles::of(world);
     let table = &world.resource::<SpeciesTable>().0;
     let posed = world.resource::<Posed>();
     let limit = world.resource::<Settings>().max_overlap;
@@ -1193,6 +1203,77 @@ fn rolling(
     })
 }
 
+/// A copy of every particle's state, row by row, for looking at a run
+/// (tests, outputs, examples): the particles' components own the state,
+/// and writing to this copy changes nothing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Particles {
+    /// Each one's [`ParticleId`]: its row until particles are removed.
+    pub id: Vec<u32>,
+    /// Species.
+    pub species: Vec<u16>,
+    /// Mass centres, m.
+    pub position: Vec<DVec3>,
+    /// Body-to-world rotations.
+    pub orientation: Vec<DQuat>,
+    /// Velocities, m/s.
+    pub velocity: Vec<DVec3>,
+    /// Angular momenta, world frame, kg m²/s.
+    pub angular_momentum: Vec<DVec3>,
+    /// Angular velocities ω = R I⁻¹ Rᵀ L, rad/s.
+    pub angular_velocity: Vec<DVec3>,
+}
+
+impl Particles {
+    /// The particles of `world`, in row order.
+    pub fn of(world: &World) -> Particles {
+        let Some(mut state) = world.try_query::<(
+            &ParticleId,
+            &SpeciesId,
+            &Position,
+            &Orientation,
+            &Velocity,
+            &AngularMomentum,
+        )>() else {
+            return Particles::default();
+        };
+        let Some((id, species, position, orientation, velocity, momentum)) =
+            crate::systems::one_table(state.contiguous_iter(world))
+        else {
+            return Particles::default();
+        };
+        let table = &world.resource::<SpeciesTable>().0;
+        let angular_velocity = orientation
+            .iter()
+            .zip(momentum)
+            .zip(species)
+            .map(|((q, l), k)| {
+                let q = q.0;
+                q * ((q.inverse() * l.0) / table[usize::from(k.0)].inertia)
+            })
+            .collect();
+        Particles {
+            id: values(id).to_vec(),
+            species: values(species).to_vec(),
+            position: values(position).to_vec(),
+            orientation: values(orientation).to_vec(),
+            velocity: values(velocity).to_vec(),
+            angular_momentum: values(momentum).to_vec(),
+            angular_velocity,
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.id.len()
+    }
+
+    /// Whether there is none.
+    pub fn is_empty(&self) -> bool {
+        self.id.is_empty()
+    }
+}
+
 /// A built simulation: the ECS world and the step's schedule.
 pub struct Simulation {
     /// The world: entities and resources.
@@ -1235,14 +1316,16 @@ impl Simulation {
         *self.world.resource::<Clock>()
     }
 
-    /// The particles' state.
-    pub fn bodies(&self) -> &Bodies {
-        self.world.resource::<Bodies>()
+    /// A copy of the particles' state, row by row.
+    pub fn particles(&self) -> Particles {
+        Particles::of(&self.world)
     }
 
-    /// Mutable particle state (tests set up collisions this way).
-    pub fn bodies_mut(&mut self) -> Mut<'_, Bodies> {
-        self.world.resource_mut::<Bodies>()
+    /// Number of particles.
+    pub fn particle_count(&self) -> usize {
+        self.world.try_query::<&ParticleId>().map_or(0, |mut q| {
+            crate::systems::one_table(q.contiguous_iter(&self.world)).map_or(0, <[_]>::len)
+        })
     }
 
     /// The species.
@@ -1295,15 +1378,16 @@ impl Simulation {
 
     /// Write the current state's trace rows (the runner calls it at step 0).
     pub fn write_trace(&mut self) {
-        let clock = self.clock();
-        self.world.resource_scope(|world, mut trace: Mut<Trace>| {
-            crate::systems::record::write_rows(
-                &mut trace,
-                world.resource::<Bodies>(),
-                world.resource::<SpeciesTable>(),
-                &clock,
-            );
-        });
+        let mut s = Schedule::default();
+        s.add_systems(
+            |mut trace: ResMut<Trace>,
+             particles: TraceQuery,
+             species: Res<SpeciesTable>,
+             clock: Res<Clock>| {
+                crate::systems::record::write_rows(&mut trace, &particles, &species, &clock);
+            },
+        );
+        s.run(&mut self.world);
     }
 
     /// Each pouring source's particles poured so far and its count.
@@ -1334,7 +1418,7 @@ impl Simulation {
 
     /// Kinetic energy, translational plus rotational, J.
     pub fn kinetic_energy(&self) -> f64 {
-        let b = self.bodies();
+        let b = self.particles();
         let table = self.species();
         (0..b.len())
             .map(|i| {
@@ -1350,7 +1434,7 @@ impl Simulation {
     /// Ids of particles whose mass centre is beyond some wall (escaped).
     pub fn particles_outside_walls(&self) -> Vec<u32> {
         let walls = &self.world.resource::<Walls>().0;
-        let b = self.bodies();
+        let b = self.particles();
         (0..b.len() as u32)
             .filter(|&i| {
                 walls.iter().any(|w| {
@@ -1362,7 +1446,7 @@ impl Simulation {
 
     /// Total linear momentum, kg m/s.
     pub fn momentum(&self) -> DVec3 {
-        let b = self.bodies();
+        let b = self.particles();
         let table = self.species();
         (0..b.len())
             .map(|i| b.velocity[i] * table[b.species[i] as usize].mass)
@@ -1371,7 +1455,7 @@ impl Simulation {
 
     /// Total angular momentum about the origin, kg m²/s.
     pub fn angular_momentum(&self) -> DVec3 {
-        let b = self.bodies();
+        let b = self.particles();
         let table = self.species();
         (0..b.len())
             .map(|i| {

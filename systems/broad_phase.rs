@@ -6,10 +6,13 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::particle_run;
+use super::{one_table, particle_run};
 
 use crate::broad::BroadPhase;
-use crate::components::{Bodies, Candidates, Posed, Settings, SpeciesTable, Stats};
+use crate::components::{
+    AngularMomentum, Candidates, Orientation, Posed, Position, Settings, SpeciesId, SpeciesTable,
+    Stats, values,
+};
 
 /// The scene's broad phase.
 #[derive(Resource)]
@@ -24,14 +27,17 @@ pub struct Bounding(pub Vec<f64>);
 /// particle, in one pass over the particles (blocks of them in parallel,
 /// each writing its own runs of the outputs).
 pub fn pose(
-    mut bodies: ResMut<Bodies>,
+    particles: Query<(&Position, &Orientation, &AngularMomentum, &SpeciesId)>,
     species: Res<SpeciesTable>,
     mut posed: ResMut<Posed>,
     mut bounding: ResMut<Bounding>,
     settings: Res<Settings>,
 ) {
-    let n = bodies.len();
-    let b = &mut *bodies;
+    let (position, orientation, momentum, kinds) = match one_table(particles.contiguous_iter()) {
+        Some((x, q, l, k)) => (values(x), values(q), values(l), values(k)),
+        None => (&[][..], &[][..], &[][..], &[][..]),
+    };
+    let n = position.len();
     let table = &species.0;
     let only_spheres = table.iter().all(|s| s.is_sphere());
     posed.stride = if only_spheres { 0 } else { 4 };
@@ -42,7 +48,7 @@ pub fn pose(
         posed.sphere_owner.clear();
         posed.sphere_radii.clear();
         for i in 0..n {
-            let s = &table[b.species[i] as usize];
+            let s = &table[kinds[i] as usize];
             for c in s.covering.iter() {
                 posed.sphere_owner.push(i as u32);
                 posed.sphere_radii.push(c.radius);
@@ -51,29 +57,29 @@ pub fn pose(
             posed.first.push(last + s.covering.len() as u32);
         }
         bounding.0 = (0..n)
-            .map(|i| table[b.species[i] as usize].bounding_radius)
+            .map(|i| table[kinds[i] as usize].bounding_radius)
             .collect();
     }
     let stride = posed.stride;
     let total = posed.sphere_owner.len();
     posed.vertices.resize(n * stride, DVec3::ZERO);
     posed.sphere_centres.resize(total, DVec3::ZERO);
-    b.angular_velocity.resize(n, DVec3::ZERO);
+    posed.angular_velocity.resize(n, DVec3::ZERO);
     let len = particle_run(settings.orient);
     if only_spheres {
         // Each particle's one covering sphere is itself, its skeleton its
         // mass centre (not posed) and its inertia isotropic.
         let inertia: Vec<f64> = table.iter().map(|s| s.inertia.x).collect();
-        posed
-            .sphere_centres
+        let Posed {
+            sphere_centres,
+            angular_velocity,
+            ..
+        } = &mut *posed;
+        sphere_centres
             .par_chunks_mut(len)
-            .zip(b.angular_velocity.par_chunks_mut(len))
-            .zip(b.position.par_chunks(len))
-            .zip(
-                b.angular_momentum
-                    .par_chunks(len)
-                    .zip(b.species.par_chunks(len)),
-            )
+            .zip(angular_velocity.par_chunks_mut(len))
+            .zip(position.par_chunks(len))
+            .zip(momentum.par_chunks(len).zip(kinds.par_chunks(len)))
             .for_each(|(((c, w), x), (l, kind))| {
                 c.copy_from_slice(x);
                 for ((w, l), kind) in w.iter_mut().zip(l).zip(kind) {
@@ -86,6 +92,7 @@ pub fn pose(
         vertices,
         sphere_centres,
         first,
+        angular_velocity,
         ..
     } = &mut *posed;
     // Blocks of particles, each with its own run of every output.
@@ -93,7 +100,7 @@ pub fn pose(
     let (mut vertices, mut centres, mut omega) = (
         &mut vertices[..],
         &mut sphere_centres[..],
-        &mut b.angular_velocity[..],
+        &mut angular_velocity[..],
     );
     for start in (0..n).step_by(len) {
         let end = (start + len).min(n);
@@ -104,8 +111,6 @@ pub fn pose(
         blocks.push((start, v, c, w));
         (vertices, centres, omega) = (v_rest, c_rest, w_rest);
     }
-    let (position, orientation, momentum, kinds) =
-        (&b.position, &b.orientation, &b.angular_momentum, &b.species);
     blocks.into_par_iter().for_each(|(start, v, c, w)| {
         let mut spheres = c.iter_mut();
         let end = start + w.len();
@@ -164,14 +169,15 @@ fn sums<'a>(
 pub fn broad_phase(
     mut active: ResMut<ActiveBroadPhase>,
     posed: Res<Posed>,
-    bodies: Res<Bodies>,
+    particles: Query<&Position>,
     bounding: Res<Bounding>,
     mut candidates: ResMut<Candidates>,
     mut stats: ResMut<Stats>,
 ) {
+    let position = one_table(particles.contiguous_iter()).map_or(&[][..], values);
     active
         .0
-        .update(&posed, &bodies.position, &bounding.0, &mut candidates.0);
+        .update(&posed, position, &bounding.0, &mut candidates.0);
     stats.candidates = candidates.0.len();
     stats.candidates_total += candidates.0.len() as u64;
     stats.broad = active.0.counters();

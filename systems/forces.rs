@@ -10,10 +10,11 @@ use rayon::prelude::*;
 
 use std::mem::MaybeUninit;
 
-use super::{particle_run, tile};
+use super::{one_table, particle_run, tile};
 
 use crate::components::{
-    Bodies, Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
+    Carried, Clock, Contact, Contacts, Force, Posed, Position, Rolling, Settings, SpeciesId,
+    Torque, Velocity, WallContact, WallMotion, values, values_mut,
 };
 use crate::contact::{ContactContext, ForceLaw, rotate_histories, rotate_history};
 
@@ -155,44 +156,46 @@ pub fn forces<L: ForceLaw>(
     settings: Res<Settings>,
     motion: Option<Res<WallMotion>>,
     rolling: Option<Res<Rolling>>,
+    posed: Res<Posed>,
     mut contacts: ResMut<Contacts>,
-    mut bodies: ResMut<Bodies>,
+    mut particles: Query<(
+        &SpeciesId,
+        &Position,
+        &Velocity,
+        &mut Force,
+        Option<&mut Torque>,
+    )>,
 ) {
     let motion = motion.as_deref();
-    let Bodies {
-        species,
-        position,
-        velocity,
-        angular_velocity,
-        force,
-        torque,
-        ..
-    } = &mut *bodies;
-    // Every range zeroes its own bodies' sums before it adds to them.
-    let n = position.len();
-    force.resize(n, DVec3::ZERO);
-    if settings.spin {
-        torque.resize(n, DVec3::ZERO);
-    }
+    let Some((species, position, velocity, mut force, mut torque)) =
+        one_table(particles.contiguous_iter_mut())
+    else {
+        return;
+    };
+    let (species, position, velocity) = (values(species), values(position), values(velocity));
+    let force = values_mut(&mut force);
+    let torque = match (&mut torque, settings.spin) {
+        (Some(t), true) => values_mut(t),
+        _ => &mut [][..],
+    };
     let laws = Laws {
         table: &table,
         bodies: Moving {
             species,
             position,
             velocity,
-            angular_velocity,
+            angular_velocity: &posed.angular_velocity,
         },
         motion,
         dt: clock.dt,
         history: settings.history,
         press: rolling.is_some(),
     };
-    let (force, torque) = (&mut force[..], &mut torque[..]);
     let run = particle_run(settings.orient);
     if settings.spin {
         sums::<L, true>(&laws, &mut contacts, force, torque, run);
         if let Some(r) = rolling.as_deref() {
-            roll(r, &contacts, &mut bodies, motion, clock.dt);
+            roll(r, &contacts, &laws.bodies, torque, motion, clock.dt);
         }
     } else {
         sums::<L, false>(&laws, &mut contacts, force, torque, run);
@@ -438,8 +441,15 @@ const ROLLING_STEPS: f64 = 16.0;
 /// is the constant directional torque of LIGGGHTS' `cdt` model; below it the
 /// torque is viscous, so that bodies come to rest instead of chattering.
 /// Against a wall, a_Q is infinite (R = a_P), I = I_P and ω_Q the wall's.
-fn roll(r: &Rolling, c: &Contacts, b: &mut Bodies, motion: Option<&WallMotion>, dt: f64) {
-    let torque = |mu: f64, fn_: f64, arm: f64, inertia: f64, w: DVec3| {
+fn roll(
+    r: &Rolling,
+    c: &Contacts,
+    b: &Moving,
+    torque: &mut [DVec3],
+    motion: Option<&WallMotion>,
+    dt: f64,
+) {
+    let moment = |mu: f64, fn_: f64, arm: f64, inertia: f64, w: DVec3| {
         let wl = w.length();
         if mu == 0.0 || fn_ <= 0.0 || wl == 0.0 {
             return DVec3::ZERO;
@@ -458,28 +468,28 @@ fn roll(r: &Rolling, c: &Contacts, b: &mut Bodies, motion: Option<&WallMotion>, 
             0.0
         };
         let (ip, iq) = (r.inertia[si], r.inertia[sj]);
-        let t = torque(
+        let t = moment(
             r.pairs[si * r.species + sj],
             pressed,
             arm,
             ip * iq / (ip + iq),
             b.angular_velocity[i] - b.angular_velocity[j],
         );
-        b.torque[i] -= t;
-        b.torque[j] += t;
+        torque[i] -= t;
+        torque[j] += t;
     }
     for x in &c.walls {
         let i = x.i as usize;
         let s = b.species[i] as usize;
         let spin = motion.map_or(DVec3::ZERO, |m| m.velocity[x.wall as usize].1);
         // The wall's force on the particle is −force, along −normal.
-        let t = torque(
+        let t = moment(
             r.walls[s],
             x.force.dot(x.normal),
             (x.point - b.position[i]).length(),
             r.inertia[s],
             b.angular_velocity[i] - spin,
         );
-        b.torque[i] -= t;
+        torque[i] -= t;
     }
 }

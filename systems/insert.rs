@@ -7,9 +7,11 @@ use glam::{DQuat, DVec3};
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use crate::components::{Bodies, Clock, SpeciesTable};
+use super::one_table;
+
+use crate::components::{Clock, NextId, Position, Settings, SpeciesId, SpeciesTable, values};
 use crate::scene::Region;
-use crate::sim::spawn_particle;
+use crate::sim::{NewParticle, spawn_particle};
 
 /// A pouring source's state.
 #[derive(Debug, Clone)]
@@ -85,10 +87,14 @@ fn grown_box(region: &Region, reach: f64) -> (DVec3, DVec3) {
 pub fn pour(
     mut commands: Commands,
     mut sources: ResMut<Sources>,
-    mut bodies: ResMut<Bodies>,
+    mut next: ResMut<NextId>,
+    particles: Query<(&Position, &SpeciesId)>,
     species: Res<SpeciesTable>,
+    settings: Res<Settings>,
     clock: Res<Clock>,
 ) {
+    let (position, kinds) = one_table(particles.contiguous_iter())
+        .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let table = &species.0;
     let widest = table.iter().map(|s| s.bounding_radius).fold(0.0, f64::max);
     for src in sources.0.iter_mut() {
@@ -104,13 +110,14 @@ pub fn pour(
         }
         // Only the particles near the region can be in the way: found once
         // per step, where every attempt at a spot used to test them all (a
-        // pour's cost grew with the square of its particles).
+        // pour's cost grew with the square of its particles). Each is its
+        // mass centre and bounding radius; this step's new ones join them.
         let (lo, hi) = grown_box(&src.region, 2.0 * widest);
-        let mut near: Vec<usize> = (0..bodies.len())
-            .filter(|&i| {
-                let p = bodies.position[i];
-                p.cmpge(lo).all() && p.cmple(hi).all()
-            })
+        let mut near: Vec<(DVec3, f64)> = position
+            .iter()
+            .zip(kinds)
+            .filter(|(p, _)| p.cmpge(lo).all() && p.cmple(hi).all())
+            .map(|(p, k)| (*p, table[*k as usize].bounding_radius))
             .collect();
         while src.inserted < due {
             let pick: f64 = src.rng.random();
@@ -125,9 +132,9 @@ pub fn pour(
             let mut placed = None;
             for _ in 0..ATTEMPTS {
                 let x = random_point(&src.region, reach, &mut src.rng);
-                let free = near.iter().all(|&i| {
-                    let r = reach + table[bodies.species[i] as usize].bounding_radius;
-                    (bodies.position[i] - x).length_squared() > r * r
+                let free = near.iter().all(|&(p, other)| {
+                    let r = reach + other;
+                    (p - x).length_squared() > r * r
                 });
                 if free {
                     placed = Some(x);
@@ -140,17 +147,20 @@ pub fn pour(
             } else {
                 DQuat::IDENTITY
             };
-            let id = spawn_particle(
+            spawn_particle(
                 &mut commands,
-                &mut bodies,
-                table,
-                kind,
-                x,
-                q,
-                src.velocity,
-                DVec3::ZERO,
+                &settings,
+                next.0,
+                NewParticle {
+                    kind,
+                    position: x,
+                    orientation: q,
+                    velocity: src.velocity,
+                    angular_momentum: DVec3::ZERO,
+                },
             );
-            near.push(id as usize);
+            next.0 += 1;
+            near.push((x, reach));
             src.inserted += 1;
         }
     }

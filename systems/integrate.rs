@@ -11,17 +11,24 @@ use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
-use super::{MIN_LEN, particle_run};
+use super::{MIN_LEN, one_table, particle_run};
 
-use crate::components::{Bodies, Clock, Failure, Halt, Settings, SpeciesTable};
+use crate::components::{
+    AngularMomentum, Clock, Failure, Force, Halt, Orientation, ParticleId, Position, Settings,
+    SpeciesId, SpeciesTable, Torque, Velocity, values, values_mut,
+};
 
-/// Ids of non-finite entries (at most 16).
-fn non_finite(v: &[DVec3]) -> Vec<u32> {
+/// Gravity's acceleration, m/s² (the scene's `gravity`).
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct Gravity(pub DVec3);
+
+/// Ids of the particles whose entries are not finite (at most 16).
+fn non_finite(v: &[DVec3], ids: &[u32]) -> Vec<u32> {
     v.par_iter()
         .with_min_len(MIN_LEN)
         .enumerate()
         .filter(|(_, x)| !x.is_finite())
-        .map(|(i, _)| i as u32)
+        .map(|(i, _)| ids[i])
         .collect::<Vec<_>>()
         .into_iter()
         .take(16)
@@ -30,15 +37,27 @@ fn non_finite(v: &[DVec3]) -> Vec<u32> {
 
 /// Velocities and positions; advances the clock.
 pub fn translate(
-    mut bodies: ResMut<Bodies>,
+    mut particles: Query<(
+        &mut Velocity,
+        &mut Position,
+        &Force,
+        &SpeciesId,
+        &ParticleId,
+    )>,
     species: Res<SpeciesTable>,
-    settings: Res<Settings>,
     mut clock: ResMut<Clock>,
     mut halt: ResMut<Halt>,
 ) {
     let dt = clock.dt;
-    let g = settings.gravity;
-    let b = &mut *bodies;
+    clock.step += 1;
+    clock.time = clock.step as f64 * dt;
+    let Some((mut velocity, mut position, force, kind, ids)) =
+        one_table(particles.contiguous_iter_mut())
+    else {
+        return;
+    };
+    let (velocity, position) = (values_mut(&mut velocity), values_mut(&mut position));
+    let (force, kind, ids) = (values(force), values(kind), values(ids));
     let table = &species.0;
     // Each species' kick step: 0 for fixed particles, whose velocity then
     // stays exactly 0 and position exactly where it is, without a branch
@@ -47,8 +66,6 @@ pub fn translate(
         .iter()
         .map(|s| if s.fixed { 0.0 } else { dt })
         .collect();
-    let (force, kind) = (&b.force, &b.species);
-    assert_eq!(force.len(), kind.len(), "a force per body");
     // The update reports whether all it wrote is finite and no particle
     // moved its own radius in one step (contacts could then be crossed
     // unseen): the scan for the culprits runs only when something is wrong.
@@ -57,16 +74,15 @@ pub fn translate(
     // one is not (or the sum overflows: the scan then finds nothing).
     // Runs of MIN_LEN particles, each one loop (a closure per particle
     // costs a call each), zipped so that no index is checked.
-    let sound = b
-        .velocity
+    let sound = velocity
         .par_chunks_mut(MIN_LEN)
-        .zip(b.position.par_chunks_mut(MIN_LEN))
+        .zip(position.par_chunks_mut(MIN_LEN))
         .zip(force.par_chunks(MIN_LEN).zip(kind.par_chunks(MIN_LEN)))
         .map(|((vs, xs), (fs, ks))| {
             let mut sound = true;
             for ((v, x), (f, k)) in vs.iter_mut().zip(xs).zip(fs.iter().zip(ks)) {
                 let s = &table[*k as usize];
-                *v += (*f / s.mass + g) * kick[*k as usize];
+                *v += *f / s.mass * kick[*k as usize];
                 let step = *v * dt;
                 *x += step;
                 let r = s.shape.radius();
@@ -75,11 +91,9 @@ pub fn translate(
             sound
         })
         .reduce(|| true, |a, b| a & b);
-    clock.step += 1;
-    clock.time = clock.step as f64 * dt;
     if !sound {
-        for (what, values) in [("velocity", &b.velocity), ("position", &b.position)] {
-            let ids = non_finite(values);
+        for (what, column) in [("velocity", &*velocity), ("position", &*position)] {
+            let ids = non_finite(column, ids);
             if !ids.is_empty() && halt.0.is_none() {
                 halt.0 = Some(Failure::NonFinite {
                     step: clock.step,
@@ -88,21 +102,20 @@ pub fn translate(
                 });
             }
         }
-        let fast: Vec<u32> = (0..b.len())
+        let fast: Vec<usize> = (0..velocity.len())
             .filter(|&i| {
                 let r = table[kind[i] as usize].shape.radius();
-                (b.velocity[i] * dt).length_squared() >= r * r
+                (velocity[i] * dt).length_squared() >= r * r
             })
             .take(16)
-            .map(|i| i as u32)
             .collect();
         if let Some(&first) = fast.first()
             && halt.0.is_none()
         {
             halt.0 = Some(Failure::TooFast {
                 step: clock.step,
-                speed: b.velocity[first as usize].length(),
-                ids: fast,
+                speed: velocity[first].length(),
+                ids: fast.iter().map(|&i| ids[i]).collect(),
                 dt,
             });
         }
@@ -231,14 +244,26 @@ fn symmetric<const K: usize>(
 
 /// Angular momenta and orientations.
 pub fn rotate(
-    mut bodies: ResMut<Bodies>,
+    mut particles: Query<(
+        &mut AngularMomentum,
+        &mut Orientation,
+        &Torque,
+        &SpeciesId,
+        &ParticleId,
+    )>,
     species: Res<SpeciesTable>,
     settings: Res<Settings>,
     clock: Res<Clock>,
     mut halt: ResMut<Halt>,
 ) {
+    let Some((mut momentum, mut orientation, torque, kind, ids)) =
+        one_table(particles.contiguous_iter_mut())
+    else {
+        return;
+    };
+    let (momentum, orientation) = (values_mut(&mut momentum), values_mut(&mut orientation));
+    let (torque, kind, ids) = (values(torque), values(kind), values(ids));
     let dt = clock.dt;
-    let b = &mut *bodies;
     let rotors: Vec<Rotor> = species.0.iter().map(|s| Rotor::of(s.inertia)).collect();
     // As in `translate`: a fixed particle's torque kick is 0, and it is
     // not turned.
@@ -248,17 +273,14 @@ pub fn rotate(
         .map(|s| if s.fixed { 0.0 } else { dt })
         .collect();
     let orient = settings.orient;
-    let (torque, kind) = (&b.torque, &b.species);
-    assert_eq!(torque.len(), kind.len(), "a torque per body");
     // The update reports whether all it wrote is finite (the momentum's
     // components sum to a finite number unless one is not, or the sum
     // overflows: the scan then finds nothing): the scan for the culprits
     // runs only when something is wrong.
     let len = particle_run(orient);
-    let sound = b
-        .angular_momentum
+    let sound = momentum
         .par_chunks_mut(len)
-        .zip(b.orientation.par_chunks_mut(len))
+        .zip(orientation.par_chunks_mut(len))
         .zip(torque.par_chunks(len).zip(kind.par_chunks(len)))
         .map(|((ls, qs), (ts, ks))| {
             let mut sound = true;
@@ -279,21 +301,42 @@ pub fn rotate(
     if sound {
         return;
     }
-    let turned: Vec<u32> = (0..b.len())
-        .filter(|&i| !b.orientation[i].is_finite())
+    let turned: Vec<u32> = (0..orientation.len())
+        .filter(|&i| !orientation[i].is_finite())
         .take(16)
-        .map(|i| i as u32)
+        .map(|i| ids[i])
         .collect();
-    for (what, ids) in [
-        ("angular momentum", non_finite(&b.angular_momentum)),
+    for (what, culprits) in [
+        ("angular momentum", non_finite(momentum, ids)),
         ("orientation", turned),
     ] {
-        if !ids.is_empty() && halt.0.is_none() {
+        if !culprits.is_empty() && halt.0.is_none() {
             halt.0 = Some(Failure::NonFinite {
                 step: clock.step,
-                ids,
+                ids: culprits,
                 what,
             });
         }
     }
+}
+
+/// Gravity, a body force: m g added to every particle's [`Force`] (the
+/// scene's `gravity`, its [`Gravity`] resource).
+pub fn gravity(
+    g: Res<Gravity>,
+    species: Res<SpeciesTable>,
+    mut particles: Query<(&mut Force, &SpeciesId)>,
+) {
+    let Some((mut force, kind)) = one_table(particles.contiguous_iter_mut()) else {
+        return;
+    };
+    let weight: Vec<DVec3> = species.0.iter().map(|s| g.0 * s.mass).collect();
+    values_mut(&mut force)
+        .par_chunks_mut(MIN_LEN)
+        .zip(values(kind).par_chunks(MIN_LEN))
+        .for_each(|(fs, ks)| {
+            for (f, k) in fs.iter_mut().zip(ks) {
+                *f += weight[*k as usize];
+            }
+        });
 }

@@ -35,6 +35,30 @@ pub(crate) fn particle_run(shapes: bool) -> usize {
     if shapes { SHAPE_PARTICLES } else { MIN_LEN }
 }
 
+/// The one table of a contiguous query over the particles' components, or
+/// `None` when there is no particle. Every particle has the same
+/// components, so they share one table of bevy's columnar storage and each
+/// column is one slice indexed by row.
+///
+/// # Panics
+/// If the particles' components lie in more than one table: a plugin that
+/// gives some particles a component of its own must use sparse-set storage
+/// for it, which keeps the particles' table whole.
+pub(crate) fn one_table<I: IntoIterator>(
+    tables: Result<I, bevy_ecs::query::QueryNotDenseError>,
+) -> Option<I::Item> {
+    let mut tables = tables
+        .expect("the particles' queries read table components only")
+        .into_iter();
+    let first = tables.next()?;
+    assert!(
+        tables.next().is_none(),
+        "the particles' components lie in more than one table: a component that only \
+         some particles have must use sparse-set storage (#[component(storage = \"SparseSet\")])"
+    );
+    Some(first)
+}
+
 /// `places` cut into consecutive slots of the given lengths.
 pub(crate) fn tile<T>(mut places: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     let mut slots = Vec::new();
@@ -117,7 +141,15 @@ pub struct Needs {
     pub spin: bool,
     /// The run traces particles.
     pub trace: bool,
+    /// Gravity is not zero.
+    pub gravity: bool,
 }
+
+/// The force law's system, first in [`Stage::Forces`]: it writes each
+/// particle's contact forces, which the body forces (gravity, a user's
+/// drag) then add to.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ContactForces;
 
 /// The schedule of a scene, without its force system.
 pub fn schedule(needs: Needs) -> Schedule {
@@ -168,6 +200,14 @@ pub fn schedule(needs: Needs) -> Schedule {
             (narrow_phase::narrow_phase, narrow_phase::monitor)
                 .chain()
                 .in_set(Stage::NarrowPhase),
+        );
+    }
+    s.configure_sets(ContactForces.in_set(Stage::Forces));
+    if needs.gravity {
+        s.add_systems(
+            integrate::gravity
+                .in_set(Stage::Forces)
+                .after(ContactForces),
         );
     }
     if needs.spin {

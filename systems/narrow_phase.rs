@@ -7,11 +7,12 @@ use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::{MIN_LEN, concat, particle_run, tile};
+use super::{MIN_LEN, concat, one_table, particle_run, tile};
 
 use crate::components::{
-    Bodies, Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, Posed, Settings,
-    SpeciesData, SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
+    Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, ParticleId, Posed, Position,
+    Settings, SpeciesData, SpeciesId, SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
+    values,
 };
 use crate::contact::ContactGeometry;
 use crate::geometry::closest::{PARALLEL, closest_vertices_within};
@@ -154,17 +155,20 @@ type ChunkContacts = (Vec<Contact>, PairChecks);
 pub fn narrow_phase(
     candidates: Res<Candidates>,
     posed: Res<Posed>,
-    bodies: Res<Bodies>,
+    particles: Query<(&Position, &SpeciesId)>,
     species: Res<SpeciesTable>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<PairChecks>,
 ) {
+    let (position, kind) = one_table(particles.contiguous_iter())
+        .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let kinds = kinds(&species.0);
     let c = &mut *contacts;
     let only_spheres = kinds.iter().all(|k| k.vertices == 1);
     let finder = Finder {
         kinds: &kinds,
-        bodies: &bodies,
+        position,
+        species: kind,
         posed: &posed,
         carried: &c.carried,
     };
@@ -270,7 +274,8 @@ pub fn narrow_phase(
 /// What finding a run of candidates' contacts reads.
 struct Finder<'a> {
     kinds: &'a [Kind],
-    bodies: &'a Bodies,
+    position: &'a [DVec3],
+    species: &'a [u16],
     posed: &'a Posed,
     carried: &'a [Carried],
 }
@@ -293,7 +298,7 @@ impl Finder<'_> {
     fn kind(&self, a: usize) -> Kind {
         match self.kinds {
             [one] => *one,
-            kinds => kinds[self.bodies.species[a] as usize],
+            kinds => kinds[self.species[a] as usize],
         }
     }
 
@@ -302,7 +307,7 @@ impl Finder<'_> {
     /// many were kept and whether a distance was NaN.
     #[inline]
     fn sift(&self, run: &[(u32, u32)], kept: &mut [Kept]) -> (usize, bool) {
-        let position = &self.bodies.position[..];
+        let position = self.position;
         let (mut n, mut nan) = (0, false);
         for (k, &(i, j)) in run.iter().enumerate() {
             let (a, b) = (i as usize, j as usize);
@@ -337,7 +342,7 @@ impl Finder<'_> {
     /// to `out`.
     #[inline]
     fn kept_spheres<P: FnMut(Contact)>(&self, run: &[(u32, u32)], kept: &[Kept], out: &mut Out<P>) {
-        let position = &self.bodies.position[..];
+        let position = self.position;
         for &(k, d2) in kept {
             let (i, j) = run[k as usize];
             let (a, b) = (i as usize, j as usize);
@@ -380,7 +385,7 @@ impl Finder<'_> {
         for &(i, j) in run {
             let (a, b) = (i as usize, j as usize);
             let (ka, kb) = (self.kind(a), self.kind(b));
-            let position = &self.bodies.position;
+            let position = self.position;
             let geometry = if ka.vertices + kb.vertices == 2 {
                 // Two spheres: the skeletons are the mass centres.
                 sphere_pair(position[a], ka.radius, position[b], kb.radius)
@@ -603,7 +608,8 @@ impl Default for WallRun {
 struct WallFinder<'a> {
     walls: &'a [Wall],
     kinds: &'a [Kind],
-    bodies: &'a Bodies,
+    position: &'a [DVec3],
+    species: &'a [u16],
     posed: &'a Posed,
     carried: &'a [Carried],
 }
@@ -627,7 +633,7 @@ impl WallFinder<'_> {
         let places = at.iter_mut().zip(room.iter_mut()).zip(near.iter_mut());
         for (k, ((at, room), near)) in places.enumerate() {
             let i = first + k;
-            let x = self.bodies.position[i];
+            let x = self.position[i];
             // Within its room of where it was last measured, a particle is
             // clear of every wall but its near ones: most of a bed's
             // particles, passed over with one distance.
@@ -635,7 +641,7 @@ impl WallFinder<'_> {
             if within && *near == 0 {
                 continue;
             }
-            let kind = self.kinds[self.bodies.species[i] as usize];
+            let kind = self.kinds[self.species[i] as usize];
             // Beyond this from a wall, the mass centre keeps every vertex
             // further than r from it (a distance to a surface changes no
             // faster than the point moves), with room for rounding.
@@ -745,14 +751,16 @@ pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: 
 pub fn wall_contacts(
     walls: Res<Walls>,
     posed: Res<Posed>,
-    bodies: Res<Bodies>,
+    particles: Query<(&Position, &SpeciesId)>,
     species: Res<SpeciesTable>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<WallChecks>,
     mut room: Local<WallRoom>,
 ) {
+    let (position, kind) = one_table(particles.contiguous_iter())
+        .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let kinds = kinds(&species.0);
-    let n = bodies.len();
+    let n = position.len();
     if walls.is_changed() {
         room.at.clear();
         room.room.clear();
@@ -775,7 +783,8 @@ pub fn wall_contacts(
     let finder = WallFinder {
         walls: &walls.0,
         kinds: &kinds,
-        bodies: &bodies,
+        position,
+        species: kind,
         posed: &posed,
         carried: carried_walls,
     };
@@ -817,7 +826,11 @@ pub fn monitor(
     walls: Res<WallChecks>,
     mut stats: ResMut<Stats>,
     mut halt: ResMut<Halt>,
+    particles: Query<&ParticleId>,
 ) {
+    // Rows name the particles here; a failure names their ids.
+    let ids = one_table(particles.contiguous_iter()).map_or(&[][..], values);
+    let id = |row: u32| ids[row as usize];
     let mut worst = pairs.worst;
     if walls.worst.0 > worst.0 {
         worst = (walls.worst.0, walls.worst.1, u32::MAX - walls.worst.2);
@@ -832,7 +845,7 @@ pub fn monitor(
     {
         halt.0 = Some(Failure::Escaped {
             step,
-            ids: escapes.iter().map(|e| e.0).take(16).collect(),
+            ids: escapes.iter().map(|e| id(e.0)).take(16).collect(),
             wall,
         });
     }
@@ -840,14 +853,18 @@ pub fn monitor(
         && settings.on_overlap == OverlapPolicy::Stop
         && halt.0.is_none()
     {
-        halt.0 = Some(Failure::Intersecting { step, i, j });
+        halt.0 = Some(Failure::Intersecting {
+            step,
+            i: id(i),
+            j: id(j),
+        });
     }
     if worst.0 > settings.max_overlap {
         let name = |k: u32| {
             if k > u32::MAX / 2 {
                 format!("wall {}", u32::MAX - k)
             } else {
-                format!("particle {k}")
+                format!("particle {}", id(k))
             }
         };
         let failure = Failure::Overlap {

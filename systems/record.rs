@@ -5,7 +5,12 @@ use std::io::Write;
 
 use bevy_ecs::prelude::*;
 
-use crate::components::{Bodies, Clock, SpeciesTable};
+use super::one_table;
+
+use crate::components::{
+    AngularMomentum, Clock, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Velocity,
+    values,
+};
 
 /// Where trace rows go, which particles, how often.
 #[derive(Resource)]
@@ -23,23 +28,44 @@ pub struct Trace {
 /// The CSV header of a trace.
 pub const TRACE_HEADER: &str = "step,time,id,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz";
 
+/// The components a trace row reads, in the particles' table.
+pub type TraceQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        &'static ParticleId,
+        &'static Position,
+        &'static Orientation,
+        &'static Velocity,
+        &'static AngularMomentum,
+        &'static SpeciesId,
+    ),
+>;
+
 /// Write the rows of the current state. The angular velocity is worked
 /// out here from the angular momentum and orientation the step ended with
-/// (ω = R I⁻¹ Rᵀ L), so that a row is one state: the bodies' own
-/// `angular_velocity` is derived at the start of the next step.
-pub fn write_rows(trace: &mut Trace, bodies: &Bodies, species: &SpeciesTable, clock: &Clock) {
+/// (ω = R I⁻¹ Rᵀ L), so that a row is one state. Rows come in the order of
+/// the trace's ids; a particle that is gone has none.
+pub fn write_rows(
+    trace: &mut Trace,
+    particles: &TraceQuery,
+    species: &SpeciesTable,
+    clock: &Clock,
+) {
+    let Some((ids, x, q, v, l, kind)) = one_table(particles.contiguous_iter()) else {
+        return;
+    };
+    let ids = values(ids);
     for &id in &trace.ids {
-        let i = id as usize;
-        if i >= bodies.len() {
-            continue;
-        }
-        let (x, q, v) = (
-            bodies.position[i],
-            bodies.orientation[i],
-            bodies.velocity[i],
-        );
-        let inertia = species.0[usize::from(bodies.species[i])].inertia;
-        let w = q * ((q.inverse() * bodies.angular_momentum[i]) / inertia);
+        // A particle's row is its id until particles are removed.
+        let row = match ids.get(id as usize) {
+            Some(&at) if at == id => Some(id as usize),
+            _ => ids.iter().position(|&at| at == id),
+        };
+        let Some(i) = row else { continue };
+        let (x, q, v) = (x[i].0, q[i].0, v[i].0);
+        let inertia = species.0[usize::from(kind[i].0)].inertia;
+        let w = q * ((q.inverse() * l[i].0) / inertia);
         let row = format!(
             "{},{:e},{id},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
             clock.step, clock.time, x.x, x.y, x.z, q.w, q.x, q.y, q.z, v.x, v.y, v.z, w.x, w.y, w.z
@@ -53,11 +79,11 @@ pub fn write_rows(trace: &mut Trace, bodies: &Bodies, species: &SpeciesTable, cl
 /// Trace rows every `every` steps.
 pub fn trace(
     mut trace: ResMut<Trace>,
-    bodies: Res<Bodies>,
+    particles: TraceQuery,
     species: Res<SpeciesTable>,
     clock: Res<Clock>,
 ) {
     if clock.step.is_multiple_of(trace.every) {
-        write_rows(&mut trace, &bodies, &species, &clock);
+        write_rows(&mut trace, &particles, &species, &clock);
     }
 }

@@ -129,7 +129,7 @@ fn no_checkpoint_once_the_scene_text_is_released() {
     assert!(!path.exists() && !path.with_extension("ckpt.tmp").exists());
     kept.run(Some(40)).unwrap();
     released.run(Some(40)).unwrap();
-    assert_eq!(kept.bodies().position, released.bodies().position);
+    assert_eq!(kept.particles().position, released.particles().position);
 }
 
 #[test]
@@ -600,7 +600,7 @@ fn resume_keeps_fixed_particles() {
             .count();
     }
     assert_eq!(
-        sim.bodies().position[0],
+        sim.particles().position[0],
         glam::DVec3::new(0.004, 0.0, 0.0011)
     );
     assert!(hits > 0, "nothing reached the fixed ball");

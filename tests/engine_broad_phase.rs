@@ -50,7 +50,7 @@ fn same_contacts(a: &mut Simulation, b: &mut Simulation, steps: usize) -> usize 
         let x: Vec<(u32, u32)> = a.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
         let y: Vec<(u32, u32)> = b.contacts().pairs.iter().map(|c| (c.i, c.j)).collect();
         assert_eq!(x, y, "contact sets differ at step {}", a.clock().step);
-        assert_eq!(a.bodies().position, b.bodies().position);
+        assert_eq!(a.particles().position, b.particles().position);
         total += x.len();
     }
     total
@@ -60,7 +60,7 @@ fn same_contacts(a: &mut Simulation, b: &mut Simulation, steps: usize) -> usize 
 fn grid_finds_exactly_the_all_pairs_contacts() {
     let (mut grid, mut oracle) = (pour("Grid()", 1000), pour("AllPairs", 1000));
     let total = same_contacts(&mut grid, &mut oracle, 1000);
-    assert_eq!(grid.bodies().len(), 1000);
+    assert_eq!(grid.particle_count(), 1000);
     assert!(
         total > 10_000,
         "only {total} contacts: the pour did not collide"
@@ -162,7 +162,7 @@ fn same_on_any_thread_count(species: &[&str], side: usize, spacing: f64, least: 
                 sim.step().unwrap();
                 contacts = contacts.max(sim.contacts().pairs.len());
             }
-            let b = sim.bodies();
+            let b = sim.particles();
             (
                 b.position.clone(),
                 b.velocity.clone(),
@@ -261,7 +261,7 @@ fn pair_list_updates_with(skin: f64) {
             .resource::<spherodem::systems::broad_phase::Bounding>()
             .0
             .clone();
-        let centres = sim.bodies().position.clone();
+        let centres = sim.particles().position.clone();
         let mut fresh = TriangulationBroadPhase::new(skin);
         fresh.restore_state(&kept.save_state()).unwrap();
         let mut again = pairs.clone();
@@ -356,6 +356,7 @@ fn filtered_pairs_follow_jumps_like_a_fresh_filter() {
             sphere_radii: radii.clone(),
             sphere_owner: (0..n as u32).collect(),
             first: (0..=n as u32).collect(),
+            angular_velocity: Vec::new(),
         };
         let mut fresh = TriangulationBroadPhase::new(skin);
         fresh.restore_state(&kept.save_state()).unwrap();

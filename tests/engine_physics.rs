@@ -43,7 +43,7 @@ fn head_on(e: f64, dt: f64) -> Simulation {
 /// Run until the spheres separate after a contact: (rebound speed ratio,
 /// contact duration).
 fn collide(sim: &mut Simulation) -> (f64, f64) {
-    let before = sim.bodies().velocity[1].x - sim.bodies().velocity[0].x;
+    let before = sim.particles().velocity[1].x - sim.particles().velocity[0].x;
     let mut touching = 0u64;
     let mut seen = false;
     loop {
@@ -57,7 +57,7 @@ fn collide(sim: &mut Simulation) -> (f64, f64) {
         }
         assert!(sim.clock().step < 1_000_000, "no rebound");
     }
-    let after = sim.bodies().velocity[1].x - sim.bodies().velocity[0].x;
+    let after = sim.particles().velocity[1].x - sim.particles().velocity[0].x;
     (-after / before, touching as f64 * sim.clock().dt)
 }
 
@@ -120,7 +120,7 @@ fn sphere_settles_to_weight_over_stiffness() {
         60_000,
     );
     sim.run(None).unwrap();
-    let overlap = R - sim.bodies().position[0].z;
+    let overlap = R - sim.particles().position[0].z;
     let expect = sphere_mass() * 9.81 / KN;
     assert!(
         (overlap - expect).abs() < 1e-6 * expect,
@@ -149,14 +149,14 @@ fn vanishing_spherosegment_moves_as_the_sphere() {
     for _ in 0..20_000 {
         ball.step().unwrap();
         rod.step().unwrap();
-        let (a, b) = (ball.bodies(), rod.bodies());
+        let (a, b) = (ball.particles(), rod.particles());
         worst = worst.max((a.position[0] - b.position[0]).length());
     }
     // The rod is heavier by its cylinder, a relative 1.5e-9: over a bouncing,
     // rolling path of centimetres that moves it by ~1e-11 m.
     assert!(worst < 1e-6 * R, "deviation {worst:e} m");
     // It rolled and bounced: the check was not vacuous.
-    assert!(ball.bodies().position[0].x > 2.0 * R);
+    assert!(ball.particles().position[0].x > 2.0 * R);
 }
 
 /// A vector as RON writes it.
@@ -202,15 +202,15 @@ fn rolling_friction_stops_a_twisting_sphere_at_the_closed_form_rate() {
     let (mu_r, w0) = (0.05, 20.0);
     let rate = 2.5 * mu_r * 9.81 / R;
     let half = rolling_on_the_floor(mu_r, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.008);
-    let w = half.bodies().angular_velocity[0].z;
+    let w = half.particles().angular_velocity[0].z;
     let expect = w0 - rate * 0.008;
     assert!((w - expect).abs() < 1e-3 * expect, "ω {w} vs {expect}");
     let late = rolling_on_the_floor(mu_r, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.03);
-    let w = late.bodies().angular_velocity[0];
+    let w = late.particles().angular_velocity[0];
     assert!(w.length() < 1e-6, "still turning at {w} rad/s");
     // Without rolling friction the spin is kept.
     let free = rolling_on_the_floor(0.0, DVec3::ZERO, DVec3::new(0.0, 0.0, w0), 0.03);
-    let w = free.bodies().angular_velocity[0].z;
+    let w = free.particles().angular_velocity[0].z;
     assert!((w - w0).abs() < 1e-9 * w0, "ω {w} without rolling friction");
 }
 
@@ -232,11 +232,11 @@ fn rolling_friction_between_two_spheres_slows_the_top_one() {
         ),
         t,
     );
-    let w = sim.bodies().angular_velocity[1].z;
+    let w = sim.particles().angular_velocity[1].z;
     let expect = w0 - 1.25 * mu_r * 9.81 / R * t;
     assert!((w - expect).abs() < 1e-3 * expect, "top ω {w} vs {expect}");
     // Held by the viscous part: it creeps at 16 dt (μ_r m g R/2) / I, 0.02 rad/s.
-    let below = sim.bodies().angular_velocity[0].z;
+    let below = sim.particles().angular_velocity[0].z;
     let creep = 16.0 * 2e-6 * 1.25 * mu_r * 9.81 / R;
     assert!(
         below.abs() < 1.1 * creep,
@@ -251,14 +251,14 @@ fn rolling_friction_slows_a_rolling_sphere_at_five_sevenths_mu_r_g() {
     let (mu_r, v0, t) = (0.05, 0.1, 0.1);
     let w0 = DVec3::new(0.0, v0 / R, 0.0);
     let sim = rolling_on_the_floor(mu_r, DVec3::new(v0, 0.0, 0.0), w0, t);
-    let v = sim.bodies().velocity[0].x;
+    let v = sim.particles().velocity[0].x;
     let expect = v0 - 5.0 / 7.0 * mu_r * 9.81 * t;
     assert!((v - expect).abs() < 1e-3 * expect, "v {v} vs {expect}");
     // Still rolling, not sliding: the contact point is at rest.
-    let w = sim.bodies().angular_velocity[0].y;
+    let w = sim.particles().angular_velocity[0].y;
     assert!((w * R - v).abs() < 1e-3 * v, "ωR {} vs v {v}", w * R);
     let free = rolling_on_the_floor(0.0, DVec3::new(v0, 0.0, 0.0), w0, t);
-    let v = free.bodies().velocity[0].x;
+    let v = free.particles().velocity[0].x;
     assert!((v - v0).abs() < 1e-6 * v0, "v {v} without rolling friction");
 }
 
@@ -286,8 +286,8 @@ fn oblique_impact_in_gross_sliding() {
             break;
         }
     }
-    let v = sim.bodies().velocity[0];
-    let w = sim.bodies().angular_velocity[0];
+    let v = sim.particles().velocity[0];
+    let w = sim.particles().angular_velocity[0];
     let dvt = v.x - vt;
     let expect = -mu * (1.0 + e) * vn;
     assert!(
@@ -349,7 +349,7 @@ fn momentum_and_angular_momentum_are_conserved() {
         particles.join(",")
     ));
     let (p0, l0) = (sim.momentum(), sim.angular_momentum());
-    let b = sim.bodies();
+    let b = sim.particles();
     let scale_p: f64 = (0..b.len())
         .map(|i| sim.species()[b.species[i] as usize].mass * b.velocity[i].length())
         .sum();
@@ -518,16 +518,17 @@ fn trace_rows_hold_one_state() {
     let mut changed = 0;
     let mut last: Option<(Vec<Vec<f64>>, Vec<DQuat>)> = None;
     for _ in 0..200 {
-        let before = sim.bodies().angular_velocity.clone();
+        let before = posed_spin(&sim);
         sim.step().unwrap();
-        let b = sim.bodies();
+        let b = sim.particles();
         if let Some((rows, orientations)) = last.take() {
-            // This step posed the last step's state: its angular velocity is
-            // what the last rows should hold, and what its forces used.
+            // This step posed the last step's state: the angular velocity
+            // its forces used is what the last rows should hold.
+            let posed = posed_spin(&sim);
             for row in &rows {
                 let (id, q) = (row[2] as usize, orientations[row[2] as usize]);
                 let got = DVec3::new(row[13], row[14], row[15]);
-                let want = b.angular_velocity[id];
+                let want = posed[id];
                 assert!(
                     (got - want).length() <= 1e-12 * want.length(),
                     "step {}, particle {id}: traced ω {got}, the dynamics' {want}",
@@ -559,6 +560,14 @@ fn trace_rows_hold_one_state() {
     );
 }
 
+/// The angular velocities the last step's forces used.
+fn posed_spin(sim: &Simulation) -> Vec<DVec3> {
+    sim.world
+        .resource::<spherodem::components::Posed>()
+        .angular_velocity
+        .clone()
+}
+
 /// A traced sphere's orientation turns with its spin, though nothing else
 /// in a scene of spheres depends on it: a frictionless ball spinning at
 /// 100 rad/s about z for 1000 steps has turned by 100 t rad.
@@ -572,7 +581,7 @@ fn a_traced_sphere_turns() {
           output: (every: 100, trace: [0]))",
     );
     sim.run(None).unwrap();
-    let (axis, angle) = sim.bodies().orientation[0].to_axis_angle();
+    let (axis, angle) = sim.particles().orientation[0].to_axis_angle();
     let t = sim.clock().time;
     assert!(
         (angle - 100.0 * t).abs() < 1e-9,
@@ -603,7 +612,7 @@ fn hertz_ball_on_a_rigid_floor_matches_the_closed_form() {
         let (mut peak, mut steps, mut touched) = (0.0f64, 0u64, false);
         loop {
             sim.step().unwrap();
-            let overlap = r - sim.bodies().position[0].z;
+            let overlap = r - sim.particles().position[0].z;
             if overlap > 0.0 {
                 touched = true;
                 steps += 1;
@@ -654,7 +663,7 @@ fn a_ball_bounces_off_a_fixed_ball_as_off_a_floor() {
             r * 1.001,
             -v
         ));
-        let start = sim.bodies().clone();
+        let start = sim.particles().clone();
         let mut touched = false;
         loop {
             sim.step().unwrap();
@@ -662,7 +671,7 @@ fn a_ball_bounces_off_a_fixed_ball_as_off_a_floor() {
             let touching = !c.pairs.is_empty() || !c.walls.is_empty();
             touched |= touching;
             if touched && !touching {
-                return (sim.bodies().velocity[0], start, sim.bodies().clone());
+                return (sim.particles().velocity[0], start, sim.particles().clone());
             }
         }
     };

@@ -136,7 +136,7 @@ fn rotating_drum_spins_a_ball_to_its_surface_speed() {
     let steps = (2.0 / sim.clock().dt) as u64;
     for _ in 0..steps / 10 {
         sim.run(Some(10)).unwrap();
-        sum += sim.bodies().angular_velocity[0].x;
+        sum += sim.particles().angular_velocity[0].x;
         n += 1.0;
     }
     let mean = sum / n;
@@ -169,7 +169,7 @@ fn ball_rolls_down_a_funnel_and_out_of_its_outlet() {
             if c.wall == 0 {
                 touched = true;
                 // The shell pushes the ball inwards and up.
-                let p = sim.bodies().position[0];
+                let p = sim.particles().position[0];
                 let push = -c.normal;
                 assert!(push.z > 0.0 && push.dot(DVec3::new(p.x, p.y, 0.0)) < 0.0);
                 lowest_on_shell = lowest_on_shell.min(p.z);
@@ -177,7 +177,7 @@ fn ball_rolls_down_a_funnel_and_out_of_its_outlet() {
         }
     }
     assert!(touched, "never touched the funnel");
-    let p = sim.bodies().position[0];
+    let p = sim.particles().position[0];
     assert!(p.z < 0.0011, "not on the floor: {p}");
     assert!(lowest_on_shell > 0.01, "touched the shell below its outlet");
     assert_eq!(sim.contacts().walls.len(), 1);
@@ -263,7 +263,7 @@ fn wall_contacts_are_the_same_when_every_particle_is_measured_every_step() {
         );
         touching += kept.contacts().walls.len();
     }
-    assert_eq!(kept.bodies().position, measured.bodies().position);
+    assert_eq!(kept.particles().position, measured.particles().position);
     assert!(
         touching > 100_000,
         "only {touching} wall contacts: nothing landed"

@@ -338,7 +338,7 @@ fn faces_resting_on_the_floor_do_not_jitter() {
     let (e, sim, normal) = faces_at_rest(false);
     decays(&e).unwrap();
     assert!(sim.particles_outside_walls().is_empty());
-    let n = sim.bodies().orientation[0] * normal;
+    let n = sim.particles().orientation[0] * normal;
     assert!(n.z.abs() > 0.9999, "the flake tilted: normal {n}");
 }
 

@@ -70,13 +70,13 @@ fn through_contact(
     };
     let mut touched = false;
     for _ in 0..1_000_000 {
-        let before = sim.bodies().velocity[0];
+        let before = sim.particles().velocity[0];
         let (n, slip) = contact(sim);
         let slip = slip - slip.dot(n) * n;
         sim.step().unwrap();
         let c = sim.contacts();
         let touching = !c.pairs.is_empty() || !c.walls.is_empty();
-        let dv = sim.bodies().velocity[0] - before;
+        let dv = sim.particles().velocity[0] - before;
         let (along, across) = (dv.dot(n), dv - dv.dot(n) * n);
         assert!(
             // Up to the rounding of the split of the whole kick.
@@ -127,7 +127,7 @@ fn backspin_on_a_plane_slides_with_coulombs_impulse() {
             );
             // The contact point is below the centre: it slides at v − ω × R ẑ.
             let j = through_contact(&mut sim, |s| {
-                let b = s.bodies();
+                let b = s.particles();
                 (
                     DVec3::Z,
                     b.velocity[0] + b.angular_velocity[0].cross(DVec3::new(0.0, 0.0, -R)),
@@ -173,7 +173,7 @@ fn spinning_spheres_slide_with_coulombs_impulse() {
             // Each ball's surface at the contact point, midway between them;
             // the contact pushes ball 0 away from ball 1.
             let j = through_contact(&mut sim, |s| {
-                let b = s.bodies();
+                let b = s.particles();
                 let mid = 0.5 * (b.position[0] + b.position[1]);
                 let at =
                     |i: usize| b.velocity[i] + b.angular_velocity[i].cross(mid - b.position[i]);

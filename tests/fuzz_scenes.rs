@@ -455,7 +455,7 @@ fn run_briefly(text: String, limit: Duration) -> Result<Option<String>, String> 
             if let Err(f) = sim.run(Some(3)) {
                 return Ok(Some(f.to_string()));
             }
-            let b = sim.bodies();
+            let b = sim.particles();
             let finite = b.position.iter().all(|x| x.is_finite())
                 && b.velocity.iter().all(|v| v.is_finite())
                 && b.angular_velocity.iter().all(|w| w.is_finite())

@@ -138,7 +138,7 @@ fn recording_holds_every_frame_and_pose() {
     let mut sim = SimulationBuilder::default().build(&file).unwrap();
     for (step, positions) in &frames {
         sim.run(Some(*step as u64 - sim.clock().step)).unwrap();
-        let b = sim.bodies();
+        let b = sim.particles();
         let want: Vec<[f32; 3]> = (0..b.len())
             .filter(|&i| b.species[i] == 0)
             .map(|i| b.position[i].as_vec3().to_array())

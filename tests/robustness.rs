@@ -352,7 +352,7 @@ fn huge_direction_vectors_keep_their_direction() {
         let file = SceneFile::parse(Path::new("dir.ron"), &text).unwrap();
         let mut sim = SimulationBuilder::default().build(&file).unwrap();
         sim.run(None).unwrap();
-        sim.bodies().position.clone()
+        sim.particles().position.clone()
     };
     assert_eq!(
         run("normal: (0.0, 0.0, 1e200)"),
@@ -370,7 +370,7 @@ fn a_huge_pour_rate_pours_the_count() {
     let file = SceneFile::parse(Path::new("rate.ron"), &text).unwrap();
     let mut sim = SimulationBuilder::default().build(&file).unwrap();
     sim.run(None).unwrap();
-    assert_eq!(sim.bodies().len(), 2 + 6);
+    assert_eq!(sim.particle_count(), 2 + 6);
 }
 
 /// What the parser reads the locator reads alike: a raw-string material
