@@ -28,10 +28,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use plot::{Series, chart, linear_fit};
+use spherodem::broad::ActiveBroadPhase;
 use spherodem::broad::{BroadPhase, Grid};
 use spherodem::scene::SceneFile;
 use spherodem::sim::SimulationBuilder;
-use spherodem::systems::broad_phase::ActiveBroadPhase;
 use spherodem::triangulation::TriangulationBroadPhase;
 
 /// One measurement: particles (mean over the window), covering spheres,

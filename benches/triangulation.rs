@@ -18,11 +18,11 @@ mod support {
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use glam::DVec3;
+use spherodem::broad::{ActiveBroadPhase, Bounding};
 use spherodem::broad::{BroadPhase, Grid};
-use spherodem::components::Posed;
+use spherodem::resources::Posed;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
-use spherodem::systems::broad_phase::{ActiveBroadPhase, Bounding};
 use spherodem::triangulation::TriangulationBroadPhase;
 use spherodem::triangulation::predicates::{WeightedPoint, filter_failures};
 use spherodem::triangulation::regular::Regular;

@@ -10,7 +10,8 @@ use glam::DVec3;
 use serde::Deserialize;
 use spherodem::contact::{ContactContext, ForceLaw, PairContext, damping_ratio};
 use spherodem::scene::SceneFile;
-use spherodem::sim::{ForceLawPlugin, SimulationBuilder};
+use spherodem::sim::SimulationBuilder;
+use spherodem::systems::ForceLawPlugin;
 
 /// Parameters a material gives under `law: (...)`.
 #[derive(Debug, Clone, Deserialize)]

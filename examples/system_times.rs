@@ -68,7 +68,7 @@ fn main() {
     ];
     if sim
         .world
-        .contains_resource::<spherodem::components::WallMotion>()
+        .contains_resource::<spherodem::resources::WallMotion>()
     {
         systems.insert(3, ("move walls", alone(narrow_phase::move_walls)));
     }

@@ -26,13 +26,12 @@ use bevy_ecs::prelude::*;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::components::{
-    Candidates, Clock, Contacts, NextId, ParticleId, Settings, SpeciesTable, Stats, Walls,
-};
+use crate::broad::ActiveBroadPhase;
+use crate::components::{ParticleId, SpeciesTable};
+use crate::resources::Sources;
+use crate::resources::{Candidates, Clock, Contacts, NextId, Settings, Stats, Walls};
 use crate::scene::SceneFile;
 use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_particle};
-use crate::systems::broad_phase::ActiveBroadPhase;
-use crate::systems::insert::Sources;
 
 /// The checkpoint format this build writes and reads: 3 since the state
 /// is encoded with postcard (versions 1 and 2 were bincode).

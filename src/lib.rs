@@ -5,11 +5,15 @@ pub mod broad;
 pub mod checkpoint;
 pub mod components;
 pub mod contact;
+pub mod failure;
 pub mod geometry;
+pub mod par;
 #[cfg(feature = "recording")]
 pub mod recording;
+pub mod resources;
 pub mod scene;
 pub mod sim;
 #[path = "../systems/mod.rs"]
 pub mod systems;
+pub mod trace;
 pub mod triangulation;

@@ -20,8 +20,9 @@ use re_sdk_types::archetypes::{
 use re_sdk_types::components::Color;
 use re_sdk_types::datatypes::{Quaternion, Rgba32};
 
-use crate::components::{Motion, SpeciesData};
+use crate::components::SpeciesData;
 use crate::geometry::Skeleton;
+use crate::geometry::walls::Motion;
 use crate::scene::{Scene, WallSpec};
 use crate::sim::Simulation;
 
@@ -417,7 +418,7 @@ impl Recorder {
             / n;
         let limit = sim
             .world
-            .resource::<crate::components::Settings>()
+            .resource::<crate::resources::Settings>()
             .max_overlap;
         for (name, value) in [
             ("kinetic_energy", sim.kinetic_energy()),

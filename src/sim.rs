@@ -9,52 +9,114 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{IntoScheduleConfigs, SingleThreadedExecutor};
 use glam::{DQuat, DVec3, DVec4};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
+use crate::broad::{ActiveBroadPhase, Bounding};
 use crate::broad::{AllPairs, BroadPhase, Grid};
 use crate::components::*;
-use crate::contact::hertz_mindlin::HertzMindlin;
-use crate::contact::linear::Linear;
 use crate::contact::{ForceLaw, PairContext};
+use crate::contact::{PairTable, pair_geometry};
+use crate::failure::*;
 use crate::geometry::covering::vertex_weights;
+use crate::geometry::walls::{Motion, Wall, wall_distance};
 use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_species};
+use crate::resources::*;
 use crate::scene::{
     BroadPhaseSpec, End, MaterialSpec, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
 };
-use crate::systems::broad_phase::{ActiveBroadPhase, Bounding, pose};
-use crate::systems::forces::{PairTable, forces};
-use crate::systems::insert::{SourceState, Sources};
-use crate::systems::integrate::Gravity;
-use crate::systems::narrow_phase::{PairChecks, WallChecks, pair_geometry, wall_distance};
-use crate::systems::record::{Trace, TraceQuery};
-use crate::systems::{ContactForces, Needs, schedule};
+use crate::trace::{Trace, Traced};
 use crate::triangulation::TriangulationBroadPhase;
 
-/// An extension of the simulation builder: registers force laws (and, later,
-/// other extension points). Called once, when the builder is assembled.
-pub trait Plugin {
-    /// Register what this plugin provides.
-    fn build(&self, builder: &mut SimulationBuilder);
+/// The stages of a step, run in this order. Each reads what the stages
+/// before it wrote and nothing later. The engine's own systems of a stage
+/// ([`Builtin`]) run first; the systems a plugin or a user adds with
+/// [`Simulation::add_systems`] run after them, in the order added.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Particles enter (the pouring sources) and leave (the sinks).
+    Insert,
+    /// Every particle posed in the world (skeletons, covering spheres,
+    /// angular velocities: the [`Posed`] cache) and the broad phase's
+    /// [`Candidates`].
+    BroadPhase,
+    /// Walls moved to this step's time, the [`Contacts`] of the candidates
+    /// and of the walls with their carried tangential histories, and the
+    /// overlaps checked against ξ_m.
+    NarrowPhase,
+    /// Each particle's [`Force`] and [`Torque`]: the force law's
+    /// [`ContactForces`] first, then the body forces (gravity, a user's
+    /// drag), which add to them.
+    Forces,
+    /// Velocities, positions, angular momenta and orientations; the clock.
+    Integrate,
+    /// Outputs: traces, recordings, a user's own.
+    Record,
 }
 
-/// Registers the force law `L` under [`ForceLaw::NAME`]; a scene selects it
-/// with `force_law: "<name>"` and gives each material's parameters as
-/// `law: (...)` in `L::Material`'s RON form.
-pub struct ForceLawPlugin<L: ForceLaw>(PhantomData<L>);
-
-impl<L: ForceLaw> Default for ForceLawPlugin<L> {
-    fn default() -> Self {
-        ForceLawPlugin(PhantomData)
-    }
+impl Stage {
+    /// Every stage, in order.
+    pub const ALL: [Stage; 6] = [
+        Stage::Insert,
+        Stage::BroadPhase,
+        Stage::NarrowPhase,
+        Stage::Forces,
+        Stage::Integrate,
+        Stage::Record,
+    ];
 }
 
-impl<L: ForceLaw> Plugin for ForceLawPlugin<L> {
+/// The engine's own systems of a stage, which run before any added one.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Builtin(pub Stage);
+
+/// The force law's system, first in [`Stage::Forces`]: it writes each
+/// particle's contact forces, which the body forces then add to.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ContactForces;
+
+/// The k-th group of systems added to a stage.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct Added(Stage, u32);
+
+/// What a scene needs of the engine's systems ("model only what a scene
+/// requires"): the builder works it out, the engine's plugin reads it.
+#[derive(Resource, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Needs {
+    /// The scene pours particles.
+    pub sources: bool,
+    /// Particles leave through sinks.
+    pub sinks: bool,
+    /// The scene has walls.
+    pub walls: bool,
+    /// Some wall moves.
+    pub moving_walls: bool,
+    /// Contacts exert torques (friction or non-spheres).
+    pub spin: bool,
+    /// The run traces particles.
+    pub trace: bool,
+    /// Gravity is not zero.
+    pub gravity: bool,
+}
+
+/// An extension of the engine, as a bevy plugin extends an app: it
+/// registers force laws when added to the builder, and adds systems and
+/// resources to every simulation built from a scene. The engine's own
+/// systems, its force laws and its outputs come in through this door too.
+pub trait Plugin: Send + Sync + 'static {
+    /// When the plugin is added to the builder: register force laws
+    /// ([`SimulationBuilder::register_law`]).
     fn build(&self, builder: &mut SimulationBuilder) {
-        let _ = builder
-            .laws
-            .insert(L::NAME, Box::new(Installer::<L>(PhantomData)));
+        let _ = builder;
+    }
+
+    /// For every simulation built, once its world holds the scene's
+    /// resources and particles: add systems ([`Simulation::add_systems`])
+    /// and resources.
+    fn setup(&self, sim: &mut Simulation) {
+        let _ = sim;
     }
 }
 
@@ -62,8 +124,8 @@ impl<L: ForceLaw> Plugin for ForceLawPlugin<L> {
 struct LawReport {
     critical_dt: f64,
     history: bool,
-    /// Adds the law's force system to a schedule.
-    add_system: fn(&mut Schedule),
+    /// Adds the law's force system.
+    add_system: fn(&mut Simulation),
 }
 
 /// What a law needs to know of the scene.
@@ -83,7 +145,10 @@ trait InstallLaw: Send + Sync {
     ) -> Result<LawReport, SceneError>;
 }
 
-struct Installer<L>(PhantomData<L>);
+struct Installer<L> {
+    add_system: fn(&mut Simulation),
+    law: PhantomData<L>,
+}
 
 /// Per-body effective mass at a contact on its surface, for the critical
 /// step: 1/m + (x × n)ᵀ I⁻¹ (x × n) is bounded both by 1/m + b²/I_min (b the
@@ -187,25 +252,18 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
         Ok(LawReport {
             critical_dt: critical,
             history,
-            add_system: |s| {
-                s.add_systems(forces::<L>.in_set(ContactForces));
-            },
+            add_system: self.add_system,
         })
     }
 }
 
-/// Assembles simulations from scenes; holds the registered force laws.
+/// Assembles simulations from scenes: holds the registered force laws and
+/// the plugins that extend every simulation it builds.
+/// `SimulationBuilder::default()` has the engine's own plugins
+/// (`systems::EnginePlugin`, the built-in laws and the trace).
 pub struct SimulationBuilder {
     laws: BTreeMap<&'static str, Box<dyn InstallLaw>>,
-}
-
-impl Default for SimulationBuilder {
-    /// A builder with the built-in laws (`linear`, `hertz_mindlin`).
-    fn default() -> Self {
-        SimulationBuilder::empty()
-            .add_plugin(ForceLawPlugin::<Linear>::default())
-            .add_plugin(ForceLawPlugin::<HertzMindlin>::default())
-    }
+    plugins: Vec<Arc<dyn Plugin>>,
 }
 
 /// A particle's state when it enters the simulation.
@@ -375,13 +433,28 @@ impl SimulationBuilder {
     pub fn empty() -> Self {
         SimulationBuilder {
             laws: BTreeMap::new(),
+            plugins: Vec::new(),
         }
     }
 
-    /// Add a plugin.
+    /// Add a plugin: its [`Plugin::build`] runs now, its
+    /// [`Plugin::setup`] on every simulation built, in the order the
+    /// plugins were added.
     pub fn add_plugin(mut self, plugin: impl Plugin) -> Self {
         plugin.build(&mut self);
+        self.plugins.push(Arc::new(plugin));
         self
+    }
+
+    /// Register the force law `L` under [`ForceLaw::NAME`]: a scene that
+    /// names it gets `L`'s pair table, and `add_system` adds the system that
+    /// turns its contacts into forces (in [`ContactForces`]).
+    pub fn register_law<L: ForceLaw>(&mut self, add_system: fn(&mut Simulation)) {
+        let installer = Installer::<L> {
+            add_system,
+            law: PhantomData,
+        };
+        let _ = self.laws.insert(L::NAME, Box::new(installer));
     }
 
     /// Names of the registered force laws.
@@ -723,6 +796,7 @@ impl SimulationBuilder {
         };
         let mut needs = Needs {
             sources: !sc.sources.is_empty(),
+            sinks: !sc.sinks.is_empty(),
             walls: !walls.is_empty(),
             moving_walls: !moving.is_empty(),
             spin: false,
@@ -816,6 +890,21 @@ impl SimulationBuilder {
                 ),
             });
         }
+        let mut sinks = Vec::new();
+        for (k, s) in sc.sinks.iter().enumerate() {
+            let field = format!("sinks[{k}].region");
+            let (lo, hi) = s.region.bounds();
+            if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
+                return Err(file.error(
+                    field,
+                    "a sink's region needs finite bounds, min < max on every axis (a cylinder: radius > 0, bottom < top)",
+                ));
+            }
+            sinks.push(Sink {
+                region: s.region,
+                removed: Removed::default(),
+            });
+        }
         let total_particles = sc
             .sources
             .iter()
@@ -887,6 +976,7 @@ impl SimulationBuilder {
         }
         world.insert_resource(Walls(walls));
         world.insert_resource(Sources(sources));
+        world.insert_resource(Sinks(sinks));
         world.insert_resource(ActiveBroadPhase(broad));
         world.insert_resource(Posed::default());
         world.insert_resource(Bounding::default());
@@ -894,8 +984,6 @@ impl SimulationBuilder {
         world.insert_resource(Contacts::default());
         world.insert_resource(Stats::default());
         world.insert_resource(Halt::default());
-        world.insert_resource(PairChecks::default());
-        world.insert_resource(WallChecks::default());
         world.insert_resource(Trace {
             ids: sc.output.trace.iter().map(|i| *i as u32).collect(),
             every: sc.output.every,
@@ -978,16 +1066,21 @@ impl SimulationBuilder {
         }
         world.insert_resource(NextId(sc.particles.len() as u32));
         check_initial_overlaps(file, &mut world)?;
-        let mut schedule = schedule(needs);
-        (report.add_system)(&mut schedule);
-        Ok(Simulation {
+        world.insert_resource(needs);
+        let mut sim = Simulation {
             world,
-            schedule,
+            schedule: stages(),
+            added: [0; 6],
             end_step,
             broad_name,
             scene_path: file.path.clone(),
             scene_text: Some(file.text.clone()),
-        })
+        };
+        (report.add_system)(&mut sim);
+        for plugin in &self.plugins {
+            plugin.setup(&mut sim);
+        }
+        Ok(sim)
     }
 }
 
@@ -1083,21 +1176,22 @@ fn check_region(
 /// Explicit particles may start overlapping by up to ξ_m (a settled bed does);
 /// more is refused, naming both particles.
 fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), SceneError> {
-    let mut s = Schedule::default();
-    s.add_systems(pose);
-    s.run(world);
     let bodies = Particles::of(world);
     let table = &world.resource::<SpeciesTable>().0;
-    let posed = world.resource::<Posed>();
     let limit = world.resource::<Settings>().max_overlap;
+    let mut posed = Posed::default();
+    let mut bounding = Vec::new();
+    let state = PoseInput {
+        position: &bodies.position,
+        orientation: &bodies.orientation,
+        momentum: &bodies.angular_momentum,
+        kinds: &bodies.species,
+    };
+    posed.update(&mut bounding, table, state, true);
+    let posed = &posed;
     let mut grid = Grid::new(0.0);
     let mut pairs = Vec::new();
-    grid.update(
-        posed,
-        &bodies.position,
-        &world.resource::<Bounding>().0,
-        &mut pairs,
-    );
+    grid.update(posed, &bodies.position, &bounding, &mut pairs);
     for (i, j) in pairs {
         let (si, sj) = (
             &table[bodies.species[i as usize] as usize],
@@ -1238,7 +1332,7 @@ impl Particles {
             return Particles::default();
         };
         let Some((id, species, position, orientation, velocity, momentum)) =
-            crate::systems::one_table(state.contiguous_iter(world))
+            one_table(state.contiguous_iter(world))
         else {
             return Particles::default();
         };
@@ -1279,13 +1373,89 @@ pub struct Simulation {
     /// The world: entities and resources.
     pub world: World,
     schedule: Schedule,
+    /// Groups of systems added to each stage so far.
+    added: [u32; 6],
     end_step: u64,
     broad_name: &'static str,
     scene_path: std::path::PathBuf,
     scene_text: Option<Arc<str>>,
 }
 
+/// An empty schedule with the stages in order: each stage's built-in
+/// systems first, the force law's before the body forces. One thread runs
+/// the systems; rayon runs inside them.
+fn stages() -> Schedule {
+    let mut s = Schedule::default();
+    let _ = s.set_executor(SingleThreadedExecutor::new());
+    s.configure_sets(
+        (
+            Stage::Insert,
+            Stage::BroadPhase,
+            Stage::NarrowPhase,
+            Stage::Forces,
+            Stage::Integrate,
+            Stage::Record,
+        )
+            .chain(),
+    );
+    for stage in Stage::ALL {
+        s.configure_sets(Builtin(stage).in_set(stage));
+    }
+    s.configure_sets(ContactForces.in_set(Builtin(Stage::Forces)));
+    s
+}
+
 impl Simulation {
+    /// Add systems to a stage: they run after the stage's built-in
+    /// systems and after those added to it before, in a fixed order (the
+    /// per-body sums stay bitwise deterministic). A system reads and writes
+    /// the particles' components through queries, e.g. a body force in
+    /// [`Stage::Forces`] adds to each particle's [`Force`].
+    pub fn add_systems<M>(
+        &mut self,
+        stage: Stage,
+        systems: impl IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>,
+    ) -> &mut Self {
+        let k = &mut self.added[stage as usize];
+        let set = Added(stage, *k);
+        self.schedule
+            .configure_sets(set.in_set(stage).after(Builtin(stage)));
+        if *k > 0 {
+            self.schedule
+                .configure_sets(set.after(Added(stage, *k - 1)));
+        }
+        *k += 1;
+        self.schedule.add_systems(systems.in_set(set));
+        self
+    }
+
+    /// Add the engine's own systems to a stage ([`Builtin`]): they run
+    /// before every added one. For the engine's plugins.
+    pub fn add_builtin_systems<M>(
+        &mut self,
+        stage: Stage,
+        systems: impl IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>,
+    ) -> &mut Self {
+        self.schedule.add_systems(systems.in_set(Builtin(stage)));
+        self
+    }
+
+    /// Insert a resource, or replace the one of its type.
+    pub fn insert_resource<R: Resource>(&mut self, resource: R) -> &mut Self {
+        self.world.insert_resource(resource);
+        self
+    }
+
+    /// The step's schedule (to list or time its systems).
+    pub fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+
+    /// The step's schedule, to change it.
+    pub fn schedule_mut(&mut self) -> &mut Schedule {
+        &mut self.schedule
+    }
+
     /// One step. A failure (NaN, overlap beyond ξ_m) is returned once the
     /// step has finished; the state is that of the failing step.
     pub fn step(&mut self) -> Result<(), Failure> {
@@ -1324,7 +1494,7 @@ impl Simulation {
     /// Number of particles.
     pub fn particle_count(&self) -> usize {
         self.world.try_query::<&ParticleId>().map_or(0, |mut q| {
-            crate::systems::one_table(q.contiguous_iter(&self.world)).map_or(0, <[_]>::len)
+            one_table(q.contiguous_iter(&self.world)).map_or(0, <[_]>::len)
         })
     }
 
@@ -1370,7 +1540,7 @@ impl Simulation {
         &mut self,
         mut out: Box<dyn std::io::Write + Send + Sync>,
     ) -> std::io::Result<()> {
-        writeln!(out, "{}", crate::systems::record::TRACE_HEADER)?;
+        writeln!(out, "{}", crate::trace::TRACE_HEADER)?;
         let mut trace = self.world.resource_mut::<Trace>();
         trace.out = out;
         Ok(())
@@ -1378,22 +1548,25 @@ impl Simulation {
 
     /// Write the current state's trace rows (the runner calls it at step 0).
     pub fn write_trace(&mut self) {
-        let mut s = Schedule::default();
-        s.add_systems(
-            |mut trace: ResMut<Trace>,
-             particles: TraceQuery,
-             species: Res<SpeciesTable>,
-             clock: Res<Clock>| {
-                crate::systems::record::write_rows(&mut trace, &particles, &species, &clock);
-            },
-        );
-        s.run(&mut self.world);
+        let p = self.particles();
+        let traced = Traced {
+            id: &p.id,
+            species: &p.species,
+            position: &p.position,
+            orientation: &p.orientation,
+            velocity: &p.velocity,
+            angular_momentum: &p.angular_momentum,
+        };
+        let clock = self.clock();
+        self.world.resource_scope(|world, mut trace: Mut<Trace>| {
+            trace.write_rows(traced, world.resource::<SpeciesTable>(), &clock);
+        });
     }
 
     /// Each pouring source's particles poured so far and its count.
     pub fn poured(&self) -> Vec<(u64, u64)> {
         self.world
-            .resource::<crate::systems::insert::Sources>()
+            .resource::<Sources>()
             .0
             .iter()
             .map(|s| (s.inserted, s.count))

@@ -10,25 +10,14 @@ use rayon::prelude::*;
 
 use std::mem::MaybeUninit;
 
-use super::{one_table, particle_run, tile};
+use crate::components::one_table;
+use crate::par::{particle_run, tile};
 
-use crate::components::{
-    Carried, Clock, Contact, Contacts, Force, Posed, Position, Rolling, Settings, SpeciesId,
-    Torque, Velocity, WallContact, WallMotion, values, values_mut,
+use crate::components::{Force, Position, SpeciesId, Torque, Velocity, values, values_mut};
+use crate::contact::{ContactContext, ForceLaw, PairTable, rotate_histories, rotate_history};
+use crate::resources::{
+    Carried, Clock, Contact, Contacts, Posed, Rolling, Settings, WallContact, WallMotion,
 };
-use crate::contact::{ContactContext, ForceLaw, rotate_histories, rotate_history};
-
-/// A law's coefficients for every pair of species, and for every species
-/// against the walls' material.
-#[derive(Resource)]
-pub struct PairTable<L: ForceLaw> {
-    /// Number of species.
-    pub species: usize,
-    /// `pairs[a * species + b]`.
-    pub pairs: Vec<L::Pair>,
-    /// `walls[a]`.
-    pub walls: Vec<L::Pair>,
-}
 
 /// What the laws read of the bodies: everything but the sums they write.
 struct Moving<'a> {

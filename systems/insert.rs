@@ -7,38 +7,17 @@ use glam::{DQuat, DVec3};
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use super::one_table;
+use crate::components::one_table;
+use std::collections::HashMap;
 
-use crate::components::{Clock, NextId, Position, Settings, SpeciesId, SpeciesTable, values};
+use crate::broad::ActiveBroadPhase;
+use crate::components::ParticleId;
+use crate::resources::{Candidates, Carried, Contacts, Posed, Renumbered, Sinks, Sources};
+
+use crate::components::{Position, SpeciesId, SpeciesTable, values};
+use crate::resources::{Clock, NextId, Settings};
 use crate::scene::Region;
 use crate::sim::{NewParticle, spawn_particle};
-
-/// A pouring source's state.
-#[derive(Debug, Clone)]
-pub struct SourceState {
-    /// Region of insertion.
-    pub region: Region,
-    /// Particles per second.
-    pub rate: f64,
-    /// Total to insert.
-    pub count: u64,
-    /// Species indices and cumulative weights (last = 1).
-    pub mix: Vec<(u16, f64)>,
-    /// Initial velocity.
-    pub velocity: DVec3,
-    /// Random orientations.
-    pub random_orientation: bool,
-    /// Start time, s.
-    pub start: f64,
-    /// Inserted so far.
-    pub inserted: u64,
-    /// The source's random stream.
-    pub rng: Pcg64,
-}
-
-/// The scene's sources.
-#[derive(Resource, Debug, Clone, Default)]
-pub struct Sources(pub Vec<SourceState>);
 
 /// Attempts at a free spot per particle per step before waiting a step.
 const ATTEMPTS: usize = 32;
@@ -164,6 +143,101 @@ pub fn pour(
             src.inserted += 1;
         }
     }
+}
+
+/// Sinks: the particles whose mass centre lies in a sink's region leave
+/// (their entities are despawned), counted with their mass by the sink.
+/// The rows after theirs change (bevy's table fills each hole with its
+/// last row), so what is kept by row between steps follows: the carried
+/// tangential histories are renumbered (a pair whose ends swap order
+/// turns its history, which is Q's slip relative to P, around), the broad
+/// phase starts afresh, the posed layout is rebuilt and [`Renumbered`]
+/// tells the systems that keep state by row. Ids stay: traces and
+/// checkpoints name particles by them.
+pub fn drain(world: &mut World) {
+    let mut state = world.query::<(Entity, &ParticleId, &Position, &SpeciesId)>();
+    let time = world.resource::<Clock>().time;
+    let (gone, old_ids) = {
+        let Some((entities, ids, x, kinds)) = one_table(state.contiguous_iter(world)) else {
+            return;
+        };
+        let sinks = &world.resource::<Sinks>().0;
+        let gone: Vec<(Entity, usize, u16)> = values(x)
+            .iter()
+            .enumerate()
+            .filter_map(|(row, p)| {
+                let s = sinks.iter().position(|s| s.region.contains(*p))?;
+                Some((entities[row], s, kinds[row].0))
+            })
+            .collect();
+        if gone.is_empty() {
+            return;
+        }
+        (gone, values(ids).to_vec())
+    };
+    world.resource_scope(|world, mut sinks: Mut<Sinks>| {
+        let table = &world.resource::<SpeciesTable>().0;
+        for &(_, s, kind) in &gone {
+            let r = &mut sinks.0[s].removed;
+            if r.count == 0 {
+                r.first = time;
+            }
+            r.count += 1;
+            r.mass += table[usize::from(kind)].mass;
+            r.last = time;
+        }
+    });
+    for &(e, _, _) in &gone {
+        let _ = world.despawn(e);
+    }
+    let row_of: HashMap<u32, u32> = one_table(state.contiguous_iter(world))
+        .map_or(&[][..], |(_, ids, _, _)| values(ids))
+        .iter()
+        .enumerate()
+        .map(|(row, id)| (*id, row as u32))
+        .collect();
+    let new_row: Vec<Option<u32>> = old_ids.iter().map(|id| row_of.get(id).copied()).collect();
+    {
+        let mut contacts = world.resource_mut::<Contacts>();
+        let c = &mut *contacts;
+        c.carried = c
+            .carried
+            .iter()
+            .filter_map(|k| {
+                let (a, b) = (new_row[k.key.0 as usize]?, new_row[k.key.1 as usize]?);
+                Some(if a < b {
+                    Carried {
+                        key: (a, b),
+                        history: k.history,
+                    }
+                } else {
+                    Carried {
+                        key: (b, a),
+                        history: -k.history,
+                    }
+                })
+            })
+            .collect();
+        c.carried.sort_unstable_by_key(|k| k.key);
+        c.carried_walls = c
+            .carried_walls
+            .iter()
+            .filter_map(|k| {
+                Some(Carried {
+                    key: (new_row[k.key.0 as usize]?, k.key.1),
+                    history: k.history,
+                })
+            })
+            .collect();
+        c.carried_walls.sort_unstable_by_key(|k| k.key);
+        c.pairs.clear();
+        c.walls.clear();
+        c.pressed.clear();
+    }
+    world.resource_mut::<Candidates>().0.clear();
+    world.resource_mut::<ActiveBroadPhase>().0.forget();
+    world.resource_mut::<Posed>().first.clear();
+    world.resource_mut::<Renumbered>().0 += 1;
 }
 
 #[cfg(test)]

@@ -11,16 +11,15 @@ use bevy_ecs::prelude::*;
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
-use super::{MIN_LEN, one_table, particle_run};
+use crate::components::one_table;
+use crate::par::{MIN_LEN, particle_run};
 
 use crate::components::{
-    AngularMomentum, Clock, Failure, Force, Halt, Orientation, ParticleId, Position, Settings,
-    SpeciesId, SpeciesTable, Torque, Velocity, values, values_mut,
+    AngularMomentum, Force, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Torque,
+    Velocity, values, values_mut,
 };
-
-/// Gravity's acceleration, m/s² (the scene's `gravity`).
-#[derive(Resource, Debug, Clone, Copy, PartialEq)]
-pub struct Gravity(pub DVec3);
+use crate::failure::{Failure, Halt};
+use crate::resources::{Clock, Settings};
 
 /// Ids of the particles whose entries are not finite (at most 16).
 fn non_finite(v: &[DVec3], ids: &[u32]) -> Vec<u32> {
@@ -318,25 +317,4 @@ pub fn rotate(
             });
         }
     }
-}
-
-/// Gravity, a body force: m g added to every particle's [`Force`] (the
-/// scene's `gravity`, its [`Gravity`] resource).
-pub fn gravity(
-    g: Res<Gravity>,
-    species: Res<SpeciesTable>,
-    mut particles: Query<(&mut Force, &SpeciesId)>,
-) {
-    let Some((mut force, kind)) = one_table(particles.contiguous_iter_mut()) else {
-        return;
-    };
-    let weight: Vec<DVec3> = species.0.iter().map(|s| g.0 * s.mass).collect();
-    values_mut(&mut force)
-        .par_chunks_mut(MIN_LEN)
-        .zip(values(kind).par_chunks(MIN_LEN))
-        .for_each(|(fs, ks)| {
-            for (f, k) in fs.iter_mut().zip(ks) {
-                *f += weight[*k as usize];
-            }
-        });
 }

@@ -4,19 +4,21 @@
 //! largest overlap is checked against ξ_m.
 
 use bevy_ecs::prelude::*;
-use glam::{DVec2, DVec3};
+use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{MIN_LEN, concat, one_table, particle_run, tile};
+use crate::components::one_table;
+use crate::par::{MIN_LEN, concat, particle_run, tile};
 
-use crate::components::{
-    Candidates, Carried, Clock, Contact, Contacts, Failure, Halt, ParticleId, Posed, Position,
-    Settings, SpeciesData, SpeciesId, SpeciesTable, Stats, Wall, WallContact, WallMotion, Walls,
-    values,
+use crate::components::{ParticleId, Position, SpeciesData, SpeciesId, SpeciesTable, values};
+use crate::contact::{ContactGeometry, pair_geometry, sphere_pair, spheres_within};
+use crate::failure::{Failure, Halt};
+use crate::geometry::walls::Wall;
+use crate::geometry::walls::{clearance, point_to_wall, wall_distance};
+use crate::resources::{
+    Candidates, Carried, Clock, Contact, Contacts, Posed, Renumbered, Settings, Stats, WallContact,
+    WallMotion, Walls,
 };
-use crate::contact::ContactGeometry;
-use crate::geometry::closest::{PARALLEL, closest_vertices_within};
-use crate::geometry::mass::any_perpendicular;
 use crate::scene::OverlapPolicy;
 
 /// What the narrow phase saw of this step's particle pairs, for the
@@ -101,39 +103,6 @@ fn kinds(table: &[SpeciesData]) -> Vec<Kind> {
             bounding: s.bounding_radius,
         })
         .collect()
-}
-
-/// Contact geometry of two spheres centred at `a` and `b`, `None` when
-/// apart.
-#[inline]
-fn sphere_pair(a: DVec3, ra: f64, b: DVec3, rb: f64) -> Option<ContactGeometry> {
-    let d2 = (b - a).length_squared();
-    let reach = ra + rb;
-    if d2 >= reach * reach {
-        return None;
-    }
-    spheres_within(a, ra, b, rb, d2)
-}
-
-/// Contact geometry of two spheres whose centres are `d2` apart squared,
-/// that value already known to be below the square of their reach (or NaN).
-/// Always inlined: on several threads the chunks' loop called it, and
-/// took its geometry back through memory.
-#[inline(always)]
-fn spheres_within(a: DVec3, ra: f64, b: DVec3, rb: f64, d2: f64) -> Option<ContactGeometry> {
-    if d2 > 0.0 {
-        return Some(ContactGeometry::of_spheres(a, b, d2.sqrt(), ra, rb));
-    }
-    closest_vertices_within(&[a], &[b], ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
-}
-
-/// Contact geometry of a pair of posed particles, `None` when apart.
-#[inline]
-pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
-    if let ([a], [b]) = (va, vb) {
-        return sphere_pair(*a, ra, *b, rb);
-    }
-    closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
 }
 
 /// Candidates sifted at a time (a stack buffer of kept indices).
@@ -477,99 +446,6 @@ impl<'a> Histories<'a> {
     }
 }
 
-/// Distance of point `p` to a wall's surface, signed (negative beyond a
-/// plane or outside a cylinder; a funnel's shell is solid on both sides, so
-/// never negative), and the unit normal from `p` towards the surface.
-#[inline]
-pub fn point_to_wall(wall: &Wall, p: DVec3) -> (f64, DVec3) {
-    // The component of x across a unit axis, and its length.
-    let across = |x: DVec3, axis: DVec3| x - axis * x.dot(axis);
-    match *wall {
-        Wall::Plane { point, normal } => ((p - point).dot(normal), -normal),
-        Wall::Cylinder {
-            centre,
-            axis,
-            radius,
-        } => {
-            let radial = across(p - centre, axis);
-            let len = radial.length();
-            let normal = if len > 0.0 {
-                radial / len
-            } else {
-                any_perpendicular(axis)
-            };
-            (radius - len, normal)
-        }
-        Wall::Funnel {
-            outlet,
-            axis,
-            outlet_radius,
-            top_radius,
-            height,
-        } => {
-            // In the meridian half-plane of p: (ρ, s) against the segment
-            // from (outlet_radius, 0) to (top_radius, height).
-            let rel = p - outlet;
-            let s = rel.dot(axis);
-            let radial = across(rel, axis);
-            let rho = radial.length();
-            let e = if rho > 0.0 {
-                radial / rho
-            } else {
-                any_perpendicular(axis)
-            };
-            let (a, b) = (
-                DVec2::new(outlet_radius, 0.0),
-                DVec2::new(top_radius, height),
-            );
-            let ab = b - a;
-            let here = DVec2::new(rho, s);
-            let t = ((here - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
-            let gap = a + ab * t - here;
-            let d = gap.length();
-            let normal = if d > 0.0 {
-                (e * gap.x + axis * gap.y) / d
-            } else {
-                // On the shell: its normal, towards the axis side.
-                let n = DVec2::new(ab.y, -ab.x).normalize();
-                e * n.x + axis * n.y
-            };
-            (d, normal)
-        }
-    }
-}
-
-/// How far point `p` may move and stay certainly further than `margin` > 0
-/// from a wall's surface on its inner side, `None` when it is not certainly
-/// that far now (the caller then measures). Told without a square root when
-/// `None`. The room is less a relative 1e-9 of the lengths involved, far
-/// above the rounding of the test, so that a point within it of `p` would
-/// pass the same test.
-#[inline]
-fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
-    let l1 = |v: DVec3| v.abs().element_sum();
-    match *wall {
-        Wall::Plane { point, normal } => {
-            let gap = (p - point).dot(normal) - margin;
-            (gap > 0.0).then(|| gap - 1e-9 * (l1(p) + l1(point) + margin))
-        }
-        Wall::Cylinder {
-            centre,
-            axis,
-            radius,
-        } => {
-            let rel = p - centre;
-            let radial = rel - axis * rel.dot(axis);
-            // Inside radius − margin by a relative 1e-9, for rounding.
-            let inner = (radius - margin) * (1.0 - 1e-9);
-            let len2 = radial.length_squared();
-            (inner > 0.0 && len2 < inner * inner)
-                .then(|| inner - len2.sqrt() - 1e-9 * (l1(p) + l1(centre) + radius))
-        }
-        Wall::Funnel { .. } => None,
-    }
-}
-
 /// Where the wall contacts last measured each particle, how far it may go
 /// from there and stay clear of every wall but its near ones, and which of
 /// the first eight walls are near (measured every step while it stays
@@ -704,37 +580,6 @@ impl WallFinder<'_> {
     }
 }
 
-/// Closest point of a posed skeleton to a wall: (signed distance to the wall
-/// surface, unit normal from the particle towards the wall, the point). The
-/// distance is the closest vertex's (exact for planes and the inside of
-/// cylinders, whose distance is concave along the skeleton; a funnel's shell
-/// is curved on both sides, and a skeleton straddling its rim is measured
-/// at its vertices). The vertices tied for closest (a face flat on a plane,
-/// a segment along a cylinder, to within `geometry::closest::PARALLEL`
-/// radians) give their barycenter as the point, and the normal there.
-#[inline]
-pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
-    if let [p] = v {
-        let (d, normal) = point_to_wall(wall, *p);
-        return (d, normal, *p);
-    }
-    let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
-    let extent = v.iter().map(|p| (*p - v[0]).length()).fold(0.0, f64::max);
-    let tol = (64.0 * f64::EPSILON * scale.max(1.0)).max(PARALLEL * extent);
-    let mut d = [0.0; 4];
-    for (k, p) in v.iter().enumerate() {
-        d[k] = point_to_wall(wall, *p).0;
-    }
-    let least = d[..v.len()].iter().copied().fold(f64::INFINITY, f64::min);
-    let (sum, n) = v
-        .iter()
-        .zip(d)
-        .filter(|(_, dk)| *dk <= least + tol)
-        .fold((DVec3::ZERO, 0.0), |(s, n), (p, _)| (s + *p, n + 1.0));
-    let x = sum / n;
-    (least, point_to_wall(wall, x).1, x)
-}
-
 /// Walls at this step's time: each moving wall carried from its scene pose,
 /// and every wall's velocity field.
 pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: ResMut<Walls>) {
@@ -756,12 +601,13 @@ pub fn wall_contacts(
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<WallChecks>,
     mut room: Local<WallRoom>,
+    renumbered: Res<Renumbered>,
 ) {
     let (position, kind) = one_table(particles.contiguous_iter())
         .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let kinds = kinds(&species.0);
     let n = position.len();
-    if walls.is_changed() {
+    if walls.is_changed() || renumbered.is_changed() {
         room.at.clear();
         room.room.clear();
         room.near.clear();

@@ -474,7 +474,7 @@ fn nan_stops_the_run_with_ids_and_the_last_checkpoint_replays_it() {
     ],
 )"#;
     let builder = SimulationBuilder::default()
-        .add_plugin(spherodem::sim::ForceLawPlugin::<Broken>::default());
+        .add_plugin(spherodem::systems::ForceLawPlugin::<Broken>::default());
     let file = SceneFile::parse(Path::new("broken.ron"), scene).unwrap();
     let mut sim = builder.build(&file).unwrap();
     let ckpt = scratch("broken.ckpt");
@@ -488,7 +488,7 @@ fn nan_stops_the_run_with_ids_and_the_last_checkpoint_replays_it() {
     };
     let step = sim.clock().step;
     match &failure {
-        spherodem::components::Failure::NonFinite { step: s, ids, what } => {
+        spherodem::failure::Failure::NonFinite { step: s, ids, what } => {
             assert_eq!((*s, ids.as_slice(), *what), (step, &[0, 1][..], "velocity"));
         }
         other => panic!("wrong failure: {other}"),

@@ -206,8 +206,8 @@ fn intersecting_spheres_have_their_particles_joined() {
     let mut sphere_pairs = 0usize;
     for round in 0..10 {
         tri.run(Some(100)).unwrap();
-        let posed = tri.world.resource::<spherodem::components::Posed>();
-        let candidates = &tri.world.resource::<spherodem::components::Candidates>().0;
+        let posed = tri.world.resource::<spherodem::resources::Posed>();
+        let candidates = &tri.world.resource::<spherodem::resources::Candidates>().0;
         let n = posed.sphere_centres.len();
         let owner = &posed.sphere_owner;
         for a in 0..n {
@@ -255,12 +255,8 @@ fn pair_list_updates_with(skin: f64) {
     let mut applied = 0;
     for step in 0..400 {
         sim.step().unwrap();
-        let posed = sim.world.resource::<spherodem::components::Posed>().clone();
-        let bounding = sim
-            .world
-            .resource::<spherodem::systems::broad_phase::Bounding>()
-            .0
-            .clone();
+        let posed = sim.world.resource::<spherodem::resources::Posed>().clone();
+        let bounding = sim.world.resource::<spherodem::broad::Bounding>().0.clone();
         let centres = sim.particles().position.clone();
         let mut fresh = TriangulationBroadPhase::new(skin);
         fresh.restore_state(&kept.save_state()).unwrap();
@@ -328,7 +324,7 @@ fn filtered_pairs_follow_jumps_like_a_fresh_filter() {
     use glam::DVec3;
     use rand::{Rng, SeedableRng};
     use spherodem::broad::BroadPhase;
-    use spherodem::components::Posed;
+    use spherodem::resources::Posed;
     use spherodem::triangulation::TriangulationBroadPhase;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
     let n = 400;

@@ -229,7 +229,7 @@ fn moving_walls_resume_bit_for_bit() {
 #[test]
 fn wall_contacts_are_the_same_when_every_particle_is_measured_every_step() {
     use bevy_ecs::change_detection::DetectChangesMut;
-    use spherodem::components::Walls;
+    use spherodem::resources::Walls;
     let text = r#"(
     seed: 3,
     time_step: Critical(0.5),

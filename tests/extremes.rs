@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use spherodem::components::Failure;
+use spherodem::failure::Failure;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 

@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 use glam::DVec3;
 use spherodem::contact::{ContactContext, ForceLaw, PairContext};
 use spherodem::scene::SceneFile;
-use spherodem::sim::{ForceLawPlugin, SimulationBuilder};
+use spherodem::sim::SimulationBuilder;
+use spherodem::systems::ForceLawPlugin;
 
 /// Two balls falling onto a floor, then resting there for `steps` steps.
 fn scene(steps: u64, law: &str) -> String {

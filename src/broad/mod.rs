@@ -3,10 +3,20 @@
 //! candidate; extra candidates only cost narrow-phase time. This module never
 //! computes a contact.
 
+use bevy_ecs::prelude::Resource;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::components::Posed;
+use crate::resources::Posed;
+
+/// The scene's broad phase.
+#[derive(Resource)]
+pub struct ActiveBroadPhase(pub Box<dyn BroadPhase>);
+
+/// Each particle's bounding radius, by id (for the all-pairs oracle and the
+/// pouring checks).
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Bounding(pub Vec<f64>);
 
 /// Figures a broad phase exposes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -47,6 +57,9 @@ pub trait BroadPhase: Send + Sync {
     );
     /// Counters.
     fn counters(&self) -> BroadPhaseCounters;
+    /// The particles were renumbered (some left): the next update starts
+    /// afresh, from the particles as they are then.
+    fn forget(&mut self);
     /// The state a resumed run needs to give the same candidate pairs as
     /// this one would (checkpoints carry it; the bytes are this broad
     /// phase's own).
@@ -107,6 +120,8 @@ impl BroadPhase for AllPairs {
         BroadPhaseCounters::default()
     }
 
+    fn forget(&mut self) {}
+
     fn save_state(&self) -> Vec<u8> {
         Vec::new()
     }
@@ -156,7 +171,7 @@ impl Grid {
         let limit = 0.25 * self.skin * self.skin;
         // Runs of spheres, each told in a loop without branches: rayon's
         // `any` item by item cost some 50 instructions a sphere.
-        let run = crate::systems::MIN_LEN;
+        let run = crate::par::MIN_LEN;
         centres
             .par_chunks(run)
             .zip(self.reference.par_chunks(run))
@@ -288,6 +303,10 @@ impl BroadPhase for Grid {
         } else {
             self.reuses += 1;
         }
+    }
+
+    fn forget(&mut self) {
+        self.reference.clear();
     }
 
     fn counters(&self) -> BroadPhaseCounters {

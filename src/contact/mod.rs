@@ -7,10 +7,12 @@
 pub mod hertz_mindlin;
 pub mod linear;
 
+use bevy_ecs::prelude::Resource;
 use glam::DVec3;
 use serde::de::DeserializeOwned;
 
 use crate::geometry::Closest;
+use crate::geometry::closest::closest_vertices_within;
 
 /// What a force law knows of a pair of bodies before any contact: set once per
 /// pair of species (or species and wall) when the simulation is built.
@@ -275,4 +277,49 @@ mod tests {
             prop_assert!(same(tb, rotate_history(b.0, b.1)), "{tb:?}");
         }
     }
+}
+
+/// Contact geometry of two spheres centred at `a` and `b`, `None` when
+/// apart.
+#[inline]
+pub fn sphere_pair(a: DVec3, ra: f64, b: DVec3, rb: f64) -> Option<ContactGeometry> {
+    let d2 = (b - a).length_squared();
+    let reach = ra + rb;
+    if d2 >= reach * reach {
+        return None;
+    }
+    spheres_within(a, ra, b, rb, d2)
+}
+
+/// Contact geometry of two spheres whose centres are `d2` apart squared,
+/// that value already known to be below the square of their reach (or NaN).
+/// Always inlined: on several threads the chunks' loop called it, and
+/// took its geometry back through memory.
+#[inline(always)]
+pub fn spheres_within(a: DVec3, ra: f64, b: DVec3, rb: f64, d2: f64) -> Option<ContactGeometry> {
+    if d2 > 0.0 {
+        return Some(ContactGeometry::of_spheres(a, b, d2.sqrt(), ra, rb));
+    }
+    closest_vertices_within(&[a], &[b], ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
+}
+
+/// Contact geometry of a pair of posed particles, `None` when apart.
+#[inline]
+pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
+    if let ([a], [b]) = (va, vb) {
+        return sphere_pair(*a, ra, *b, rb);
+    }
+    closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
+}
+
+/// A law's coefficients for every pair of species, and for every species
+/// against the walls' material.
+#[derive(Resource)]
+pub struct PairTable<L: ForceLaw> {
+    /// Number of species.
+    pub species: usize,
+    /// `pairs[a * species + b]`.
+    pub pairs: Vec<L::Pair>,
+    /// `walls[a]`.
+    pub walls: Vec<L::Pair>,
 }

@@ -7,6 +7,7 @@ pub mod closest;
 pub mod covering;
 pub mod mass;
 pub mod shape;
+pub mod walls;
 
 pub use closest::{Closest, closest_points};
 pub use covering::{CoveringSphere, cover_species};

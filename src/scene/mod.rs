@@ -14,8 +14,8 @@ use glam::DVec3;
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::components::Motion;
 use crate::geometry::SkeletonKind;
+use crate::geometry::walls::Motion;
 pub use locate::Locations;
 
 /// A scene error: where and what. Displayed as
@@ -185,6 +185,22 @@ pub enum Region {
 }
 
 impl Region {
+    /// Whether `p` lies in the region (its boundary included).
+    pub fn contains(&self, p: DVec3) -> bool {
+        match *self {
+            Region::Box { min, max } => p.cmpge(min).all() && p.cmple(max).all(),
+            Region::Cylinder {
+                centre,
+                radius,
+                bottom,
+                top,
+            } => {
+                let (dx, dy) = (p.x - centre.0, p.y - centre.1);
+                dx * dx + dy * dy <= radius * radius && p.z >= bottom && p.z <= top
+            }
+        }
+    }
+
     /// The corners of the smallest axis-aligned box holding the region.
     pub fn bounds(&self) -> (DVec3, DVec3) {
         match *self {
@@ -223,6 +239,15 @@ pub struct SourceSpec {
     /// When pouring starts, s.
     #[serde(default)]
     pub start: f64,
+}
+
+/// A sink: the particles whose mass centre enters its region leave the
+/// simulation (below a hopper's outlet, at a chute's end).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SinkSpec {
+    /// Where particles leave.
+    pub region: Region,
 }
 
 fn yes() -> bool {
@@ -428,6 +453,9 @@ pub struct Scene {
     /// Pouring sources.
     #[serde(default)]
     pub sources: Vec<SourceSpec>,
+    /// Sinks, where particles leave.
+    #[serde(default)]
+    pub sinks: Vec<SinkSpec>,
     /// Walls.
     #[serde(default)]
     pub walls: Vec<WallSpec>,

@@ -32,7 +32,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::broad::{BroadPhase, BroadPhaseCounters, decode_state, encode_state};
-use crate::components::Posed;
+use crate::resources::Posed;
 use predicates::WeightedPoint;
 use regular::{Regular, RepairCounters};
 
@@ -83,6 +83,8 @@ pub struct TriangulationBroadPhase {
     /// Whether the caller's list is the filter of the joined pairs.
     filtered: bool,
     failed: Option<String>,
+    /// The counters of the triangulations dropped when particles left.
+    earlier: BroadPhaseCounters,
 }
 
 /// Without a skin, repairs with budgets dropped try them again every this
@@ -569,6 +571,7 @@ impl BroadPhase for TriangulationBroadPhase {
             self.spheres,
             self.enclosing,
             &self.triangulation,
+            self.earlier,
         ))
     }
 
@@ -581,6 +584,7 @@ impl BroadPhase for TriangulationBroadPhase {
             self.spheres,
             self.enclosing,
             self.triangulation,
+            self.earlier,
         ) = decode_state("triangulation", state)?;
         if skin != self.skin {
             return Err(format!(
@@ -601,14 +605,34 @@ impl BroadPhase for TriangulationBroadPhase {
 
     fn counters(&self) -> BroadPhaseCounters {
         let r = self.repair_counters();
+        let e = &self.earlier;
         BroadPhaseCounters {
-            rebuilds: self.rebuilds + r.rebuilds,
+            rebuilds: self.rebuilds + r.rebuilds + e.rebuilds,
             reuses: self.reuses,
             edges: self.edges,
-            facets_tested: r.facets_tested,
-            flips: r.flips(),
-            filter_failures: r.filter_failures,
+            facets_tested: r.facets_tested + e.facets_tested,
+            flips: r.flips() + e.flips,
+            filter_failures: r.filter_failures + e.filter_failures,
             placed: self.placed,
         }
+    }
+
+    /// The triangulation goes with its points' numbering: the next update
+    /// builds one of the particles left (a rebuild, counted).
+    fn forget(&mut self) {
+        let r = self.repair_counters();
+        self.earlier.rebuilds += r.rebuilds;
+        self.earlier.facets_tested += r.facets_tested;
+        self.earlier.flips += r.flips();
+        self.earlier.filter_failures += r.filter_failures;
+        let kept = TriangulationBroadPhase {
+            skin: self.skin,
+            rebuilds: self.rebuilds,
+            reuses: self.reuses,
+            placed: self.placed,
+            earlier: self.earlier,
+            ..TriangulationBroadPhase::default()
+        };
+        *self = kept;
     }
 }
