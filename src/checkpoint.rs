@@ -28,14 +28,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::broad::ActiveBroadPhase;
 use crate::components::{ParticleId, SpeciesTable};
-use crate::resources::Sources;
 use crate::resources::{Candidates, Clock, Contacts, NextId, Settings, Stats, Walls};
+use crate::resources::{Removed, Sinks, Sources};
 use crate::scene::SceneFile;
 use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_particle};
 
-/// The checkpoint format this build writes and reads: 3 since the state
-/// is encoded with postcard (versions 1 and 2 were bincode).
-pub const FORMAT_VERSION: u32 = 3;
+/// The checkpoint format this build writes and reads: 4 since particles
+/// carry their ids and sinks their counts (3 held the particles as arrays;
+/// 1 and 2 were bincode).
+pub const FORMAT_VERSION: u32 = 4;
 
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"SPHDCKPT";
@@ -62,6 +63,7 @@ struct State {
     clock: Clock,
     particles: Vec<Saved>,
     next_id: u32,
+    sinks: Vec<Removed>,
     sources: Vec<(u64, Pcg64)>,
     contacts: Contacts,
     candidates: Vec<(u32, u32)>,
@@ -117,6 +119,7 @@ impl Simulation {
                     .collect()
             },
             next_id: w.resource::<NextId>().0,
+            sinks: w.resource::<Sinks>().0.iter().map(|s| s.removed).collect(),
             sources: w
                 .resource::<Sources>()
                 .0
@@ -204,7 +207,8 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
     let version = word(8, 4);
     if version != u64::from(FORMAT_VERSION) {
         let why = if version < u64::from(FORMAT_VERSION) {
-            ", written by an older spherodem (versions 1 and 2 encoded the state with bincode); \
+            ", written by an older spherodem (versions 1 and 2 encoded the state with bincode, \
+             version 3 held the particles as arrays, without ids or sinks); \
              resume it with the spherodem that wrote it"
         } else {
             ", written by a newer spherodem"
@@ -306,24 +310,35 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         ));
     }
     let poured: u64 = state.sources.iter().map(|s| s.0).sum();
+    let sinks = world.resource::<Sinks>().0.len();
+    if state.sinks.len() != sinks {
+        return Err(format!(
+            "{} sinks in the checkpoint, {sinks} in its scene",
+            state.sinks.len()
+        ));
+    }
+    let removed = state
+        .sinks
+        .iter()
+        .fold(0u64, |all, s| all.saturating_add(s.count));
     if u64::from(explicit) + poured != u64::from(state.next_id)
-        || n as u64 > u64::from(state.next_id)
+        || n as u64 + removed != u64::from(state.next_id)
         || sources
             .iter()
             .zip(&state.sources)
             .any(|(s, c)| c.0 > s.count)
     {
         return Err(format!(
-            "{n} particles and {} ids given do not match {explicit} explicit and {poured} poured ones",
+            "{n} particles, {removed} removed and {} ids given do not match {explicit} explicit and {poured} poured ones",
             state.next_id
         ));
     }
-    let mut seen = vec![false; state.next_id as usize];
-    for p in saved {
-        match seen.get_mut(p.id as usize) {
-            Some(s) if !*s => *s = true,
-            _ => return Err(format!("particle id {} repeated or never given", p.id)),
-        }
+    let mut seen = std::collections::HashSet::with_capacity(n);
+    if let Some(p) = saved
+        .iter()
+        .find(|p| p.id >= state.next_id || !seen.insert(p.id))
+    {
+        return Err(format!("particle id {} repeated or never given", p.id));
     }
     let in_range = |i: u32| (i as usize) < n;
     if let Some(c) = state
@@ -387,6 +402,9 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         queue.apply(world);
     }
     world.insert_resource(NextId(state.next_id));
+    for (s, removed) in world.resource_mut::<Sinks>().0.iter_mut().zip(state.sinks) {
+        s.removed = removed;
+    }
     world.insert_resource(state.clock);
     for (s, (inserted, rng)) in world
         .resource_mut::<Sources>()

@@ -689,6 +689,20 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
             "kinetic_energy_peak": peak_energy,
             "outside_walls": sim.particles_outside_walls().len(),
             "sources": poured.iter().map(|&(n, count)| json!({"poured": n, "count": count})).collect::<Vec<_>>(),
+            "sinks": sim.sinks().iter().map(|s| {
+                let r = s.removed;
+                // The discharge rate between the first and last removal.
+                let span = r.last - r.first;
+                let rate = |x: f64| (r.count > 1 && span > 0.0).then(|| x / span);
+                json!({
+                    "removed": r.count,
+                    "mass": r.mass,
+                    "first_time": r.first,
+                    "last_time": r.last,
+                    "particles_per_second": rate((r.count - 1) as f64),
+                    "kg_per_second": rate(r.mass * (r.count - 1) as f64 / r.count.max(1) as f64),
+                })
+            }).collect::<Vec<_>>(),
             "max_overlap": stats.max_overlap_run,
             "broad_phase": {
                 "name": sim.broad_phase_name(),

@@ -1563,6 +1563,11 @@ impl Simulation {
         });
     }
 
+    /// The sinks and what left through each.
+    pub fn sinks(&self) -> &[Sink] {
+        &self.world.resource::<Sinks>().0
+    }
+
     /// Each pouring source's particles poured so far and its count.
     pub fn poured(&self) -> Vec<(u64, u64)> {
         self.world
