@@ -32,7 +32,7 @@ fn overhead(c: &mut Criterion) {
     });
     let path = std::env::temp_dir().join("spherodem-bench.rrd");
     let mut rec = Recorder::to_file(&path, 1000, Coloring::Species).unwrap();
-    rec.log_scene(&file.scene, &sim).unwrap();
+    rec.log_scene(&file.scene, &sim.world).unwrap();
     let mut group = c.benchmark_group("recording");
     group
         .sample_size(10)
@@ -43,7 +43,7 @@ fn overhead(c: &mut Criterion) {
             for _ in 0..iters {
                 // A new step each time, so that no frame is skipped as a repeat.
                 pool.install(|| sim.step()).unwrap();
-                rec.frame(&sim, 0.0).unwrap();
+                rec.frame(&sim.world, 0.0).unwrap();
             }
             start.elapsed()
         })
@@ -64,7 +64,7 @@ fn overhead(c: &mut Criterion) {
     let start = Instant::now();
     for _ in 0..20 {
         pool.install(|| sim.step()).unwrap();
-        rec.frame(&sim, 0.0).unwrap();
+        rec.frame(&sim.world, 0.0).unwrap();
     }
     rec.flush().unwrap();
     let frame = start.elapsed().as_secs_f64() / 20.0 - step;

@@ -1,5 +1,8 @@
-//! Where a step's time goes: runs a scene's systems one by one and prints
-//! µs per particle-step for each.
+//! Where a step's time goes: runs a scene and prints µs per particle-step
+//! for each stage of its schedule, with the systems the schedule holds in
+//! it (the engine's and any a plugin added), read from the schedule itself.
+//! A probe system at the start of every stage, and one after the last,
+//! stamps the time.
 //!
 //! `cargo run --release --example system_times -- SCENE.ron [WARMUP] [STEPS] [THREADS]`
 //! (built-in force laws; defaults 500 and 1000 steps, one thread). A
@@ -12,24 +15,26 @@ use std::path::Path;
 use std::time::Instant;
 
 use bevy_ecs::prelude::*;
-use bevy_ecs::schedule::{ScheduleLabel, SingleThreadedExecutor};
-use bevy_ecs::system::ScheduleSystem;
+use bevy_ecs::schedule::SystemSet;
 use spherodem::checkpoint::resume;
-use spherodem::contact::hertz_mindlin::HertzMindlin;
-use spherodem::contact::linear::Linear;
 use spherodem::scene::SceneFile;
-use spherodem::sim::{SimulationBuilder, keep_workers};
-use spherodem::systems::{broad_phase, forces, insert, integrate, narrow_phase};
+use spherodem::sim::{Builtin, SimulationBuilder, Stage, keep_workers};
 
-fn alone<M>(system: impl IntoScheduleConfigs<ScheduleSystem, M>) -> Schedule {
-    let mut s = Schedule::new(Alone);
-    let _ = s.set_executor(SingleThreadedExecutor::new());
-    s.add_systems(system);
-    s
+/// When each stage of the current step started, and when the step ended.
+#[derive(Resource, Default)]
+struct Stamps([Option<Instant>; 7]);
+
+/// A system's path without its modules: `forces<Linear>` for
+/// `spherodem::systems::forces::forces<spherodem::contact::linear::Linear>`.
+fn short(name: &str) -> String {
+    let last = |path: &str| path.rsplit("::").next().unwrap_or(path).to_string();
+    match name.split_once('<') {
+        Some((base, generics)) => {
+            format!("{}<{}>", last(base), last(generics.trim_end_matches('>')))
+        }
+        None => last(name),
+    }
 }
-
-#[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
-struct Alone;
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -43,58 +48,62 @@ fn main() {
     let threads = number(args.next(), 1) as usize;
     let path = Path::new(&path);
     let builder = SimulationBuilder::default();
-    let (file, mut sim) = if path.extension().is_some_and(|e| e == "ckpt") {
+    let (_, mut sim) = if path.extension().is_some_and(|e| e == "ckpt") {
         resume(&builder, path, None).unwrap_or_else(|e| panic!("{e}"))
     } else {
         let file = SceneFile::load(path).unwrap_or_else(|e| panic!("{e}"));
         let sim = builder.build(&file).unwrap_or_else(|e| panic!("{e}"));
         (file, sim)
     };
-    let forces = match file.scene.force_law.as_str() {
-        "linear" => alone(forces::forces::<Linear>),
-        "hertz_mindlin" => alone(forces::forces::<HertzMindlin>),
-        other => panic!("force law `{other}` is not built in"),
-    };
-    let mut systems = vec![
-        ("insert", alone(insert::pour)),
-        ("pose", alone(broad_phase::pose)),
-        ("broad phase", alone(broad_phase::broad_phase)),
-        ("narrow phase", alone(narrow_phase::narrow_phase)),
-        ("walls", alone(narrow_phase::wall_contacts)),
-        ("monitor", alone(narrow_phase::monitor)),
-        ("forces", forces),
-        ("translate", alone(integrate::translate)),
-        ("rotate", alone(integrate::rotate)),
-    ];
-    if sim
-        .world
-        .contains_resource::<spherodem::resources::WallMotion>()
-    {
-        systems.insert(3, ("move walls", alone(narrow_phase::move_walls)));
+    sim.world.init_resource::<Stamps>();
+    for (k, stage) in Stage::ALL.into_iter().enumerate() {
+        let _ = sim.schedule_mut().add_systems(
+            (move |mut t: ResMut<Stamps>| t.0[k] = Some(Instant::now()))
+                .in_set(stage)
+                .before(Builtin(stage)),
+        );
     }
+    // Added last to the last stage: after every other system.
+    let _ = sim.add_systems(Stage::Record, |mut t: ResMut<Stamps>| {
+        t.0[6] = Some(Instant::now())
+    });
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("a thread pool");
     pool.install(|| {
         sim.run(Some(warmup)).unwrap_or_else(|f| panic!("{f}"));
-        let mut seconds = vec![0.0; systems.len()];
+        let mut seconds = [0.0; 6];
         let mut particle_steps = 0.0;
         for _ in 0..steps {
             particle_steps += sim.particle_count() as f64;
-            keep_workers(|| {
-                for (k, (_, s)) in systems.iter_mut().enumerate() {
-                    let start = Instant::now();
-                    s.run(&mut sim.world);
-                    seconds[k] += start.elapsed().as_secs_f64();
-                }
-            });
+            keep_workers(|| sim.step()).unwrap_or_else(|f| panic!("{f}"));
+            let t = sim
+                .world
+                .resource::<Stamps>()
+                .0
+                .map(|t| t.expect("every probe ran"));
+            for (k, s) in seconds.iter_mut().enumerate() {
+                *s += (t[k + 1] - t[k]).as_secs_f64();
+            }
         }
+        let schedule = sim.schedule();
+        let graph = schedule.graph();
         let mut total = 0.0;
-        for ((name, _), s) in systems.iter().zip(&seconds) {
+        for (stage, s) in Stage::ALL.into_iter().zip(seconds) {
             let us = s * 1e6 / particle_steps;
             total += us;
-            println!("{name:13} {us:.4}");
+            let members = graph.systems_in_set(stage.intern()).ok();
+            // The stage's systems in the order they run, the probes left out.
+            let names: Vec<String> = schedule
+                .systems()
+                .into_iter()
+                .flatten()
+                .filter(|(key, _)| members.is_some_and(|m| m.contains(key)))
+                .map(|(_, s)| short(&s.name().to_string()))
+                .filter(|n| !n.starts_with('{'))
+                .collect();
+            println!("{:13} {us:.4}  {}", format!("{stage:?}"), names.join(", "));
         }
         println!("{:13} {total:.4} us per particle-step", "total");
     });

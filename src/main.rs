@@ -265,13 +265,10 @@ fn execute(
         eprintln!("error: {e}");
         return ExitCode::from(BAD_INPUT);
     }
-    let record = match Recording::start(&file, &sim, recording.as_deref(), args.connect) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(BAD_INPUT);
-        }
-    };
+    if let Err(e) = start_recording(&mut sim, recording.as_deref(), args.connect) {
+        eprintln!("error: {e}");
+        return ExitCode::from(BAD_INPUT);
+    }
     let outputs = Outputs {
         trace: args.trace.as_deref(),
         summary: args.summary.as_deref(),
@@ -286,7 +283,7 @@ fn execute(
         sim.release_scene_text();
     }
     return_freed_memory();
-    let ended = pool.install(|| run(&mut sim, args.steps, outputs, record));
+    let ended = pool.install(|| run(&mut sim, args.steps, outputs));
     if let Some(failure) = &ended.failure {
         eprintln!("error: run stopped: {failure}");
     }
@@ -436,74 +433,55 @@ impl Checkpoints {
     }
 }
 
-/// The recording of a run, if any (a no-op without the `recording` feature).
-struct Recording {
+/// Start the recording, if the run asks for one: the rerun plugin a library
+/// user adds to the builder, added once the outputs are checked (refused
+/// without the `recording` feature).
+#[cfg_attr(not(feature = "recording"), allow(unused_variables))]
+fn start_recording(sim: &mut Simulation, path: Option<&Path>, connect: bool) -> Result<(), String> {
     #[cfg(feature = "recording")]
-    recorder: Option<spherodem::recording::Recorder>,
-}
-
-impl Recording {
-    #[cfg(feature = "recording")]
-    fn start(
-        file: &SceneFile,
-        sim: &Simulation,
-        path: Option<&Path>,
-        connect: bool,
-    ) -> Result<Recording, String> {
-        use spherodem::recording::{Coloring, Recorder};
-        use spherodem::scene::ColorBy;
-        let output = &file.scene.output;
-        let coloring = match output.color {
-            ColorBy::Species => Coloring::Species,
-            ColorBy::Speed => Coloring::Speed,
+    {
+        use spherodem::sim::Plugin;
+        use spherodem::systems::record::{RecordTo, RecordingPlugin};
+        let to = match (path, connect) {
+            (_, true) => RecordTo::Viewer,
+            (Some(p), false) => RecordTo::File(p.to_path_buf()),
+            (None, false) => return Ok(()),
         };
-        let mut recorder = match (path, connect) {
-            (_, true) => {
-                Some(Recorder::connect(output.every, coloring).map_err(|e| e.to_string())?)
-            }
-            (Some(p), false) => {
-                Some(Recorder::to_file(p, output.every, coloring).map_err(|e| e.to_string())?)
-            }
-            (None, false) => None,
-        };
-        if let Some(r) = &mut recorder {
-            r.log_scene(&file.scene, sim).map_err(|e| e.to_string())?;
-        }
-        Ok(Recording { recorder })
+        RecordingPlugin { to }.setup(sim);
+        recording_error(sim).map_or(Ok(()), Err)
     }
-
     #[cfg(not(feature = "recording"))]
-    fn start(
-        _: &SceneFile,
-        _: &Simulation,
-        path: Option<&Path>,
-        connect: bool,
-    ) -> Result<Recording, String> {
+    {
         if path.is_some() || connect {
             return Err("this spherodem was built without the `recording` feature".into());
         }
-        Ok(Recording {})
-    }
-
-    /// A frame if one is due (or `force`d, for the first and last states).
-    #[cfg_attr(not(feature = "recording"), allow(unused_variables))]
-    fn frame(&mut self, sim: &Simulation, wall_per_step: f64, force: bool) -> Result<(), String> {
-        #[cfg(feature = "recording")]
-        if let Some(r) = &mut self.recorder
-            && (force || r.due(sim.clock().step))
-        {
-            r.frame(sim, wall_per_step).map_err(|e| e.to_string())?;
-        }
         Ok(())
     }
+}
 
-    fn finish(&self) -> Result<(), String> {
-        #[cfg(feature = "recording")]
-        if let Some(r) = &self.recorder {
-            r.flush().map_err(|e| e.to_string())?;
-        }
-        Ok(())
+/// The recording's first error, if any.
+#[cfg_attr(not(feature = "recording"), allow(unused_variables))]
+fn recording_error(sim: &Simulation) -> Option<String> {
+    #[cfg(feature = "recording")]
+    {
+        use spherodem::systems::record::ActiveRecording;
+        sim.world
+            .get_resource::<ActiveRecording>()
+            .and_then(|r| r.error.clone())
     }
+    #[cfg(not(feature = "recording"))]
+    None
+}
+
+/// The recording's last frame and flush.
+#[cfg_attr(not(feature = "recording"), allow(unused_variables))]
+fn finish_recording(sim: &mut Simulation) -> Result<(), String> {
+    #[cfg(feature = "recording")]
+    {
+        spherodem::systems::record::finish_recording(&mut sim.world)
+    }
+    #[cfg(not(feature = "recording"))]
+    Ok(())
 }
 
 /// How a run ended: what stopped it early (the dynamics, a signal or an
@@ -517,7 +495,7 @@ struct Ended {
 /// Whatever stopped it, every output that can still be written is: the
 /// trace and the recording flushed, the summary written, and a final
 /// checkpoint unless the state is broken.
-fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Recording) -> Ended {
+fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
     let (trace, summary) = (paths.trace, paths.summary);
     let checkpoints = paths.checkpoint;
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -529,9 +507,6 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
     let mut io = Vec::new();
-    if let Err(e) = record.frame(sim, 0.0, true) {
-        io.push(e);
-    }
     if let Some(path) = trace {
         match create(path).and_then(|out| {
             sim.set_trace_output(Box::new(out))
@@ -564,7 +539,6 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
     let mut failure = None;
     // Whether the state can still be checkpointed.
     let mut sound = true;
-    let mut last = Instant::now();
     // The step of the last checkpoint written.
     let mut written = u64::MAX;
     while io.is_empty() && sim.clock().step - first < total {
@@ -607,11 +581,9 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
             failure = Some(format!("interrupted at step {}", sim.clock().step));
             break;
         }
-        let now = Instant::now();
-        if let Err(e) = record.frame(sim, (now - last).as_secs_f64(), false) {
-            io.push(format!("step {}: {e}", sim.clock().step));
+        if let Some(e) = recording_error(sim) {
+            io.push(e);
         }
-        last = now;
         let c = sim.contacts();
         peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
         if sim.clock().step.is_multiple_of(16) {
@@ -654,7 +626,9 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs, mut record: Rec
     {
         io.push(e);
     }
-    if let Err(e) = record.frame(sim, 0.0, true).and_then(|_| record.finish()) {
+    if let Err(e) = finish_recording(sim)
+        && !io.contains(&e)
+    {
         io.push(e);
     }
     if sim.trace_error().is_none()

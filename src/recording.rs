@@ -24,7 +24,11 @@ use crate::components::SpeciesData;
 use crate::geometry::Skeleton;
 use crate::geometry::walls::Motion;
 use crate::scene::{Scene, WallSpec};
-use crate::sim::Simulation;
+use bevy_ecs::world::World;
+
+use crate::components::SpeciesTable;
+use crate::resources::{Clock, Contacts, Settings, Stats};
+use crate::sim::Particles;
 
 /// The application id recordings carry.
 pub const APP_ID: &str = "spherodem";
@@ -226,9 +230,8 @@ impl Recorder {
 
     /// The static geometry: walls, pouring regions, and each mesh species'
     /// rounded mesh (posed per frame).
-    pub fn log_scene(&mut self, scene: &Scene, sim: &Simulation) -> Result<(), RecordingError> {
-        let extent = sim
-            .particles()
+    pub fn log_scene(&mut self, scene: &Scene, world: &World) -> Result<(), RecordingError> {
+        let extent = Particles::of(world)
             .position
             .iter()
             .map(|p| p.abs().max_element())
@@ -346,7 +349,7 @@ impl Recorder {
                     .with_colors([Color::from_rgb(90, 90, 90)]),
             )?;
         }
-        for (k, s) in sim.species().iter().enumerate() {
+        for (k, s) in world.resource::<SpeciesTable>().0.iter().enumerate() {
             if matches!(
                 s.shape.skeleton(),
                 Skeleton::Triangle(_) | Skeleton::Tetrahedron(_)
@@ -371,10 +374,10 @@ impl Recorder {
     /// at the same step writes nothing.
     pub fn frame(
         &mut self,
-        sim: &Simulation,
+        world: &World,
         wall_seconds_per_step: f64,
     ) -> Result<(), RecordingError> {
-        let clock = sim.clock();
+        let clock = *world.resource::<Clock>();
         if self.last_step == Some(clock.step) {
             return Ok(());
         }
@@ -390,8 +393,8 @@ impl Recorder {
                 &Transform3D::from_translation_rotation(v3(t), quat(turn)),
             )?;
         }
-        let b = sim.particles();
-        let species = sim.species();
+        let b = Particles::of(world);
+        let species = &world.resource::<SpeciesTable>().0;
         let top_speed = b.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);
         for (k, s) in species.iter().enumerate() {
             let ids: Vec<usize> = (0..b.len())
@@ -408,20 +411,17 @@ impl Recorder {
                     .map(|&i| speed_color(b.velocity[i].length(), top_speed))
                     .collect(),
             };
-            self.log_species(&path, s, &ids, sim, colors)?;
+            self.log_species(&path, s, &ids, &b, colors)?;
         }
-        let c = sim.contacts();
-        let stats = sim.stats();
+        let c = world.resource::<Contacts>();
+        let stats = world.resource::<Stats>();
         let n = (c.pairs.len() + c.walls.len()).max(1) as f64;
         let mean_overlap = (c.pairs.iter().map(|x| x.overlap).sum::<f64>()
             + c.walls.iter().map(|x| x.overlap).sum::<f64>())
             / n;
-        let limit = sim
-            .world
-            .resource::<crate::resources::Settings>()
-            .max_overlap;
+        let limit = world.resource::<Settings>().max_overlap;
         for (name, value) in [
-            ("kinetic_energy", sim.kinetic_energy()),
+            ("kinetic_energy", b.kinetic_energy(species)),
             ("contacts", (c.pairs.len() + c.walls.len()) as f64),
             ("mean_overlap_over_xi_m", mean_overlap / limit),
             ("max_overlap_over_xi_m", stats.max_overlap.0 / limit),
@@ -442,10 +442,9 @@ impl Recorder {
         path: &str,
         s: &SpeciesData,
         ids: &[usize],
-        sim: &Simulation,
+        b: &Particles,
         colors: Vec<Color>,
     ) -> Result<(), RecordingError> {
-        let b = sim.particles();
         let r = s.shape.radius() as f32;
         match s.shape.skeleton() {
             Skeleton::Point(_) => {

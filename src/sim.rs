@@ -1362,6 +1362,19 @@ impl Particles {
         self.id.len()
     }
 
+    /// Kinetic energy, translational plus rotational, J.
+    pub fn kinetic_energy(&self, table: &[SpeciesData]) -> f64 {
+        (0..self.len())
+            .map(|i| {
+                let s = &table[self.species[i] as usize];
+                let q = self.orientation[i];
+                let l = q.inverse() * self.angular_momentum[i];
+                0.5 * s.mass * self.velocity[i].length_squared()
+                    + 0.5 * (l * l / s.inertia).element_sum()
+            })
+            .sum()
+    }
+
     /// Whether there is none.
     pub fn is_empty(&self) -> bool {
         self.id.is_empty()
@@ -1596,15 +1609,23 @@ impl Simulation {
 
     /// Kinetic energy, translational plus rotational, J.
     pub fn kinetic_energy(&self) -> f64 {
-        let b = self.particles();
+        let Some(mut state) = self
+            .world
+            .try_query::<(&SpeciesId, &Velocity, &Orientation, &AngularMomentum)>()
+        else {
+            return 0.0;
+        };
+        let Some((kind, v, q, l)) = one_table(state.contiguous_iter(&self.world)) else {
+            return 0.0;
+        };
         let table = self.species();
-        (0..b.len())
-            .map(|i| {
-                let s = &table[b.species[i] as usize];
-                let q = b.orientation[i];
-                let l = q.inverse() * b.angular_momentum[i];
-                0.5 * s.mass * b.velocity[i].length_squared()
-                    + 0.5 * (l * l / s.inertia).element_sum()
+        kind.iter()
+            .zip(v)
+            .zip(q.iter().zip(l))
+            .map(|((k, v), (q, l))| {
+                let s = &table[usize::from(k.0)];
+                let l = q.0.inverse() * l.0;
+                0.5 * s.mass * v.0.length_squared() + 0.5 * (l * l / s.inertia).element_sum()
             })
             .sum()
     }

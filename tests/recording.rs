@@ -206,3 +206,33 @@ fn interrupted_run_leaves_a_readable_recording() {
     let frames = ball_frames(&decode(&rrd));
     assert!(frames.len() >= 2, "only {} frames", frames.len());
 }
+
+/// A library user records a run with the plugin alone, no command line:
+/// the frames are the CLI's (every 100 steps and the last state), and the
+/// poses the run's.
+#[test]
+fn the_recording_plugin_records_without_the_cli() {
+    use spherodem::systems::record::{RecordTo, RecordingPlugin, finish_recording};
+    let text = scene(350, 100, 0.0);
+    let rrd = scratch("plugin.rrd");
+    let file = SceneFile::parse(Path::new("plugin.ron"), &text).unwrap();
+    let mut sim = SimulationBuilder::default()
+        .add_plugin(RecordingPlugin {
+            to: RecordTo::File(rrd.clone()),
+        })
+        .build(&file)
+        .unwrap();
+    sim.run(None).unwrap();
+    finish_recording(&mut sim.world).unwrap();
+    let frames = ball_frames(&decode(&rrd));
+    assert_eq!(
+        frames.keys().copied().collect::<Vec<_>>(),
+        vec![0, 100, 200, 300, 350]
+    );
+    let b = sim.particles();
+    let want: Vec<[f32; 3]> = (0..b.len())
+        .filter(|&i| b.species[i] == 0)
+        .map(|i| b.position[i].as_vec3().to_array())
+        .collect();
+    assert_eq!(frames[&350], want);
+}
