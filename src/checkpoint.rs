@@ -31,7 +31,7 @@ use crate::components::{ParticleId, SpeciesTable};
 use crate::resources::{Candidates, Clock, Contacts, NextId, Settings, Stats, Walls};
 use crate::resources::{Removed, Sinks, Sources};
 use crate::scene::SceneFile;
-use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_particle};
+use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_batch};
 
 /// The checkpoint format this build writes and reads: 4 since particles
 /// carry their ids and sinks their counts (3 held the particles as arrays;
@@ -381,26 +381,21 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
     for e in built {
         let _ = world.despawn(e);
     }
-    {
-        let settings = *world.resource::<Settings>();
-        let mut queue = bevy_ecs::world::CommandQueue::default();
-        let mut commands = Commands::new(&mut queue, world);
-        for p in saved {
-            spawn_particle(
-                &mut commands,
-                &settings,
-                p.id,
-                NewParticle {
-                    kind: p.species,
-                    position: p.position,
-                    orientation: p.orientation,
-                    velocity: p.velocity,
-                    angular_momentum: p.angular_momentum,
-                },
-            );
-        }
-        queue.apply(world);
-    }
+    let settings = *world.resource::<Settings>();
+    spawn_batch(
+        world,
+        &settings,
+        saved.iter().map(|p| {
+            let new = NewParticle {
+                kind: p.species,
+                position: p.position,
+                orientation: p.orientation,
+                velocity: p.velocity,
+                angular_momentum: p.angular_momentum,
+            };
+            (p.id, new)
+        }),
+    );
     world.insert_resource(NextId(state.next_id));
     for (s, removed) in world.resource_mut::<Sinks>().0.iter_mut().zip(state.sinks) {
         s.removed = removed;

@@ -9,7 +9,10 @@
 //! contiguous slices and never query entities one by one. The per-step
 //! arrays they also need ([`Posed`](crate::resources::Posed),
 //! [`Contacts`](crate::resources::Contacts)) are caches that named
-//! systems derive from the components each step.
+//! systems derive from the components each step. The engine's systems
+//! write the state columns without change ticks: every particle's state
+//! changes every step, so `Changed<Position>` tells nothing, and marking
+//! each column would cost a store per particle per column.
 
 use std::sync::Arc;
 
@@ -176,4 +179,23 @@ pub fn one_table<I: IntoIterator>(
          some particles have must use sparse-set storage (#[component(storage = \"SparseSet\")])"
     );
     Some(first)
+}
+
+/// Kinetic energy, translational plus rotational, of the particles' rows, J.
+pub fn kinetic_energy(
+    table: &[SpeciesData],
+    kind: &[u16],
+    velocity: &[DVec3],
+    orientation: &[DQuat],
+    momentum: &[DVec3],
+) -> f64 {
+    kind.iter()
+        .zip(velocity)
+        .zip(orientation.iter().zip(momentum))
+        .map(|((k, v), (q, l))| {
+            let s = &table[usize::from(*k)];
+            let l = q.inverse() * *l;
+            0.5 * s.mass * v.length_squared() + 0.5 * (l * l / s.inertia).element_sum()
+        })
+        .sum()
 }

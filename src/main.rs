@@ -17,7 +17,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use spherodem::checkpoint::resume;
 use spherodem::scene::SceneFile;
-use spherodem::sim::{Simulation, SimulationBuilder};
+use spherodem::sim::{Plugin, Simulation, SimulationBuilder};
+use spherodem::systems::record::SummaryPlugin;
 
 /// Distinct element simulations of spherosimplices.
 #[derive(Parser)]
@@ -440,7 +441,6 @@ impl Checkpoints {
 fn start_recording(sim: &mut Simulation, path: Option<&Path>, connect: bool) -> Result<(), String> {
     #[cfg(feature = "recording")]
     {
-        use spherodem::sim::Plugin;
         use spherodem::systems::record::{RecordTo, RecordingPlugin};
         let to = match (path, connect) {
             (_, true) => RecordTo::Viewer,
@@ -530,19 +530,14 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
     let start = Instant::now();
     let mark = CpuMark::now();
     let first = sim.clock().step;
-    // Run totals so far (a resumed run starts from the checkpoint's).
-    let (candidates_before, contacts_before) =
-        (sim.stats().candidates_total, sim.stats().contacts_total);
-    let mut particle_steps = 0u64;
-    let mut peak_contacts = 0usize;
-    let mut peak_energy = sim.kinetic_energy();
+    // The engine's totals and peaks, as a library user's summary has them.
+    SummaryPlugin.setup(sim);
     let mut failure = None;
     // Whether the state can still be checkpointed.
     let mut sound = true;
     // The step of the last checkpoint written.
     let mut written = u64::MAX;
     while io.is_empty() && sim.clock().step - first < total {
-        particle_steps += sim.particle_count() as u64;
         let step = sim.clock().step + 1;
         match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.step())) {
             Ok(Ok(())) => {}
@@ -583,11 +578,6 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
         }
         if let Some(e) = recording_error(sim) {
             io.push(e);
-        }
-        let c = sim.contacts();
-        peak_contacts = peak_contacts.max(c.pairs.len() + c.walls.len());
-        if sim.clock().step.is_multiple_of(16) {
-            peak_energy = peak_energy.max(sim.kinetic_energy());
         }
         if sim.clock().step.is_multiple_of(64) {
             bar.set_position(sim.clock().step - first);
@@ -640,59 +630,22 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
         ));
     }
     if let Some(path) = summary {
-        let done = sim.clock().step - first;
-        let stats = sim.stats();
-        let c = sim.contacts();
-        let report = json!({
-            "particles": sim.particle_count(),
-            "steps": done,
-            "simulated_time": sim.clock().time,
-            "time_step": sim.clock().dt,
-            "critical_time_step": sim.clock().critical_dt,
+        let engine = spherodem::systems::record::summary(sim);
+        let particle_steps = engine.particle_steps;
+        let mut report = serde_json::to_value(&engine).expect("json of plain values");
+        let extra = json!({
             "wall_seconds": wall,
             "us_per_particle_step": if particle_steps > 0 { wall * 1e6 / particle_steps as f64 } else { 0.0 },
             "cpu_seconds": cpu,
             "cpu_us_per_particle_step": cpu.filter(|_| particle_steps > 0).map(|c| c * 1e6 / particle_steps as f64),
             "steal": steal,
-            "contacts": {
-                "final": c.pairs.len() + c.walls.len(),
-                "mean": (stats.contacts_total - contacts_before) as f64 / done.max(1) as f64,
-                "peak": peak_contacts,
-            },
-            "kinetic_energy": energy,
-            "kinetic_energy_peak": peak_energy,
-            "outside_walls": sim.particles_outside_walls().len(),
-            "sources": poured.iter().map(|&(n, count)| json!({"poured": n, "count": count})).collect::<Vec<_>>(),
-            "sinks": sim.sinks().iter().map(|s| {
-                let r = s.removed;
-                // The discharge rate between the first and last removal.
-                let span = r.last - r.first;
-                let rate = |x: f64| (r.count > 1 && span > 0.0).then(|| x / span);
-                json!({
-                    "removed": r.count,
-                    "mass": r.mass,
-                    "first_time": r.first,
-                    "last_time": r.last,
-                    "particles_per_second": rate((r.count - 1) as f64),
-                    "kg_per_second": rate(r.mass * (r.count - 1) as f64 / r.count.max(1) as f64),
-                })
-            }).collect::<Vec<_>>(),
-            "max_overlap": stats.max_overlap_run,
-            "broad_phase": {
-                "name": sim.broad_phase_name(),
-                "candidate_pairs_per_step": (stats.candidates_total - candidates_before) as f64 / done.max(1) as f64,
-                "rebuilds": stats.broad.rebuilds,
-                "reuses": stats.broad.reuses,
-                "triangulation_edges": stats.broad.edges,
-                "facets_tested": stats.broad.facets_tested,
-                "flips": stats.broad.flips,
-                "filter_failures": stats.broad.filter_failures,
-                "placed": stats.broad.placed,
-            },
             "peak_rss_bytes": peak_rss_bytes(),
             "failure": failure,
             "output_errors": io,
         });
+        if let (Some(all), serde_json::Value::Object(extra)) = (report.as_object_mut(), extra) {
+            all.extend(extra);
+        }
         let text = serde_json::to_string_pretty(&report).expect("json of plain values");
         if let Err(e) = create(path).and_then(|mut out| {
             writeln!(out, "{text}")

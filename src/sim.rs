@@ -266,6 +266,20 @@ pub struct SimulationBuilder {
     plugins: Vec<Arc<dyn Plugin>>,
 }
 
+/// A scene's orientation (w, x, y, z) as a unit quaternion, `None` unless
+/// finite and non-zero. One whose squared length overflows or vanishes is
+/// divided by its largest component first.
+fn unit_quaternion((w, x, y, z): (f64, f64, f64, f64)) -> Option<DQuat> {
+    let q = DQuat::from_xyzw(x, y, z, w);
+    let scale = DVec4::from(q).abs().max_element();
+    let q = if q.length().is_normal() || !(scale > 0.0 && scale.is_finite()) {
+        q
+    } else {
+        DQuat::from_vec4(DVec4::from(q) / scale)
+    };
+    (q.is_finite() && scale > 0.0).then(|| q.normalize())
+}
+
 /// A particle's state when it enters the simulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NewParticle {
@@ -303,10 +317,20 @@ impl NewParticle {
     }
 }
 
-/// Spawn particle `id`: an entity with every component a particle has in
-/// this scene (a torque only where contacts can turn particles).
-pub fn spawn_particle(commands: &mut Commands, settings: &Settings, id: u32, p: NewParticle) {
-    let state = (
+/// The components of a particle but its torque.
+type ParticleState = (
+    ParticleId,
+    SpeciesId,
+    Position,
+    Orientation,
+    Velocity,
+    AngularMomentum,
+    Force,
+);
+
+/// The components of particle `id` but its torque.
+fn particle_state(id: u32, p: NewParticle) -> ParticleState {
+    (
         ParticleId(id),
         SpeciesId(p.kind),
         Position(p.position),
@@ -314,11 +338,34 @@ pub fn spawn_particle(commands: &mut Commands, settings: &Settings, id: u32, p: 
         Velocity(p.velocity),
         AngularMomentum(p.angular_momentum),
         Force::default(),
-    );
+    )
+}
+
+/// Spawn particle `id`: an entity with every component a particle has in
+/// this scene (a torque only where contacts can turn particles).
+pub fn spawn_particle(commands: &mut Commands, settings: &Settings, id: u32, p: NewParticle) {
     if settings.spin {
-        let _ = commands.spawn((state, Torque::default()));
+        let _ = commands.spawn((particle_state(id, p), Torque::default()));
     } else {
-        let _ = commands.spawn(state);
+        let _ = commands.spawn(particle_state(id, p));
+    }
+}
+
+/// Spawn particles `(id, state)` in one batch, in order (their rows), as
+/// [`spawn_particle`] does one.
+pub fn spawn_batch(
+    world: &mut World,
+    settings: &Settings,
+    particles: impl ExactSizeIterator<Item = (u32, NewParticle)>,
+) {
+    if settings.spin {
+        world
+            .spawn_batch(particles.map(|(id, p)| (particle_state(id, p), Torque::default())))
+            .for_each(drop);
+    } else {
+        world
+            .spawn_batch(particles.map(|(id, p)| particle_state(id, p)))
+            .for_each(drop);
     }
 }
 
@@ -993,10 +1040,14 @@ impl SimulationBuilder {
         // Explicit particles, after the resources: a resource lives on an
         // entity of its own, in a sparse set as long as the largest entity
         // index holding it, so resources made after 32 000 particles took
-        // 64 bytes per particle.
+        // 64 bytes per particle (each resource a plugin adds still costs
+        // 4: bevy gives a despawned entity's index to no new one).
+        world.insert_resource(NextId(sc.particles.len() as u32));
+        world.insert_resource(needs);
+        // Checked first, then spawned in one batch, which sizes the
+        // particles' table exactly (one by one, each column doubles).
+        let mut kinds = Vec::with_capacity(sc.particles.len());
         {
-            let mut queue = bevy_ecs::world::CommandQueue::default();
-            let mut commands = Commands::new(&mut queue, &world);
             let table = &world.resource::<SpeciesTable>().0;
             for (k, p) in sc.particles.iter().enumerate() {
                 let field = format!("particles[{k}]");
@@ -1018,26 +1069,16 @@ impl SimulationBuilder {
                     &format!("{field}.angular_velocity"),
                     p.angular_velocity,
                 )?;
-                let (w, x, y, z) = p.orientation;
-                let q = DQuat::from_xyzw(x, y, z, w);
-                // One whose squared length overflows or vanishes is divided
-                // by its largest component first.
-                let scale = DVec4::from(q).abs().max_element();
-                let q = if q.length().is_normal() || !(scale > 0.0 && scale.is_finite()) {
-                    q
-                } else {
-                    DQuat::from_vec4(DVec4::from(q) / scale)
-                };
-                if !(q.is_finite() && scale > 0.0) {
+                let Some(q) = unit_quaternion(p.orientation) else {
                     return Err(file.error(
                         format!("{field}.orientation"),
                         "must be a finite non-zero quaternion (w, x, y, z)",
                     ));
-                }
+                };
                 // Finite speeds whose energy overflows (a spin of 1e200
                 // rad/s) would make every energy of the run infinite.
                 let s = &table[kind as usize];
-                let w = q.normalize().inverse() * p.angular_velocity;
+                let w = q.inverse() * p.angular_velocity;
                 let energy = 0.5 * (s.mass * p.velocity.length_squared() + (s.inertia * w).dot(w));
                 if !energy.is_finite() {
                     return Err(file.error(
@@ -1048,25 +1089,33 @@ impl SimulationBuilder {
                         ),
                     ));
                 }
-                spawn_particle(
-                    &mut commands,
-                    &settings,
-                    k as u32,
-                    NewParticle::spinning(
-                        table,
+                kinds.push(kind);
+            }
+        }
+        let table = world.resource::<SpeciesTable>().0.clone();
+        spawn_batch(
+            &mut world,
+            &settings,
+            sc.particles
+                .iter()
+                .zip(kinds)
+                .enumerate()
+                .map(|(k, (p, kind))| {
+                    let q = unit_quaternion(p.orientation).expect("checked above");
+                    let new = NewParticle::spinning(
+                        &table,
                         kind,
                         p.position,
-                        q.normalize(),
+                        q,
                         p.velocity,
                         p.angular_velocity,
-                    ),
-                );
-            }
-            queue.apply(&mut world);
-        }
-        world.insert_resource(NextId(sc.particles.len() as u32));
-        check_initial_overlaps(file, &mut world)?;
-        world.insert_resource(needs);
+                    );
+                    (k as u32, new)
+                }),
+        );
+        let (posed, bounding) = check_initial_overlaps(file, &mut world)?;
+        *world.resource_mut::<Posed>() = posed;
+        world.resource_mut::<Bounding>().0 = bounding;
         let mut sim = Simulation {
             world,
             schedule: stages(),
@@ -1174,31 +1223,39 @@ fn check_region(
 }
 
 /// Explicit particles may start overlapping by up to ξ_m (a settled bed does);
-/// more is refused, naming both particles.
-fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), SceneError> {
-    let bodies = Particles::of(world);
+/// more is refused, naming both particles. Gives their poses and bounding
+/// radii, for the world's caches.
+fn check_initial_overlaps(
+    file: &SceneFile,
+    world: &mut World,
+) -> Result<(Posed, Vec<f64>), SceneError> {
+    let mut state = world.query::<(&Position, &Orientation, &AngularMomentum, &SpeciesId)>();
+    let (position, orientation, momentum, kinds) = match one_table(state.contiguous_iter(world)) {
+        Some((x, q, l, k)) => (values(x), values(q), values(l), values(k)),
+        None => return Ok((Posed::default(), Vec::new())),
+    };
     let table = &world.resource::<SpeciesTable>().0;
     let limit = world.resource::<Settings>().max_overlap;
+    // Posed into the world's cache, which the first step reuses.
     let mut posed = Posed::default();
     let mut bounding = Vec::new();
-    let state = PoseInput {
-        position: &bodies.position,
-        orientation: &bodies.orientation,
-        momentum: &bodies.angular_momentum,
-        kinds: &bodies.species,
+    let pose = PoseInput {
+        position,
+        orientation,
+        momentum,
+        kinds,
     };
-    posed.update(&mut bounding, table, state, true);
-    let posed = &posed;
+    posed.update(&mut bounding, table, pose, true);
     let mut grid = Grid::new(0.0);
     let mut pairs = Vec::new();
-    grid.update(posed, &bodies.position, &bounding, &mut pairs);
+    grid.update(&posed, position, &bounding, &mut pairs);
     for (i, j) in pairs {
         let (si, sj) = (
-            &table[bodies.species[i as usize] as usize],
-            &table[bodies.species[j as usize] as usize],
+            &table[kinds[i as usize] as usize],
+            &table[kinds[j as usize] as usize],
         );
-        let va = posed.skeleton_at(&bodies.position, i as usize, si.vertex_count());
-        let vb = posed.skeleton_at(&bodies.position, j as usize, sj.vertex_count());
+        let va = posed.skeleton_at(position, i as usize, si.vertex_count());
+        let vb = posed.skeleton_at(position, j as usize, sj.vertex_count());
         if let Some(g) = pair_geometry(va, si.shape.radius(), vb, sj.shape.radius())
             && g.overlap > limit
         {
@@ -1212,9 +1269,9 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
         }
     }
     for (w, wall) in world.resource::<Walls>().0.iter().enumerate() {
-        for i in 0..bodies.len() {
-            let s = &table[bodies.species[i] as usize];
-            let skeleton = posed.skeleton_at(&bodies.position, i, s.vertex_count());
+        for i in 0..position.len() {
+            let s = &table[kinds[i] as usize];
+            let skeleton = posed.skeleton_at(position, i, s.vertex_count());
             let (d, _, _) = wall_distance(wall, skeleton);
             if s.shape.radius() - d > limit {
                 return Err(file.error(
@@ -1227,7 +1284,7 @@ fn check_initial_overlaps(file: &SceneFile, world: &mut World) -> Result<(), Sce
             }
         }
     }
-    Ok(())
+    Ok((posed, bounding))
 }
 
 /// Run `work`, which is made of short parallel loops with serial work
@@ -1364,15 +1421,13 @@ impl Particles {
 
     /// Kinetic energy, translational plus rotational, J.
     pub fn kinetic_energy(&self, table: &[SpeciesData]) -> f64 {
-        (0..self.len())
-            .map(|i| {
-                let s = &table[self.species[i] as usize];
-                let q = self.orientation[i];
-                let l = q.inverse() * self.angular_momentum[i];
-                0.5 * s.mass * self.velocity[i].length_squared()
-                    + 0.5 * (l * l / s.inertia).element_sum()
-            })
-            .sum()
+        kinetic_energy(
+            table,
+            &self.species,
+            &self.velocity,
+            &self.orientation,
+            &self.angular_momentum,
+        )
     }
 
     /// Whether there is none.
@@ -1618,28 +1673,32 @@ impl Simulation {
         let Some((kind, v, q, l)) = one_table(state.contiguous_iter(&self.world)) else {
             return 0.0;
         };
-        let table = self.species();
-        kind.iter()
-            .zip(v)
-            .zip(q.iter().zip(l))
-            .map(|((k, v), (q, l))| {
-                let s = &table[usize::from(k.0)];
-                let l = q.0.inverse() * l.0;
-                0.5 * s.mass * v.0.length_squared() + 0.5 * (l * l / s.inertia).element_sum()
-            })
-            .sum()
+        kinetic_energy(
+            self.species(),
+            values(kind),
+            values(v),
+            values(q),
+            values(l),
+        )
     }
 
     /// Ids of particles whose mass centre is beyond some wall (escaped).
     pub fn particles_outside_walls(&self) -> Vec<u32> {
         let walls = &self.world.resource::<Walls>().0;
-        let b = self.particles();
-        (0..b.len() as u32)
-            .filter(|&i| {
-                walls.iter().any(|w| {
-                    wall_distance(w, std::slice::from_ref(&b.position[i as usize])).0 < 0.0
-                })
+        let Some(mut state) = self.world.try_query::<(&ParticleId, &Position)>() else {
+            return Vec::new();
+        };
+        let Some((ids, x)) = one_table(state.contiguous_iter(&self.world)) else {
+            return Vec::new();
+        };
+        ids.iter()
+            .zip(x)
+            .filter(|(_, x)| {
+                walls
+                    .iter()
+                    .any(|w| wall_distance(w, std::slice::from_ref(&x.0)).0 < 0.0)
             })
+            .map(|(id, _)| id.0)
             .collect()
     }
 

@@ -21,7 +21,7 @@ pub fn gravity(
         return;
     };
     let weight: Vec<DVec3> = species.0.iter().map(|s| g.0 * s.mass).collect();
-    values_mut(&mut force)
+    values_mut(force.bypass_change_detection())
         .par_chunks_mut(MIN_LEN)
         .zip(values(kind).par_chunks(MIN_LEN))
         .for_each(|(fs, ks)| {

@@ -162,9 +162,9 @@ pub fn forces<L: ForceLaw>(
         return;
     };
     let (species, position, velocity) = (values(species), values(position), values(velocity));
-    let force = values_mut(&mut force);
+    let force = values_mut(force.bypass_change_detection());
     let torque = match (&mut torque, settings.spin) {
-        (Some(t), true) => values_mut(t),
+        (Some(t), true) => values_mut(t.bypass_change_detection()),
         _ => &mut [][..],
     };
     let laws = Laws {

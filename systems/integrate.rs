@@ -55,7 +55,10 @@ pub fn translate(
     else {
         return;
     };
-    let (velocity, position) = (values_mut(&mut velocity), values_mut(&mut position));
+    let (velocity, position) = (
+        values_mut(velocity.bypass_change_detection()),
+        values_mut(position.bypass_change_detection()),
+    );
     let (force, kind, ids) = (values(force), values(kind), values(ids));
     let table = &species.0;
     // Each species' kick step: 0 for fixed particles, whose velocity then
@@ -260,7 +263,10 @@ pub fn rotate(
     else {
         return;
     };
-    let (momentum, orientation) = (values_mut(&mut momentum), values_mut(&mut orientation));
+    let (momentum, orientation) = (
+        values_mut(momentum.bypass_change_detection()),
+        values_mut(orientation.bypass_change_detection()),
+    );
     let (torque, kind, ids) = (values(torque), values(kind), values(ids));
     let dt = clock.dt;
     let rotors: Vec<Rotor> = species.0.iter().map(|s| Rotor::of(s.inertia)).collect();

@@ -4,6 +4,10 @@
 use bevy_ecs::prelude::*;
 
 use crate::components::one_table;
+use serde::Serialize;
+
+use crate::resources::Contacts;
+use crate::sim::{Plugin, Simulation, Stage};
 use crate::trace::{Trace, Traced};
 
 use crate::components::{
@@ -183,5 +187,228 @@ mod recording {
             Some(e) => Err(e),
             None => Ok(()),
         }
+    }
+}
+
+/// A run's summary as the engine sees it: a plugin whose system of
+/// [`Stage::Record`] keeps the run's totals and peaks, and [`summary`]
+/// reads them with the state. The CLI adds its wall and CPU times, memory,
+/// and what stopped the run, and writes it as JSON.
+pub struct SummaryPlugin;
+
+/// The totals and peaks of a run since the summary began.
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct RunTotals {
+    /// The step it began at.
+    pub first_step: u64,
+    /// The run's candidate pairs and contacts before it (a resumed run
+    /// starts from the checkpoint's).
+    pub candidates_before: u64,
+    /// See `candidates_before`.
+    pub contacts_before: u64,
+    /// Particles summed over the steps.
+    pub particle_steps: u64,
+    /// Most contacts (pairs and walls) at a step.
+    pub peak_contacts: usize,
+    /// Highest kinetic energy seen (every 16 steps, and at the start), J.
+    pub peak_energy: f64,
+}
+
+impl Plugin for SummaryPlugin {
+    fn setup(&self, sim: &mut Simulation) {
+        let stats = sim.stats();
+        let totals = RunTotals {
+            first_step: sim.clock().step,
+            candidates_before: stats.candidates_total,
+            contacts_before: stats.contacts_total,
+            particle_steps: 0,
+            peak_contacts: 0,
+            peak_energy: sim.kinetic_energy(),
+        };
+        let _ = sim
+            .insert_resource(totals)
+            .add_builtin_systems(Stage::Record, tally);
+    }
+}
+
+/// This step's share of the totals and peaks.
+pub fn tally(
+    mut totals: ResMut<RunTotals>,
+    clock: Res<Clock>,
+    contacts: Res<Contacts>,
+    species: Res<SpeciesTable>,
+    particles: Query<(&SpeciesId, &Velocity, &Orientation, &AngularMomentum)>,
+) {
+    let Some((kind, v, q, l)) = one_table(particles.contiguous_iter()) else {
+        return;
+    };
+    totals.particle_steps += kind.len() as u64;
+    totals.peak_contacts = totals
+        .peak_contacts
+        .max(contacts.pairs.len() + contacts.walls.len());
+    if clock.step.is_multiple_of(16) {
+        let energy = crate::components::kinetic_energy(
+            &species.0,
+            values(kind),
+            values(v),
+            values(q),
+            values(l),
+        );
+        totals.peak_energy = totals.peak_energy.max(energy);
+    }
+}
+
+/// A source's progress.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SourceSummary {
+    /// Particles poured.
+    pub poured: u64,
+    /// Particles it was asked for.
+    pub count: u64,
+}
+
+/// What left through a sink.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SinkSummary {
+    /// Particles.
+    pub removed: u64,
+    /// Their mass, kg.
+    pub mass: f64,
+    /// When the first and the last left, s.
+    pub first_time: f64,
+    /// See `first_time`.
+    pub last_time: f64,
+    /// The discharge between the first and the last removal, particles per
+    /// second (none before two removals).
+    pub particles_per_second: Option<f64>,
+    /// The same in kg per second.
+    pub kg_per_second: Option<f64>,
+}
+
+/// Contacts of the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ContactSummary {
+    /// At the last step.
+    #[serde(rename = "final")]
+    pub last: usize,
+    /// Per step.
+    pub mean: f64,
+    /// Most at a step.
+    pub peak: usize,
+}
+
+/// The broad phase's counters.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BroadSummary {
+    /// Its name.
+    pub name: &'static str,
+    /// Candidate pairs per step.
+    pub candidate_pairs_per_step: f64,
+    /// Full rebuilds.
+    pub rebuilds: u64,
+    /// Steps whose pairs stood.
+    pub reuses: u64,
+    /// Edges of the triangulation.
+    pub triangulation_edges: u64,
+    /// Local regularity tests.
+    pub facets_tested: u64,
+    /// Flips.
+    pub flips: u64,
+    /// Predicate calls the floating-point filter could not decide.
+    pub filter_failures: u64,
+    /// Particles moved in the triangulation again.
+    pub placed: u64,
+}
+
+/// The engine's part of a run's summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Particles at the end.
+    pub particles: usize,
+    /// Steps done.
+    pub steps: u64,
+    /// Simulated time at the end, s.
+    pub simulated_time: f64,
+    /// The time step, s.
+    pub time_step: f64,
+    /// The critical step, s.
+    pub critical_time_step: f64,
+    /// Particles summed over the steps.
+    pub particle_steps: u64,
+    /// Contacts.
+    pub contacts: ContactSummary,
+    /// Kinetic energy at the end, J.
+    pub kinetic_energy: f64,
+    /// Its peak, J.
+    pub kinetic_energy_peak: f64,
+    /// Particles whose mass centre is beyond a wall.
+    pub outside_walls: usize,
+    /// Each source's progress.
+    pub sources: Vec<SourceSummary>,
+    /// What left through each sink.
+    pub sinks: Vec<SinkSummary>,
+    /// The largest overlap of the run, m.
+    pub max_overlap: f64,
+    /// The broad phase.
+    pub broad_phase: BroadSummary,
+}
+
+/// The summary of the run so far ([`SummaryPlugin`] keeps its totals).
+pub fn summary(sim: &Simulation) -> Summary {
+    let totals = *sim.world.resource::<RunTotals>();
+    let clock = sim.clock();
+    let stats = sim.stats();
+    let c = sim.contacts();
+    let done = clock.step - totals.first_step;
+    let per_step = |x: u64| x as f64 / done.max(1) as f64;
+    Summary {
+        particles: sim.particle_count(),
+        steps: done,
+        simulated_time: clock.time,
+        time_step: clock.dt,
+        critical_time_step: clock.critical_dt,
+        particle_steps: totals.particle_steps,
+        contacts: ContactSummary {
+            last: c.pairs.len() + c.walls.len(),
+            mean: per_step(stats.contacts_total - totals.contacts_before),
+            peak: totals.peak_contacts,
+        },
+        kinetic_energy: sim.kinetic_energy(),
+        kinetic_energy_peak: totals.peak_energy,
+        outside_walls: sim.particles_outside_walls().len(),
+        sources: sim
+            .poured()
+            .into_iter()
+            .map(|(poured, count)| SourceSummary { poured, count })
+            .collect(),
+        sinks: sim
+            .sinks()
+            .iter()
+            .map(|s| {
+                let r = s.removed;
+                let span = r.last - r.first;
+                let rate = |x: f64| (r.count > 1 && span > 0.0).then(|| x / span);
+                SinkSummary {
+                    removed: r.count,
+                    mass: r.mass,
+                    first_time: r.first,
+                    last_time: r.last,
+                    particles_per_second: rate((r.count - 1) as f64),
+                    kg_per_second: rate(r.mass * (r.count - 1) as f64 / r.count.max(1) as f64),
+                }
+            })
+            .collect(),
+        max_overlap: stats.max_overlap_run,
+        broad_phase: BroadSummary {
+            name: sim.broad_phase_name(),
+            candidate_pairs_per_step: per_step(stats.candidates_total - totals.candidates_before),
+            rebuilds: stats.broad.rebuilds,
+            reuses: stats.broad.reuses,
+            triangulation_edges: stats.broad.edges,
+            facets_tested: stats.broad.facets_tested,
+            flips: stats.broad.flips,
+            filter_failures: stats.broad.filter_failures,
+            placed: stats.broad.placed,
+        },
     }
 }
