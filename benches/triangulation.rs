@@ -20,7 +20,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use glam::DVec3;
 use spherodem::broad::{ActiveBroadPhase, Bounding};
 use spherodem::broad::{BroadPhase, Grid};
-use spherodem::resources::Posed;
+use spherodem::posed::Posed;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 use spherodem::triangulation::TriangulationBroadPhase;

@@ -27,6 +27,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use crate::broad::ActiveBroadPhase;
+use crate::codec::decode_all;
 use crate::components::{ParticleId, SpeciesTable};
 use crate::resources::{Candidates, Clock, Contacts, NextId, Settings, Stats, Walls};
 use crate::resources::{Removed, Sinks, Sources};
@@ -231,15 +232,6 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
         ));
     }
     decode_all(payload).map_err(|e| fail(format!("cannot decode the state: {e}")))
-}
-
-/// Decode `bytes` as one `T` with nothing left over.
-pub(crate) fn decode_all<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
-    match postcard::take_from_bytes(bytes) {
-        Ok((value, [])) => Ok(value),
-        Ok((_, rest)) => Err(format!("{} bytes left over after the state", rest.len())),
-        Err(e) => Err(e.to_string()),
-    }
 }
 
 /// Read a checkpoint and rebuild its simulation, ready to step on. If

@@ -7,7 +7,7 @@
 //! component of all particles as one dense slice, indexed by the
 //! particle's row (`Query::contiguous_iter`): the hot loops run over
 //! contiguous slices and never query entities one by one. The per-step
-//! arrays they also need ([`Posed`](crate::resources::Posed),
+//! arrays they also need ([`Posed`](crate::posed::Posed),
 //! [`Contacts`](crate::resources::Contacts)) are caches that named
 //! systems derive from the components each step. The engine's systems
 //! write the state columns without change ticks: every particle's state

@@ -3,11 +3,13 @@
 
 pub mod broad;
 pub mod checkpoint;
+pub mod codec;
 pub mod components;
 pub mod contact;
 pub mod failure;
 pub mod geometry;
 pub mod par;
+pub mod posed;
 #[cfg(feature = "recording")]
 pub mod recording;
 pub mod resources;

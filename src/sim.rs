@@ -23,6 +23,7 @@ use crate::failure::*;
 use crate::geometry::covering::vertex_weights;
 use crate::geometry::walls::{Motion, Wall, wall_distance};
 use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_species};
+use crate::posed::{PoseInput, Posed};
 use crate::resources::*;
 use crate::scene::{
     BroadPhaseSpec, End, MaterialSpec, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
@@ -513,310 +514,17 @@ impl SimulationBuilder {
     /// `trace` receives the trace rows, if the scene or caller traces.
     pub fn build(&self, file: &SceneFile) -> Result<Simulation, SceneError> {
         let sc = &file.scene;
-        positive(file, "max_overlap", sc.max_overlap)?;
-        finite(file, "gravity", sc.gravity)?;
-        match sc.time_step {
-            TimeStep::Seconds(s) => positive(file, "time_step", s)?,
-            TimeStep::Critical(f) => {
-                if !(f > 0.0 && f <= 1.0) {
-                    return Err(file.error(
-                        "time_step",
-                        format!("fraction of the critical step must be in (0, 1], got {f}"),
-                    ));
-                }
-            }
-        }
-        match sc.end {
-            End::Time(t) => positive(file, "end", t)?,
-            End::Steps(0) => return Err(file.error("end", "must be at least one step")),
-            End::Steps(_) => {}
-        }
-        if sc.output.every == 0 {
-            return Err(file.error("output.every", "must be at least 1"));
-        }
-        if let Some(c) = &sc.output.checkpoint {
-            if c.every == 0 {
-                return Err(file.error("output.checkpoint.every", "must be at least 1"));
-            }
-            if c.path.is_empty() {
-                return Err(file.error("output.checkpoint.path", "must not be empty"));
-            }
-        }
-        // Materials.
-        if sc.materials.is_empty() {
-            return Err(file.error("materials", "at least one material is needed"));
-        }
-        let mut material_index = BTreeMap::new();
-        for (k, m) in sc.materials.iter().enumerate() {
-            positive(file, &format!("materials[{k}].density"), m.density)?;
-            if !(m.rolling_friction.is_finite() && m.rolling_friction >= 0.0) {
-                return Err(file.error(
-                    format!("materials[{k}].rolling_friction"),
-                    format!("must be finite and >= 0, got {}", m.rolling_friction),
-                ));
-            }
-            if material_index.insert(m.name.as_str(), k).is_some() {
-                return Err(file.error(
-                    format!("materials[{k}].name"),
-                    format!("duplicate material `{}`", m.name),
-                ));
-            }
-        }
-        let find_material = |field: String, name: &str| {
-            material_index
-                .get(name)
-                .copied()
-                .ok_or_else(|| file.error(field, format!("unknown material `{name}`")))
-        };
-        // Species.
-        if sc.species.is_empty() {
-            return Err(file.error("species", "at least one species is needed"));
-        }
-        let mut shapes = Vec::new();
-        let mut species_index = BTreeMap::new();
-        for (k, s) in sc.species.iter().enumerate() {
-            let field = format!("species[{k}].shape");
-            let shape = match &s.shape {
-                ShapeSpec::Sphere { radius } => {
-                    Spherosimplex::regular(SkeletonKind::Point, 0.0, *radius)
-                }
-                ShapeSpec::Regular { kind, l, radius } => {
-                    Spherosimplex::regular(*kind, *l, *radius)
-                }
-                ShapeSpec::EqualVolume {
-                    kind,
-                    l_over_r,
-                    diameter,
-                } => Spherosimplex::regular_with_volume_of_sphere(*kind, *l_over_r, *diameter),
-                ShapeSpec::Vertices { vertices, radius } => {
-                    if vertices.is_empty() || vertices.len() > 4 {
-                        return Err(file.error(
-                            format!("{field}.vertices"),
-                            format!("a skeleton has 1 to 4 vertices, got {}", vertices.len()),
-                        ));
-                    }
-                    Spherosimplex::new(Skel::from_vertices(vertices), *radius)
-                }
-            }
-            .map_err(|e| {
-                let at = match &e {
-                    crate::geometry::ShapeError::Radius(_) => format!("{field}.radius"),
-                    crate::geometry::ShapeError::Size { name: "l/r", .. } => {
-                        format!("{field}.l_over_r")
-                    }
-                    crate::geometry::ShapeError::Size { name: "d", .. } => {
-                        format!("{field}.diameter")
-                    }
-                    crate::geometry::ShapeError::Size { name, .. } => format!("{field}.{name}"),
-                    _ => field.clone(),
-                };
-                file.error(at, e.to_string())
-            })?;
-            shapes.push(shape);
-            if species_index.insert(s.name.as_str(), k).is_some() {
-                return Err(file.error(
-                    format!("species[{k}].name"),
-                    format!("duplicate species `{}`", s.name),
-                ));
-            }
-        }
-        let covers = cover_species(&shapes, sc.max_overlap).map_err(|e| match e {
-            crate::geometry::covering::CoveringError::TooSharp { species, .. } => {
-                file.error(format!("species[{species}].shape"), e.to_string())
-            }
-            other => file.error("max_overlap", other.to_string()),
-        })?;
-        let mut table = Vec::new();
-        for (k, ((s, shape), cover)) in sc.species.iter().zip(shapes).zip(covers).enumerate() {
-            let material = find_material(format!("species[{k}].material"), &s.material)?;
-            let density = sc.materials[material].density;
-            let (mass, inertia) = (
-                density * shape.volume(),
-                shape.principal_inertia() * density,
-            );
-            // A huge density or a tiny shape can take the inertia past
-            // f64's range, where every later number would be inf or 0.
-            if !(mass.is_finite()
-                && mass > 0.0
-                && inertia.is_finite()
-                && inertia.min_element() > 0.0)
-            {
-                return Err(file.error(
-                    format!("species[{k}]"),
-                    format!(
-                        "mass {mass:e} kg and principal moments {inertia} kg m² (density {density:e} of `{}`): each must be finite and > 0",
-                        s.material
-                    ),
-                ));
-            }
-            table.push(SpeciesData {
-                name: s.name.clone(),
-                mass,
-                inertia,
-                bounding_radius: shape.bounding_radius(),
-                covering_weights: cover
-                    .iter()
-                    .map(|c| vertex_weights(shape.skeleton().vertices(), c.centre))
-                    .collect(),
-                covering: Arc::from(cover),
-                material: material as u16,
-                shape,
-                fixed: false,
-            });
-        }
-        // A species' fixed particles are a twin species of its own, so that
-        // the pair tables treat them as infinitely massive.
-        let mut fixed_twin: Vec<Option<u16>> = vec![None; table.len()];
-        for p in sc.particles.iter().filter(|p| p.fixed) {
-            if let Some(&k) = species_index.get(p.species.as_str())
-                && fixed_twin[k].is_none()
-            {
-                let mut twin = table[k].clone();
-                twin.name = format!("{}_fixed", twin.name);
-                twin.fixed = true;
-                fixed_twin[k] = Some(table.len() as u16);
-                table.push(twin);
-            }
-        }
-        let find_species = |field: String, name: &str| {
-            species_index
-                .get(name)
-                .map(|k| *k as u16)
-                .ok_or_else(|| file.error(field, format!("unknown species `{name}`")))
-        };
-        // Walls.
-        let mut walls = Vec::new();
-        let mut moving = Vec::new();
-        for (k, w) in sc.walls.iter().enumerate() {
-            let field = format!("walls[{k}]");
-            let first = walls.len();
-            let motion = match *w {
-                WallSpec::Plane {
-                    point,
-                    normal,
-                    motion,
-                } => {
-                    coordinate(file, &format!("{field}.point"), point)?;
-                    let normal = unit(file, &format!("{field}.normal"), normal)?;
-                    walls.push(Wall::Plane { point, normal });
-                    motion
-                }
-                WallSpec::Cylinder {
-                    centre,
-                    radius,
-                    floor,
-                    motion,
-                } => {
-                    extent(file, &format!("{field}.radius"), radius)?;
-                    coordinate(
-                        file,
-                        &format!("{field}.centre"),
-                        DVec3::new(centre.0, centre.1, floor.unwrap_or(0.0)),
-                    )?;
-                    walls.push(Wall::Cylinder {
-                        centre: DVec3::new(centre.0, centre.1, 0.0),
-                        axis: DVec3::Z,
-                        radius,
-                    });
-                    if let Some(z) = floor {
-                        walls.push(Wall::Plane {
-                            point: DVec3::new(centre.0, centre.1, z),
-                            normal: DVec3::Z,
-                        });
-                    }
-                    motion
-                }
-                WallSpec::Tube {
-                    point,
-                    axis,
-                    radius,
-                    motion,
-                } => {
-                    coordinate(file, &format!("{field}.point"), point)?;
-                    let axis = unit(file, &format!("{field}.axis"), axis)?;
-                    extent(file, &format!("{field}.radius"), radius)?;
-                    walls.push(Wall::Cylinder {
-                        centre: point,
-                        axis,
-                        radius,
-                    });
-                    motion
-                }
-                WallSpec::Funnel {
-                    outlet,
-                    axis,
-                    outlet_radius,
-                    top_radius,
-                    height,
-                    motion,
-                } => {
-                    coordinate(file, &format!("{field}.outlet"), outlet)?;
-                    let axis = unit(file, &format!("{field}.axis"), axis)?;
-                    if !(outlet_radius.is_finite() && outlet_radius >= 0.0) {
-                        return Err(file.error(
-                            format!("{field}.outlet_radius"),
-                            format!("must be finite and >= 0, got {outlet_radius}"),
-                        ));
-                    }
-                    extent(file, &format!("{field}.top_radius"), top_radius)?;
-                    extent(file, &format!("{field}.height"), height)?;
-                    walls.push(Wall::Funnel {
-                        outlet,
-                        axis,
-                        outlet_radius,
-                        top_radius,
-                        height,
-                    });
-                    motion
-                }
-                WallSpec::Box { min, max, motion } => {
-                    coordinate(file, &format!("{field}.min"), min)?;
-                    coordinate(file, &format!("{field}.max"), max)?;
-                    if !min.cmplt(max).all() {
-                        return Err(file.error(
-                            format!("{field}.max"),
-                            "box needs finite min < max on every axis",
-                        ));
-                    }
-                    for n in [DVec3::X, DVec3::Y, DVec3::Z] {
-                        walls.push(Wall::Plane {
-                            point: min,
-                            normal: n,
-                        });
-                        walls.push(Wall::Plane {
-                            point: max,
-                            normal: -n,
-                        });
-                    }
-                    motion
-                }
-            };
-            if let Some(m) = motion {
-                let m = checked_motion(file, &format!("{field}.motion"), m)?;
-                moving.extend((first..walls.len()).map(|i| (i, walls[i], m)));
-            }
-        }
-        if let Some(rigid) = &sc.rigid_walls {
-            if sc.wall_material.is_some() {
-                return Err(
-                    file.error("rigid_walls", "give wall_material or rigid_walls, not both")
-                );
-            }
-            if !(rigid.friction.is_finite() && rigid.friction >= 0.0) {
-                return Err(file.error(
-                    "rigid_walls.friction",
-                    format!("must be finite and >= 0, got {}", rigid.friction),
-                ));
-            }
-            if !(rigid.restitution > 0.0 && rigid.restitution <= 1.0) {
-                return Err(file.error(
-                    "rigid_walls.restitution",
-                    format!("must be in (0, 1], got {}", rigid.restitution),
-                ));
-            }
-        }
+        settings(file)?;
+        let material_index = materials(file)?;
+        let (table, species_index, fixed_twin) = species(file, &material_index)?;
+        let (walls, moving) = walls(file)?;
         let wall_material = match &sc.wall_material {
-            Some(name) => Some(find_material("wall_material".into(), name)?),
+            Some(name) => Some(material(
+                file,
+                &material_index,
+                "wall_material".into(),
+                name,
+            )?),
             None if walls.is_empty() || sc.rigid_walls.is_some() => None,
             None => Some(0),
         };
@@ -895,90 +603,9 @@ impl SimulationBuilder {
                 steps as u64
             }
         };
-        // Sources.
-        let mut sources = Vec::new();
-        for (k, s) in sc.sources.iter().enumerate() {
-            let field = format!("sources[{k}]");
-            positive(file, &format!("{field}.rate"), s.rate)?;
-            finite(file, &format!("{field}.velocity"), s.velocity)?;
-            if !(s.start.is_finite() && s.start >= 0.0) {
-                return Err(file.error(format!("{field}.start"), "must be finite and >= 0"));
-            }
-            if s.mix.is_empty() {
-                return Err(file.error(format!("{field}.mix"), "needs at least one species"));
-            }
-            let mut mix = Vec::new();
-            let mut total = 0.0;
-            for (m, (name, w)) in s.mix.iter().enumerate() {
-                let kind = find_species(format!("{field}.mix[{m}]"), name)?;
-                positive(file, &format!("{field}.mix[{m}]"), *w)?;
-                total += w;
-                mix.push((kind, total));
-            }
-            for m in &mut mix {
-                m.1 /= total;
-            }
-            let reach = mix
-                .iter()
-                .map(|(k, _)| table[*k as usize].bounding_radius)
-                .fold(0.0, f64::max);
-            check_region(file, &format!("{field}.region"), &s.region, reach, &walls)?;
-            sources.push(SourceState {
-                region: s.region,
-                rate: s.rate,
-                count: s.count,
-                mix,
-                velocity: s.velocity,
-                random_orientation: s.random_orientation,
-                start: s.start,
-                inserted: 0,
-                rng: Pcg64::seed_from_u64(
-                    sc.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)),
-                ),
-            });
-        }
-        let mut sinks = Vec::new();
-        for (k, s) in sc.sinks.iter().enumerate() {
-            let field = format!("sinks[{k}].region");
-            let (lo, hi) = s.region.bounds();
-            if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
-                return Err(file.error(
-                    field,
-                    "a sink's region needs finite bounds, min < max on every axis (a cylinder: radius > 0, bottom < top)",
-                ));
-            }
-            sinks.push(Sink {
-                region: s.region,
-                removed: Removed::default(),
-            });
-        }
-        let total_particles = sc
-            .sources
-            .iter()
-            .fold(sc.particles.len() as u64, |n, s| n.saturating_add(s.count));
-        if total_particles > u64::from(u32::MAX) {
-            return Err(file.error(
-                "sources",
-                format!(
-                    "{total_particles} particles in all: at most {} (ids are 32-bit)",
-                    u32::MAX
-                ),
-            ));
-        }
-        for (k, id) in sc.output.trace.iter().enumerate() {
-            if let Some(first) = sc.output.trace[..k].iter().position(|i| i == id) {
-                return Err(file.error(
-                    format!("output.trace[{k}]"),
-                    format!("particle {id} is traced already, by output.trace[{first}]"),
-                ));
-            }
-            if *id >= total_particles {
-                return Err(file.error(
-                    format!("output.trace[{k}]"),
-                    format!("no particle {id}: the scene has {total_particles}"),
-                ));
-            }
-        }
+        let sources = sources(file, &table, &species_index, &walls)?;
+        let sinks = sinks(file)?;
+        traced(file)?;
         let skin = |skin: Option<f64>| match skin {
             Some(s) if !(s.is_finite() && s >= 0.0) => Err(file.error(
                 "broad_phase",
@@ -1046,52 +673,10 @@ impl SimulationBuilder {
         world.insert_resource(needs);
         // Checked first, then spawned in one batch, which sizes the
         // particles' table exactly (one by one, each column doubles).
-        let mut kinds = Vec::with_capacity(sc.particles.len());
-        {
+        let kinds = {
             let table = &world.resource::<SpeciesTable>().0;
-            for (k, p) in sc.particles.iter().enumerate() {
-                let field = format!("particles[{k}]");
-                let mut kind = find_species(format!("{field}.species"), &p.species)?;
-                if p.fixed {
-                    if p.velocity != DVec3::ZERO || p.angular_velocity != DVec3::ZERO {
-                        return Err(file.error(
-                            format!("{field}.fixed"),
-                            "a fixed particle is held in place: give it no velocity or angular velocity",
-                        ));
-                    }
-                    kind = fixed_twin[kind as usize]
-                        .expect("a twin for each fixed particle's species");
-                }
-                coordinate(file, &format!("{field}.position"), p.position)?;
-                finite(file, &format!("{field}.velocity"), p.velocity)?;
-                finite(
-                    file,
-                    &format!("{field}.angular_velocity"),
-                    p.angular_velocity,
-                )?;
-                let Some(q) = unit_quaternion(p.orientation) else {
-                    return Err(file.error(
-                        format!("{field}.orientation"),
-                        "must be a finite non-zero quaternion (w, x, y, z)",
-                    ));
-                };
-                // Finite speeds whose energy overflows (a spin of 1e200
-                // rad/s) would make every energy of the run infinite.
-                let s = &table[kind as usize];
-                let w = q.inverse() * p.angular_velocity;
-                let energy = 0.5 * (s.mass * p.velocity.length_squared() + (s.inertia * w).dot(w));
-                if !energy.is_finite() {
-                    return Err(file.error(
-                        field,
-                        format!(
-                            "its kinetic energy overflows ({energy}): velocity {} m/s, angular velocity {} rad/s",
-                            p.velocity, p.angular_velocity
-                        ),
-                    ));
-                }
-                kinds.push(kind);
-            }
-        }
+            explicit_particles(file, table, &species_index, &fixed_twin)?
+        };
         let table = world.resource::<SpeciesTable>().0.clone();
         spawn_batch(
             &mut world,
@@ -1131,6 +716,512 @@ impl SimulationBuilder {
         }
         Ok(sim)
     }
+}
+
+/// The scene-wide numbers: ξ_m, gravity, the time step, the end and the
+/// outputs' intervals.
+fn settings(file: &SceneFile) -> Result<(), SceneError> {
+    let sc = &file.scene;
+    positive(file, "max_overlap", sc.max_overlap)?;
+    finite(file, "gravity", sc.gravity)?;
+    match sc.time_step {
+        TimeStep::Seconds(s) => positive(file, "time_step", s)?,
+        TimeStep::Critical(f) => {
+            if !(f > 0.0 && f <= 1.0) {
+                return Err(file.error(
+                    "time_step",
+                    format!("fraction of the critical step must be in (0, 1], got {f}"),
+                ));
+            }
+        }
+    }
+    match sc.end {
+        End::Time(t) => positive(file, "end", t)?,
+        End::Steps(0) => return Err(file.error("end", "must be at least one step")),
+        End::Steps(_) => {}
+    }
+    if sc.output.every == 0 {
+        return Err(file.error("output.every", "must be at least 1"));
+    }
+    if let Some(c) = &sc.output.checkpoint {
+        if c.every == 0 {
+            return Err(file.error("output.checkpoint.every", "must be at least 1"));
+        }
+        if c.path.is_empty() {
+            return Err(file.error("output.checkpoint.path", "must not be empty"));
+        }
+    }
+    Ok(())
+}
+
+/// The materials, by name.
+fn materials(file: &SceneFile) -> Result<BTreeMap<&str, usize>, SceneError> {
+    let sc = &file.scene;
+    if sc.materials.is_empty() {
+        return Err(file.error("materials", "at least one material is needed"));
+    }
+    let mut material_index = BTreeMap::new();
+    for (k, m) in sc.materials.iter().enumerate() {
+        positive(file, &format!("materials[{k}].density"), m.density)?;
+        if !(m.rolling_friction.is_finite() && m.rolling_friction >= 0.0) {
+            return Err(file.error(
+                format!("materials[{k}].rolling_friction"),
+                format!("must be finite and >= 0, got {}", m.rolling_friction),
+            ));
+        }
+        if material_index.insert(m.name.as_str(), k).is_some() {
+            return Err(file.error(
+                format!("materials[{k}].name"),
+                format!("duplicate material `{}`", m.name),
+            ));
+        }
+    }
+    Ok(material_index)
+}
+
+/// The material `name`, for `field`.
+fn material(
+    file: &SceneFile,
+    index: &BTreeMap<&str, usize>,
+    field: String,
+    name: &str,
+) -> Result<usize, SceneError> {
+    index
+        .get(name)
+        .copied()
+        .ok_or_else(|| file.error(field, format!("unknown material `{name}`")))
+}
+
+/// A scene's species: the table (a species' fixed particles a twin species
+/// of their own, so that the pair tables treat them as infinitely
+/// massive), the index of each name, and each species' fixed twin.
+type SpeciesParts<'a> = (Vec<SpeciesData>, BTreeMap<&'a str, usize>, Vec<Option<u16>>);
+
+/// The species: shapes, mass properties and covering spheres.
+fn species<'a>(
+    file: &'a SceneFile,
+    material_index: &BTreeMap<&str, usize>,
+) -> Result<SpeciesParts<'a>, SceneError> {
+    let sc = &file.scene;
+    if sc.species.is_empty() {
+        return Err(file.error("species", "at least one species is needed"));
+    }
+    let mut shapes = Vec::new();
+    let mut species_index = BTreeMap::new();
+    for (k, s) in sc.species.iter().enumerate() {
+        let field = format!("species[{k}].shape");
+        let shape = match &s.shape {
+            ShapeSpec::Sphere { radius } => {
+                Spherosimplex::regular(SkeletonKind::Point, 0.0, *radius)
+            }
+            ShapeSpec::Regular { kind, l, radius } => Spherosimplex::regular(*kind, *l, *radius),
+            ShapeSpec::EqualVolume {
+                kind,
+                l_over_r,
+                diameter,
+            } => Spherosimplex::regular_with_volume_of_sphere(*kind, *l_over_r, *diameter),
+            ShapeSpec::Vertices { vertices, radius } => {
+                if vertices.is_empty() || vertices.len() > 4 {
+                    return Err(file.error(
+                        format!("{field}.vertices"),
+                        format!("a skeleton has 1 to 4 vertices, got {}", vertices.len()),
+                    ));
+                }
+                Spherosimplex::new(Skel::from_vertices(vertices), *radius)
+            }
+        }
+        .map_err(|e| {
+            let at = match &e {
+                crate::geometry::ShapeError::Radius(_) => format!("{field}.radius"),
+                crate::geometry::ShapeError::Size { name: "l/r", .. } => {
+                    format!("{field}.l_over_r")
+                }
+                crate::geometry::ShapeError::Size { name: "d", .. } => {
+                    format!("{field}.diameter")
+                }
+                crate::geometry::ShapeError::Size { name, .. } => format!("{field}.{name}"),
+                _ => field.clone(),
+            };
+            file.error(at, e.to_string())
+        })?;
+        shapes.push(shape);
+        if species_index.insert(s.name.as_str(), k).is_some() {
+            return Err(file.error(
+                format!("species[{k}].name"),
+                format!("duplicate species `{}`", s.name),
+            ));
+        }
+    }
+    let covers = cover_species(&shapes, sc.max_overlap).map_err(|e| match e {
+        crate::geometry::covering::CoveringError::TooSharp { species, .. } => {
+            file.error(format!("species[{species}].shape"), e.to_string())
+        }
+        other => file.error("max_overlap", other.to_string()),
+    })?;
+    let mut table = Vec::new();
+    for (k, ((s, shape), cover)) in sc.species.iter().zip(shapes).zip(covers).enumerate() {
+        let material = material(
+            file,
+            material_index,
+            format!("species[{k}].material"),
+            &s.material,
+        )?;
+        let density = sc.materials[material].density;
+        let (mass, inertia) = (
+            density * shape.volume(),
+            shape.principal_inertia() * density,
+        );
+        // A huge density or a tiny shape can take the inertia past
+        // f64's range, where every later number would be inf or 0.
+        if !(mass.is_finite() && mass > 0.0 && inertia.is_finite() && inertia.min_element() > 0.0) {
+            return Err(file.error(
+                format!("species[{k}]"),
+                format!(
+                    "mass {mass:e} kg and principal moments {inertia} kg m² (density {density:e} of `{}`): each must be finite and > 0",
+                    s.material
+                ),
+            ));
+        }
+        table.push(SpeciesData {
+            name: s.name.clone(),
+            mass,
+            inertia,
+            bounding_radius: shape.bounding_radius(),
+            covering_weights: cover
+                .iter()
+                .map(|c| vertex_weights(shape.skeleton().vertices(), c.centre))
+                .collect(),
+            covering: Arc::from(cover),
+            material: material as u16,
+            shape,
+            fixed: false,
+        });
+    }
+    // A species' fixed particles are a twin species of its own, so that
+    // the pair tables treat them as infinitely massive.
+    let mut fixed_twin: Vec<Option<u16>> = vec![None; table.len()];
+    for p in sc.particles.iter().filter(|p| p.fixed) {
+        if let Some(&k) = species_index.get(p.species.as_str())
+            && fixed_twin[k].is_none()
+        {
+            let mut twin = table[k].clone();
+            twin.name = format!("{}_fixed", twin.name);
+            twin.fixed = true;
+            fixed_twin[k] = Some(table.len() as u16);
+            table.push(twin);
+        }
+    }
+    Ok((table, species_index, fixed_twin))
+}
+
+/// The species `name`, for `field`.
+fn species_named(
+    file: &SceneFile,
+    index: &BTreeMap<&str, usize>,
+    field: String,
+    name: &str,
+) -> Result<u16, SceneError> {
+    index
+        .get(name)
+        .map(|k| *k as u16)
+        .ok_or_else(|| file.error(field, format!("unknown species `{name}`")))
+}
+
+/// The walls (a box is six planes, a cylinder with a floor two walls),
+/// those that move with their scene pose and motion, and the rigid walls'
+/// parameters.
+type WallParts = (Vec<Wall>, Vec<(usize, Wall, Motion)>);
+
+/// The walls.
+fn walls(file: &SceneFile) -> Result<WallParts, SceneError> {
+    let sc = &file.scene;
+    let mut walls = Vec::new();
+    let mut moving = Vec::new();
+    for (k, w) in sc.walls.iter().enumerate() {
+        let field = format!("walls[{k}]");
+        let first = walls.len();
+        let motion = match *w {
+            WallSpec::Plane {
+                point,
+                normal,
+                motion,
+            } => {
+                coordinate(file, &format!("{field}.point"), point)?;
+                let normal = unit(file, &format!("{field}.normal"), normal)?;
+                walls.push(Wall::Plane { point, normal });
+                motion
+            }
+            WallSpec::Cylinder {
+                centre,
+                radius,
+                floor,
+                motion,
+            } => {
+                extent(file, &format!("{field}.radius"), radius)?;
+                coordinate(
+                    file,
+                    &format!("{field}.centre"),
+                    DVec3::new(centre.0, centre.1, floor.unwrap_or(0.0)),
+                )?;
+                walls.push(Wall::Cylinder {
+                    centre: DVec3::new(centre.0, centre.1, 0.0),
+                    axis: DVec3::Z,
+                    radius,
+                });
+                if let Some(z) = floor {
+                    walls.push(Wall::Plane {
+                        point: DVec3::new(centre.0, centre.1, z),
+                        normal: DVec3::Z,
+                    });
+                }
+                motion
+            }
+            WallSpec::Tube {
+                point,
+                axis,
+                radius,
+                motion,
+            } => {
+                coordinate(file, &format!("{field}.point"), point)?;
+                let axis = unit(file, &format!("{field}.axis"), axis)?;
+                extent(file, &format!("{field}.radius"), radius)?;
+                walls.push(Wall::Cylinder {
+                    centre: point,
+                    axis,
+                    radius,
+                });
+                motion
+            }
+            WallSpec::Funnel {
+                outlet,
+                axis,
+                outlet_radius,
+                top_radius,
+                height,
+                motion,
+            } => {
+                coordinate(file, &format!("{field}.outlet"), outlet)?;
+                let axis = unit(file, &format!("{field}.axis"), axis)?;
+                if !(outlet_radius.is_finite() && outlet_radius >= 0.0) {
+                    return Err(file.error(
+                        format!("{field}.outlet_radius"),
+                        format!("must be finite and >= 0, got {outlet_radius}"),
+                    ));
+                }
+                extent(file, &format!("{field}.top_radius"), top_radius)?;
+                extent(file, &format!("{field}.height"), height)?;
+                walls.push(Wall::Funnel {
+                    outlet,
+                    axis,
+                    outlet_radius,
+                    top_radius,
+                    height,
+                });
+                motion
+            }
+            WallSpec::Box { min, max, motion } => {
+                coordinate(file, &format!("{field}.min"), min)?;
+                coordinate(file, &format!("{field}.max"), max)?;
+                if !min.cmplt(max).all() {
+                    return Err(file.error(
+                        format!("{field}.max"),
+                        "box needs finite min < max on every axis",
+                    ));
+                }
+                for n in [DVec3::X, DVec3::Y, DVec3::Z] {
+                    walls.push(Wall::Plane {
+                        point: min,
+                        normal: n,
+                    });
+                    walls.push(Wall::Plane {
+                        point: max,
+                        normal: -n,
+                    });
+                }
+                motion
+            }
+        };
+        if let Some(m) = motion {
+            let m = checked_motion(file, &format!("{field}.motion"), m)?;
+            moving.extend((first..walls.len()).map(|i| (i, walls[i], m)));
+        }
+    }
+    if let Some(rigid) = &sc.rigid_walls {
+        if sc.wall_material.is_some() {
+            return Err(file.error("rigid_walls", "give wall_material or rigid_walls, not both"));
+        }
+        if !(rigid.friction.is_finite() && rigid.friction >= 0.0) {
+            return Err(file.error(
+                "rigid_walls.friction",
+                format!("must be finite and >= 0, got {}", rigid.friction),
+            ));
+        }
+        if !(rigid.restitution > 0.0 && rigid.restitution <= 1.0) {
+            return Err(file.error(
+                "rigid_walls.restitution",
+                format!("must be in (0, 1], got {}", rigid.restitution),
+            ));
+        }
+    }
+    Ok((walls, moving))
+}
+
+/// The pouring sources, each with its own random stream.
+fn sources(
+    file: &SceneFile,
+    table: &[SpeciesData],
+    species_index: &BTreeMap<&str, usize>,
+    walls: &[Wall],
+) -> Result<Vec<SourceState>, SceneError> {
+    let sc = &file.scene;
+    let mut sources = Vec::new();
+    for (k, s) in sc.sources.iter().enumerate() {
+        let field = format!("sources[{k}]");
+        positive(file, &format!("{field}.rate"), s.rate)?;
+        finite(file, &format!("{field}.velocity"), s.velocity)?;
+        if !(s.start.is_finite() && s.start >= 0.0) {
+            return Err(file.error(format!("{field}.start"), "must be finite and >= 0"));
+        }
+        if s.mix.is_empty() {
+            return Err(file.error(format!("{field}.mix"), "needs at least one species"));
+        }
+        let mut mix = Vec::new();
+        let mut total = 0.0;
+        for (m, (name, w)) in s.mix.iter().enumerate() {
+            let kind = species_named(file, species_index, format!("{field}.mix[{m}]"), name)?;
+            positive(file, &format!("{field}.mix[{m}]"), *w)?;
+            total += w;
+            mix.push((kind, total));
+        }
+        for m in &mut mix {
+            m.1 /= total;
+        }
+        let reach = mix
+            .iter()
+            .map(|(k, _)| table[*k as usize].bounding_radius)
+            .fold(0.0, f64::max);
+        check_region(file, &format!("{field}.region"), &s.region, reach, walls)?;
+        sources.push(SourceState {
+            region: s.region,
+            rate: s.rate,
+            count: s.count,
+            mix,
+            velocity: s.velocity,
+            random_orientation: s.random_orientation,
+            start: s.start,
+            inserted: 0,
+            rng: Pcg64::seed_from_u64(
+                sc.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1)),
+            ),
+        });
+    }
+    Ok(sources)
+}
+
+/// The sinks.
+fn sinks(file: &SceneFile) -> Result<Vec<Sink>, SceneError> {
+    let mut sinks = Vec::new();
+    for (k, s) in file.scene.sinks.iter().enumerate() {
+        let field = format!("sinks[{k}].region");
+        let (lo, hi) = s.region.bounds();
+        if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
+            return Err(file.error(
+                field,
+                "a sink's region needs finite bounds, min < max on every axis (a cylinder: radius > 0, bottom < top)",
+            ));
+        }
+        sinks.push(Sink {
+            region: s.region,
+            removed: Removed::default(),
+        });
+    }
+    Ok(sinks)
+}
+
+/// The explicit particles' species (a fixed one's twin), each particle
+/// checked: finite, a unit orientation, an energy that does not overflow.
+fn explicit_particles(
+    file: &SceneFile,
+    table: &[SpeciesData],
+    species_index: &BTreeMap<&str, usize>,
+    fixed_twin: &[Option<u16>],
+) -> Result<Vec<u16>, SceneError> {
+    let mut kinds = Vec::with_capacity(file.scene.particles.len());
+    for (k, p) in file.scene.particles.iter().enumerate() {
+        let field = format!("particles[{k}]");
+        let mut kind = species_named(file, species_index, format!("{field}.species"), &p.species)?;
+        if p.fixed {
+            if p.velocity != DVec3::ZERO || p.angular_velocity != DVec3::ZERO {
+                return Err(file.error(
+                    format!("{field}.fixed"),
+                    "a fixed particle is held in place: give it no velocity or angular velocity",
+                ));
+            }
+            kind = fixed_twin[kind as usize].expect("a twin for each fixed particle's species");
+        }
+        coordinate(file, &format!("{field}.position"), p.position)?;
+        finite(file, &format!("{field}.velocity"), p.velocity)?;
+        finite(
+            file,
+            &format!("{field}.angular_velocity"),
+            p.angular_velocity,
+        )?;
+        let Some(q) = unit_quaternion(p.orientation) else {
+            return Err(file.error(
+                format!("{field}.orientation"),
+                "must be a finite non-zero quaternion (w, x, y, z)",
+            ));
+        };
+        // Finite speeds whose energy overflows (a spin of 1e200
+        // rad/s) would make every energy of the run infinite.
+        let s = &table[kind as usize];
+        let w = q.inverse() * p.angular_velocity;
+        let energy = 0.5 * (s.mass * p.velocity.length_squared() + (s.inertia * w).dot(w));
+        if !energy.is_finite() {
+            return Err(file.error(
+                field,
+                format!(
+                    "its kinetic energy overflows ({energy}): velocity {} m/s, angular velocity {} rad/s",
+                    p.velocity, p.angular_velocity
+                ),
+            ));
+        }
+        kinds.push(kind);
+    }
+    Ok(kinds)
+}
+
+/// The traced ids: each once, each a particle of the scene.
+fn traced(file: &SceneFile) -> Result<(), SceneError> {
+    let sc = &file.scene;
+    let total_particles = sc
+        .sources
+        .iter()
+        .fold(sc.particles.len() as u64, |n, s| n.saturating_add(s.count));
+    if total_particles > u64::from(u32::MAX) {
+        return Err(file.error(
+            "sources",
+            format!(
+                "{total_particles} particles in all: at most {} (ids are 32-bit)",
+                u32::MAX
+            ),
+        ));
+    }
+    for (k, id) in sc.output.trace.iter().enumerate() {
+        if let Some(first) = sc.output.trace[..k].iter().position(|i| i == id) {
+            return Err(file.error(
+                format!("output.trace[{k}]"),
+                format!("particle {id} is traced already, by output.trace[{first}]"),
+            ));
+        }
+        if *id >= total_particles {
+            return Err(file.error(
+                format!("output.trace[{k}]"),
+                format!("no particle {id}: the scene has {total_particles}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Whether a pouring region keeps particles of bounding radius `reach` on

@@ -8,7 +8,8 @@ use crate::broad::{ActiveBroadPhase, Bounding};
 use crate::components::{
     AngularMomentum, Orientation, Position, SpeciesId, SpeciesTable, one_table, values,
 };
-use crate::resources::{Candidates, PoseInput, Posed, Settings, Stats};
+use crate::posed::{PoseInput, Posed};
+use crate::resources::{Candidates, Settings, Stats};
 
 /// World vertices, covering spheres and angular velocities of every
 /// particle ([`Posed::update`]).

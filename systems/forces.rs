@@ -15,8 +15,9 @@ use crate::par::{particle_run, tile};
 
 use crate::components::{Force, Position, SpeciesId, Torque, Velocity, values, values_mut};
 use crate::contact::{ContactContext, ForceLaw, PairTable, rotate_histories, rotate_history};
+use crate::posed::Posed;
 use crate::resources::{
-    Carried, Clock, Contact, Contacts, Posed, Rolling, Settings, WallContact, WallMotion,
+    Carried, Clock, Contact, Contacts, Rolling, Settings, WallContact, WallMotion,
 };
 
 /// What the laws read of the bodies: everything but the sums they write.

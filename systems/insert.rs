@@ -12,7 +12,8 @@ use std::collections::HashMap;
 
 use crate::broad::ActiveBroadPhase;
 use crate::components::ParticleId;
-use crate::resources::{Candidates, Carried, Contacts, Posed, Renumbered, Sinks, Sources};
+use crate::posed::Posed;
+use crate::resources::{Candidates, Carried, Contacts, Renumbered, Sinks, Sources};
 
 use crate::components::{Position, SpeciesId, SpeciesTable, values};
 use crate::resources::{Clock, NextId, Settings};

@@ -11,8 +11,10 @@ pub mod broad_phase;
 pub mod forces;
 pub mod insert;
 pub mod integrate;
+pub mod monitor;
 pub mod narrow_phase;
 pub mod record;
+pub mod walls;
 
 use std::marker::PhantomData;
 
@@ -43,8 +45,7 @@ impl Plugin for EnginePlugin {
         let needs = *sim.world.resource::<Needs>();
         sim.world
             .insert_resource(narrow_phase::PairChecks::default());
-        sim.world
-            .insert_resource(narrow_phase::WallChecks::default());
+        sim.world.insert_resource(walls::WallChecks::default());
         sim.world
             .insert_resource(crate::resources::Renumbered::default());
         let _ = match (needs.sinks, needs.sources) {
@@ -63,10 +64,10 @@ impl Plugin for EnginePlugin {
             sim.add_builtin_systems(
                 Stage::NarrowPhase,
                 (
-                    narrow_phase::move_walls,
+                    walls::move_walls,
                     narrow_phase::narrow_phase,
-                    narrow_phase::wall_contacts,
-                    narrow_phase::monitor,
+                    walls::wall_contacts,
+                    monitor::monitor,
                 )
                     .chain(),
             )
@@ -75,15 +76,15 @@ impl Plugin for EnginePlugin {
                 Stage::NarrowPhase,
                 (
                     narrow_phase::narrow_phase,
-                    narrow_phase::wall_contacts,
-                    narrow_phase::monitor,
+                    walls::wall_contacts,
+                    monitor::monitor,
                 )
                     .chain(),
             )
         } else {
             sim.add_builtin_systems(
                 Stage::NarrowPhase,
-                (narrow_phase::narrow_phase, narrow_phase::monitor).chain(),
+                (narrow_phase::narrow_phase, monitor::monitor).chain(),
             )
         };
         if needs.gravity {

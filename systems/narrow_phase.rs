@@ -1,25 +1,19 @@
 //! Narrow-phase stage: closest points of candidate skeletons become contacts
-//! (the paper's §2), wall contacts come from each skeleton's closest point to
-//! the wall, tangential histories carry over from the last step, and the
-//! largest overlap is checked against ξ_m.
+//! (the paper's §2), with the tangential histories carried over from the
+//! last step. The wall contacts are [`super::walls`], the step's checks
+//! [`super::monitor`].
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::components::one_table;
-use crate::par::{MIN_LEN, concat, particle_run, tile};
+use crate::par::{MIN_LEN, concat, tile};
 
-use crate::components::{ParticleId, Position, SpeciesData, SpeciesId, SpeciesTable, values};
+use crate::components::{Position, SpeciesData, SpeciesId, SpeciesTable, values};
 use crate::contact::{ContactGeometry, pair_geometry, sphere_pair, spheres_within};
-use crate::failure::{Failure, Halt};
-use crate::geometry::walls::Wall;
-use crate::geometry::walls::{clearance, point_to_wall, wall_distance};
-use crate::resources::{
-    Candidates, Carried, Clock, Contact, Contacts, Posed, Renumbered, Settings, Stats, WallContact,
-    WallMotion, Walls,
-};
-use crate::scene::OverlapPolicy;
+use crate::posed::Posed;
+use crate::resources::{Candidates, Carried, Contact, Contacts};
 
 /// What the narrow phase saw of this step's particle pairs, for the
 /// monitor.
@@ -36,7 +30,7 @@ pub struct PairChecks {
 pub type Worst = (f64, u32, u32);
 
 /// No overlap yet.
-const NO_OVERLAP: Worst = (0.0, u32::MAX, u32::MAX);
+pub(super) const NO_OVERLAP: Worst = (0.0, u32::MAX, u32::MAX);
 
 impl PairChecks {
     /// These checks followed by `later`'s (the later contacts in order).
@@ -61,40 +55,20 @@ impl Default for PairChecks {
     }
 }
 
-/// What the wall contacts saw this step, for the monitor.
-#[derive(Resource, Debug, Clone)]
-pub struct WallChecks {
-    /// Particles whose mass centre is beyond a wall, as (particle, wall), by
-    /// particle.
-    pub escapes: Vec<(u32, u32)>,
-    /// The largest overlap with a wall, as (overlap, particle, wall), the
-    /// first in contact order among equals.
-    pub worst: Worst,
-}
-
-impl Default for WallChecks {
-    fn default() -> WallChecks {
-        WallChecks {
-            escapes: Vec::new(),
-            worst: NO_OVERLAP,
-        }
-    }
-}
-
 /// What the narrow phase and the wall contacts read of a species, packed
 /// (a species' full data spans several cache lines).
 #[derive(Debug, Clone, Copy)]
-struct Kind {
+pub(super) struct Kind {
     /// Skeleton vertices: 1 for a sphere.
-    vertices: usize,
+    pub(super) vertices: usize,
     /// The radius r.
-    radius: f64,
+    pub(super) radius: f64,
     /// Bounding radius about the mass centre.
-    bounding: f64,
+    pub(super) bounding: f64,
 }
 
 /// The [`Kind`] of every species, by species index.
-fn kinds(table: &[SpeciesData]) -> Vec<Kind> {
+pub(super) fn kinds(table: &[SpeciesData]) -> Vec<Kind> {
     table
         .iter()
         .map(|s| Kind {
@@ -421,317 +395,27 @@ impl<'a, P: FnMut(Contact)> Out<'a, P> {
 
 /// A walk through last step's histories (sorted by key), asked for this
 /// step's keys in increasing order.
-struct Histories<'a> {
+pub(super) struct Histories<'a> {
     old: &'a [Carried],
     k: usize,
 }
 
 impl<'a> Histories<'a> {
     /// A walk that starts at key `first` (the start when `None`).
-    fn from(old: &'a [Carried], first: Option<(u32, u32)>) -> Histories<'a> {
+    pub(super) fn from(old: &'a [Carried], first: Option<(u32, u32)>) -> Histories<'a> {
         let k = first.map_or(0, |first| old.partition_point(|o| o.key < first));
         Histories { old, k }
     }
 
     /// The history carried for `key`, zero when none is.
     #[inline]
-    fn of(&mut self, key: (u32, u32)) -> DVec3 {
+    pub(super) fn of(&mut self, key: (u32, u32)) -> DVec3 {
         while self.k < self.old.len() && self.old[self.k].key < key {
             self.k += 1;
         }
         match self.old.get(self.k) {
             Some(o) if o.key == key => o.history,
             _ => DVec3::ZERO,
-        }
-    }
-}
-
-/// Where the wall contacts last measured each particle, how far it may go
-/// from there and stay clear of every wall but its near ones, and which of
-/// the first eight walls are near (measured every step while it stays
-/// within its room; 0 room: measure it against every wall every step).
-/// Kept by the system between steps, dropped when the walls change;
-/// particles poured in since start at 0. On several threads, each run of
-/// particles' buffers are kept too, so that a bed's floor layer does not
-/// grow a buffer from nothing every step.
-#[derive(Default)]
-pub struct WallRoom {
-    at: Vec<DVec3>,
-    room: Vec<f64>,
-    near: Vec<u8>,
-    runs: Vec<WallRun>,
-}
-
-/// A run of particles' wall contacts and escapes, and the largest overlap
-/// among its contacts.
-struct WallRun {
-    found: Vec<WallContact>,
-    gone: Vec<(u32, u32)>,
-    worst: Worst,
-}
-
-impl Default for WallRun {
-    fn default() -> WallRun {
-        WallRun {
-            found: Vec::new(),
-            gone: Vec::new(),
-            worst: NO_OVERLAP,
-        }
-    }
-}
-
-/// What measuring particles against the walls reads.
-struct WallFinder<'a> {
-    walls: &'a [Wall],
-    kinds: &'a [Kind],
-    position: &'a [DVec3],
-    species: &'a [u16],
-    posed: &'a Posed,
-    carried: &'a [Carried],
-}
-
-impl WallFinder<'_> {
-    /// The wall contacts of the particles from `first` on, one per place of
-    /// [`WallRoom`]'s `at`, `room` and `near` (`places`), with their
-    /// carried histories, in order to `found`, and the particles beyond a
-    /// wall to `gone`; returns the largest overlap (the first among
-    /// equals).
-    fn run(
-        &self,
-        first: usize,
-        places: (&mut [DVec3], &mut [f64], &mut [u8]),
-        found: &mut Vec<WallContact>,
-        gone: &mut Vec<(u32, u32)>,
-    ) -> Worst {
-        let mut histories = Histories::from(self.carried, Some((first as u32, 0)));
-        let mut worst = NO_OVERLAP;
-        let (at, room, near) = places;
-        let places = at.iter_mut().zip(room.iter_mut()).zip(near.iter_mut());
-        for (k, ((at, room), near)) in places.enumerate() {
-            let i = first + k;
-            let x = self.position[i];
-            // Within its room of where it was last measured, a particle is
-            // clear of every wall but its near ones: most of a bed's
-            // particles, passed over with one distance.
-            let within = (x - *at).length_squared() < *room * *room;
-            if within && *near == 0 {
-                continue;
-            }
-            let kind = self.kinds[self.species[i] as usize];
-            // Beyond this from a wall, the mass centre keeps every vertex
-            // further than r from it (a distance to a surface changes no
-            // faster than the point moves), with room for rounding.
-            let clear = (1.0 + 1e-9) * kind.bounding;
-            let mut least = f64::INFINITY;
-            let mut close = 0u8;
-            for (w, wall) in self.walls.iter().enumerate() {
-                let bit = if w < 8 { 1u8 << w } else { 0 };
-                if within {
-                    // Only the near walls: the others are still clear,
-                    // and a wall that would be found clear gives no
-                    // contact when measured.
-                    if *near & bit == 0 {
-                        continue;
-                    }
-                } else if let Some(r) = clearance(wall, x, clear) {
-                    least = least.min(r);
-                    continue;
-                } else if bit == 0 {
-                    least = 0.0;
-                } else {
-                    close |= bit;
-                }
-                let (centre, centre_normal) = point_to_wall(wall, x);
-                let (d, normal, p) = if kind.vertices == 1 {
-                    // A sphere's skeleton is its mass centre.
-                    (centre, centre_normal, x)
-                } else if centre > clear {
-                    continue;
-                } else {
-                    wall_distance(wall, self.posed.skeleton(i, kind.vertices))
-                };
-                let (i, w) = (i as u32, w as u32);
-                if d < 0.0 && centre < 0.0 {
-                    gone.push((i, w));
-                }
-                if d < kind.radius {
-                    let overlap = kind.radius - d;
-                    if overlap > worst.0 {
-                        worst = (overlap, i, w);
-                    }
-                    found.push(WallContact {
-                        i,
-                        wall: w,
-                        overlap,
-                        normal,
-                        point: p + normal * d,
-                        history: histories.of((i, w)),
-                        force: DVec3::ZERO,
-                    });
-                }
-            }
-            if !within {
-                *at = x;
-                *room = least.max(0.0);
-                *near = close;
-            }
-        }
-        worst
-    }
-}
-
-/// Walls at this step's time: each moving wall carried from its scene pose,
-/// and every wall's velocity field.
-pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: ResMut<Walls>) {
-    let m = &mut *motion;
-    for &(w, base, how) in &m.moving {
-        let ((centre, turn, shift), (v, omega)) = how.at(clock.time);
-        walls.0[w] = base.moved(centre, turn, shift);
-        m.velocity[w] = (v, omega, centre + shift);
-    }
-}
-
-/// Particle–wall contacts, with last step's tangential histories carried
-/// over, and particles beyond a wall.
-pub fn wall_contacts(
-    walls: Res<Walls>,
-    posed: Res<Posed>,
-    particles: Query<(&Position, &SpeciesId)>,
-    species: Res<SpeciesTable>,
-    mut contacts: ResMut<Contacts>,
-    mut checks: ResMut<WallChecks>,
-    mut room: Local<WallRoom>,
-    renumbered: Res<Renumbered>,
-) {
-    let (position, kind) = one_table(particles.contiguous_iter())
-        .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
-    let kinds = kinds(&species.0);
-    let n = position.len();
-    if walls.is_changed() || renumbered.is_changed() {
-        room.at.clear();
-        room.room.clear();
-        room.near.clear();
-    }
-    room.at.resize(n, DVec3::ZERO);
-    room.room.resize(n, 0.0);
-    room.near.resize(n, 0);
-    let WallRoom {
-        at,
-        room,
-        near,
-        runs,
-    } = &mut *room;
-    let Contacts {
-        walls: found,
-        carried_walls,
-        ..
-    } = &mut *contacts;
-    let finder = WallFinder {
-        walls: &walls.0,
-        kinds: &kinds,
-        position,
-        species: kind,
-        posed: &posed,
-        carried: carried_walls,
-    };
-    found.clear();
-    checks.escapes.clear();
-    if rayon::current_num_threads() == 1 {
-        // One thread: straight into place, no run buffers to copy.
-        checks.worst = finder.run(0, (at, room, near), found, &mut checks.escapes);
-        return;
-    }
-    let len = particle_run(!kinds.iter().all(|k| k.vertices == 1));
-    runs.resize_with(n.div_ceil(len), WallRun::default);
-    runs.par_iter_mut()
-        .zip(at.par_chunks_mut(len))
-        .zip(room.par_chunks_mut(len))
-        .zip(near.par_chunks_mut(len))
-        .enumerate()
-        .for_each(|(k, (((run, at), room), near))| {
-            run.found.clear();
-            run.gone.clear();
-            run.worst = finder.run(k * len, (at, room, near), &mut run.found, &mut run.gone);
-        });
-    checks.worst = runs.iter().fold(NO_OVERLAP, |worst, r| {
-        if r.worst.0 > worst.0 { r.worst } else { worst }
-    });
-    for r in runs.iter() {
-        checks.escapes.extend_from_slice(&r.gone);
-    }
-    concat(runs.iter().map(|r| &r.found[..]), found);
-}
-
-/// Largest overlap of the step against ξ_m, intersecting skeletons, and
-/// particles that left the container (a stop whatever the overlap policy).
-pub fn monitor(
-    contacts: Res<Contacts>,
-    settings: Res<Settings>,
-    clock: Res<Clock>,
-    pairs: Res<PairChecks>,
-    walls: Res<WallChecks>,
-    mut stats: ResMut<Stats>,
-    mut halt: ResMut<Halt>,
-    particles: Query<&ParticleId>,
-) {
-    // Rows name the particles here; a failure names their ids.
-    let ids = one_table(particles.contiguous_iter()).map_or(&[][..], values);
-    let id = |row: u32| ids[row as usize];
-    let mut worst = pairs.worst;
-    if walls.worst.0 > worst.0 {
-        worst = (walls.worst.0, walls.worst.1, u32::MAX - walls.worst.2);
-    }
-    let escapes = &walls.escapes;
-    stats.max_overlap = worst;
-    stats.max_overlap_run = stats.max_overlap_run.max(worst.0);
-    stats.contacts_total += (contacts.pairs.len() + contacts.walls.len()) as u64;
-    let step = clock.step;
-    if let Some(&(_, wall)) = escapes.first()
-        && halt.0.is_none()
-    {
-        halt.0 = Some(Failure::Escaped {
-            step,
-            ids: escapes.iter().map(|e| id(e.0)).take(16).collect(),
-            wall,
-        });
-    }
-    if let Some((i, j)) = pairs.intersecting
-        && settings.on_overlap == OverlapPolicy::Stop
-        && halt.0.is_none()
-    {
-        halt.0 = Some(Failure::Intersecting {
-            step,
-            i: id(i),
-            j: id(j),
-        });
-    }
-    if worst.0 > settings.max_overlap {
-        let name = |k: u32| {
-            if k > u32::MAX / 2 {
-                format!("wall {}", u32::MAX - k)
-            } else {
-                format!("particle {}", id(k))
-            }
-        };
-        let failure = Failure::Overlap {
-            step,
-            overlap: worst.0,
-            limit: settings.max_overlap,
-            a: name(worst.1),
-            b: name(worst.2),
-        };
-        match settings.on_overlap {
-            OverlapPolicy::Stop => {
-                if halt.0.is_none() {
-                    halt.0 = Some(failure);
-                }
-            }
-            OverlapPolicy::Warn => {
-                if !stats.warned {
-                    stats.warned = true;
-                    eprintln!("warning: {failure}");
-                }
-            }
         }
     }
 }

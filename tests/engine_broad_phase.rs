@@ -206,7 +206,7 @@ fn intersecting_spheres_have_their_particles_joined() {
     let mut sphere_pairs = 0usize;
     for round in 0..10 {
         tri.run(Some(100)).unwrap();
-        let posed = tri.world.resource::<spherodem::resources::Posed>();
+        let posed = tri.world.resource::<spherodem::posed::Posed>();
         let candidates = &tri.world.resource::<spherodem::resources::Candidates>().0;
         let n = posed.sphere_centres.len();
         let owner = &posed.sphere_owner;
@@ -255,7 +255,7 @@ fn pair_list_updates_with(skin: f64) {
     let mut applied = 0;
     for step in 0..400 {
         sim.step().unwrap();
-        let posed = sim.world.resource::<spherodem::resources::Posed>().clone();
+        let posed = sim.world.resource::<spherodem::posed::Posed>().clone();
         let bounding = sim.world.resource::<spherodem::broad::Bounding>().0.clone();
         let centres = sim.particles().position.clone();
         let mut fresh = TriangulationBroadPhase::new(skin);
@@ -324,7 +324,7 @@ fn filtered_pairs_follow_jumps_like_a_fresh_filter() {
     use glam::DVec3;
     use rand::{Rng, SeedableRng};
     use spherodem::broad::BroadPhase;
-    use spherodem::resources::Posed;
+    use spherodem::posed::Posed;
     use spherodem::triangulation::TriangulationBroadPhase;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
     let n = 400;

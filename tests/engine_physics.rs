@@ -563,7 +563,7 @@ fn trace_rows_hold_one_state() {
 /// The angular velocities the last step's forces used.
 fn posed_spin(sim: &Simulation) -> Vec<DVec3> {
     sim.world
-        .resource::<spherodem::resources::Posed>()
+        .resource::<spherodem::posed::Posed>()
         .angular_velocity
         .clone()
 }

@@ -7,7 +7,7 @@ use bevy_ecs::prelude::Resource;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::resources::Posed;
+use crate::posed::Posed;
 
 /// The scene's broad phase.
 #[derive(Resource)]
@@ -76,7 +76,7 @@ pub fn encode_state<T: serde::Serialize>(state: &T) -> Vec<u8> {
 
 /// Decode a broad phase's state.
 pub fn decode_state<T: serde::de::DeserializeOwned>(name: &str, bytes: &[u8]) -> Result<T, String> {
-    crate::checkpoint::decode_all(bytes).map_err(|e| format!("{name} broad-phase state: {e}"))
+    crate::codec::decode_all(bytes).map_err(|e| format!("{name} broad-phase state: {e}"))
 }
 
 /// Every pair of particles whose bounding spheres intersect: O(N²), the test

@@ -32,7 +32,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::broad::{BroadPhase, BroadPhaseCounters, decode_state, encode_state};
-use crate::resources::Posed;
+use crate::posed::Posed;
 use predicates::WeightedPoint;
 use regular::{Regular, RepairCounters};
 
