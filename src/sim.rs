@@ -779,6 +779,21 @@ fn materials(file: &SceneFile) -> Result<BTreeMap<&str, usize>, SceneError> {
     Ok(material_index)
 }
 
+/// The row of the `what` called `name` (a material, a species), for
+/// `field`.
+fn named(
+    file: &SceneFile,
+    index: &BTreeMap<&str, usize>,
+    what: &str,
+    field: String,
+    name: &str,
+) -> Result<usize, SceneError> {
+    index
+        .get(name)
+        .copied()
+        .ok_or_else(|| file.error(field, format!("unknown {what} `{name}`")))
+}
+
 /// The material `name`, for `field`.
 fn material(
     file: &SceneFile,
@@ -786,10 +801,7 @@ fn material(
     field: String,
     name: &str,
 ) -> Result<usize, SceneError> {
-    index
-        .get(name)
-        .copied()
-        .ok_or_else(|| file.error(field, format!("unknown material `{name}`")))
+    named(file, index, "material", field, name)
 }
 
 /// A scene's species: the table (a species' fixed particles a twin species
@@ -921,10 +933,7 @@ fn species_named(
     field: String,
     name: &str,
 ) -> Result<u16, SceneError> {
-    index
-        .get(name)
-        .map(|k| *k as u16)
-        .ok_or_else(|| file.error(field, format!("unknown species `{name}`")))
+    named(file, index, "species", field, name).map(|k| k as u16)
 }
 
 /// The walls (a box is six planes, a cylinder with a floor two walls),
