@@ -236,3 +236,32 @@ fn the_recording_plugin_records_without_the_cli() {
         .collect();
     assert_eq!(frames[&350], want);
 }
+
+/// Grains that leave through a sink stop being drawn: the last frame holds
+/// the balls still there, at their positions.
+#[test]
+fn a_recording_draws_only_the_grains_left() {
+    use spherodem::systems::record::{RecordTo, RecordingPlugin, finish_recording};
+    let text = scene(5000, 500, 0.0).replace(
+        "walls: [",
+        "sinks: [(region: Box(min: (-0.02, -0.02, -0.001), max: (0.0, 0.02, 0.0015)))],\n    walls: [",
+    );
+    let rrd = scratch("sink.rrd");
+    let file = SceneFile::parse(Path::new("sink.ron"), &text).unwrap();
+    let mut sim = SimulationBuilder::default()
+        .add_plugin(RecordingPlugin {
+            to: RecordTo::File(rrd.clone()),
+        })
+        .build(&file)
+        .unwrap();
+    sim.run(None).unwrap();
+    finish_recording(&mut sim.world).unwrap();
+    assert!(sim.sinks()[0].removed.count > 0, "no grain left");
+    let frames = ball_frames(&decode(&rrd));
+    let b = sim.particles();
+    let want: Vec<[f32; 3]> = (0..b.len())
+        .filter(|&i| b.species[i] == 0)
+        .map(|i| b.position[i].as_vec3().to_array())
+        .collect();
+    assert_eq!(frames[&5000], want);
+}
