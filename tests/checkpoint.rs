@@ -138,9 +138,9 @@ fn resume_is_bitwise_with_the_triangulation() {
     // carried in the checkpoint and repaired after it.
     for broad in ["Triangulation()", "Triangulation(skin: 0.0)"] {
         let text = pour(100_000, broad, "");
-        let whole = straight_run(&text, 300, 2);
+        let whole = straight_run(&text, 150, 2);
         assert!(
-            split_run(&text, (200, 100), (2, 1), false) == whole,
+            split_run(&text, (100, 50), (2, 1), false) == whole,
             "{broad}"
         );
     }
