@@ -1555,17 +1555,9 @@ pub struct Simulation {
 fn stages() -> Schedule {
     let mut s = Schedule::default();
     let _ = s.set_executor(SingleThreadedExecutor::new());
-    s.configure_sets(
-        (
-            Stage::Insert,
-            Stage::BroadPhase,
-            Stage::NarrowPhase,
-            Stage::Forces,
-            Stage::Integrate,
-            Stage::Record,
-        )
-            .chain(),
-    );
+    for pair in Stage::ALL.windows(2) {
+        s.configure_sets(pair[1].after(pair[0]));
+    }
     for stage in Stage::ALL {
         s.configure_sets(Builtin(stage).in_set(stage));
     }

@@ -88,6 +88,15 @@ fn ball_frames(chunks: &[(String, Vec<i64>, Chunk)]) -> BTreeMap<i64, Vec<[f32; 
     frames
 }
 
+/// The balls' positions in `sim`, as a recording holds them.
+fn balls(sim: &spherodem::sim::Simulation) -> Vec<[f32; 3]> {
+    let b = sim.particles();
+    (0..b.len())
+        .filter(|&i| b.species[i] == 0)
+        .map(|i| b.position[i].as_vec3().to_array())
+        .collect()
+}
+
 fn run(scene_text: &str, name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
     let path = scratch(&format!("{name}.ron"));
     std::fs::write(&path, scene_text).unwrap();
@@ -138,11 +147,7 @@ fn recording_holds_every_frame_and_pose() {
     let mut sim = SimulationBuilder::default().build(&file).unwrap();
     for (step, positions) in &frames {
         sim.run(Some(*step as u64 - sim.clock().step)).unwrap();
-        let b = sim.particles();
-        let want: Vec<[f32; 3]> = (0..b.len())
-            .filter(|&i| b.species[i] == 0)
-            .map(|i| b.position[i].as_vec3().to_array())
-            .collect();
+        let want = balls(&sim);
         assert_eq!(positions.len(), want.len(), "instances at step {step}");
         assert_eq!(positions, &want, "ball positions at step {step}");
     }
@@ -229,11 +234,7 @@ fn the_recording_plugin_records_without_the_cli() {
         frames.keys().copied().collect::<Vec<_>>(),
         vec![0, 100, 200, 300, 350]
     );
-    let b = sim.particles();
-    let want: Vec<[f32; 3]> = (0..b.len())
-        .filter(|&i| b.species[i] == 0)
-        .map(|i| b.position[i].as_vec3().to_array())
-        .collect();
+    let want = balls(&sim);
     assert_eq!(frames[&350], want);
 }
 
@@ -258,10 +259,6 @@ fn a_recording_draws_only_the_grains_left() {
     finish_recording(&mut sim.world).unwrap();
     assert!(sim.sinks()[0].removed.count > 0, "no grain left");
     let frames = ball_frames(&decode(&rrd));
-    let b = sim.particles();
-    let want: Vec<[f32; 3]> = (0..b.len())
-        .filter(|&i| b.species[i] == 0)
-        .map(|i| b.position[i].as_vec3().to_array())
-        .collect();
+    let want = balls(&sim);
     assert_eq!(frames[&5000], want);
 }
