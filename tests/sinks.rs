@@ -57,16 +57,22 @@ fn what_enters_a_sink_leaves_and_is_counted() {
     assert!(removed.count >= 10, "only {} left", removed.count);
     assert_eq!(p.len() as u64 + removed.count, 60);
     assert!(removed.first > 0.0 && removed.last >= removed.first);
-    // Ids are never reused: the ones still here are distinct and below 60,
-    // and the missing ones' masses add up to the sink's.
+    // Ids are never reused: the ones still here are distinct and below 60.
     let mut ids = p.id.clone();
     ids.sort_unstable();
     ids.dedup();
     assert_eq!(ids.len(), p.len());
     assert!(ids.iter().all(|&i| i < 60));
-    let species = sim.species();
-    let poured: f64 = species[0].mass.max(species[1].mass);
-    assert!(removed.mass > 0.0 && removed.mass <= removed.count as f64 * poured * (1.0 + 1e-12));
+    // Both species are the volume of a 2 mm sphere of glass: the sink holds
+    // that mass once for each grain it took.
+    let grain = 2500.0 * 4.0 / 3.0 * std::f64::consts::PI * 1e-9;
+    let want = removed.count as f64 * grain;
+    assert!(
+        (removed.mass - want).abs() <= 1e-9 * want,
+        "{} kg for {} grains of {grain} kg",
+        removed.mass,
+        removed.count
+    );
     // Nothing left is in the sink's region (a grain there at the end of a
     // step leaves at the start of the next).
     let sink = sim.sinks()[0].region;
