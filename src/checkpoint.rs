@@ -130,7 +130,7 @@ impl Simulation {
                 .map(|s| (s.inserted, s.rng.clone()))
                 .collect(),
             contacts: w.resource::<Contacts>().clone(),
-            law_states: (w.resource::<StateHooks>().save)(w),
+            law_states: w.resource::<StateHooks>().save(w),
             candidates: w.resource::<Candidates>().0.clone(),
             stats: w.resource::<Stats>().clone(),
         };
@@ -408,8 +408,10 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         s.rng = rng;
     }
     world.insert_resource(state.contacts);
-    let load = world.resource::<StateHooks>().load;
-    load(world, &state.law_states).map_err(|e| format!("its contact states: {e}"))?;
+    let hooks = world.resource::<StateHooks>().clone();
+    hooks
+        .load(world, &state.law_states)
+        .map_err(|e| format!("its contact states: {e}"))?;
     world.insert_resource(Candidates(state.candidates));
     world.insert_resource(state.stats);
     Ok(())

@@ -155,7 +155,7 @@ impl Contacts {
 /// of [`Contacts::carried`] and [`Contacts::carried_walls`]: the last
 /// step's, which this step's contacts start from, until the forces stage
 /// replaces them with this step's.
-#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct ContactStates<S> {
     /// The pairs' states.
     pub pairs: Vec<S>,
@@ -175,14 +175,61 @@ pub struct Renumbering {
 
 /// What the engine does to a law's [`ContactStates`] without knowing their
 /// type: the law's own functions, set when the simulation is built.
-#[derive(Resource, Clone, Copy)]
-pub struct StateHooks {
+#[derive(Clone, Copy)]
+pub struct StateHook {
     /// Reorder the states after particles were renumbered.
     pub renumber: fn(&mut World, &Renumbering),
     /// The states' encoding, for a checkpoint.
     pub save: fn(&World) -> Vec<u8>,
     /// The states from a checkpoint's encoding.
     pub load: fn(&mut World, &[u8]) -> Result<(), String>,
+}
+
+/// The [`StateHook`]s of the scene's laws, in the scene's order (its
+/// `force_law`, then its `pair_laws`' others).
+#[derive(Resource, Clone, Default)]
+pub struct StateHooks(pub Vec<StateHook>);
+
+impl StateHooks {
+    /// Reorder every law's states after particles were renumbered.
+    pub fn renumber(&self, world: &mut World, to: &Renumbering) {
+        for h in &self.0 {
+            (h.renumber)(world, to);
+        }
+    }
+
+    /// The laws' states' encoding: one law's own, or several laws' in a
+    /// list.
+    pub fn save(&self, world: &World) -> Vec<u8> {
+        match &self.0[..] {
+            [one] => (one.save)(world),
+            all => {
+                let each: Vec<Vec<u8>> = all.iter().map(|h| (h.save)(world)).collect();
+                postcard::to_stdvec(&each).expect("plain data encodes")
+            }
+        }
+    }
+
+    /// The laws' states from [`StateHooks::save`]'s encoding.
+    pub fn load(&self, world: &mut World, bytes: &[u8]) -> Result<(), String> {
+        match &self.0[..] {
+            [one] => (one.load)(world, bytes),
+            all => {
+                let each: Vec<Vec<u8>> = crate::codec::decode_all(bytes)?;
+                if each.len() != all.len() {
+                    return Err(format!(
+                        "{} laws' states for {} laws",
+                        each.len(),
+                        all.len()
+                    ));
+                }
+                for (h, b) in all.iter().zip(&each) {
+                    (h.load)(world, b)?;
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// Candidate particle pairs from the broad phase, sorted, each once.

@@ -19,7 +19,7 @@ use crate::broad::{AllPairs, BroadPhase, Grid};
 use crate::codec::decode_all;
 use crate::components::*;
 use crate::contact::{BodyContext, ContactState, ForceLaw, PairContext};
-use crate::contact::{PairTable, pair_geometry};
+use crate::contact::{LawStates, PairTable, pair_geometry};
 use crate::failure::*;
 use crate::geometry::covering::vertex_weights;
 use crate::geometry::walls::{Motion, Wall, wall_distance};
@@ -131,8 +131,8 @@ struct LawReport {
     torques: bool,
     /// The largest gap across which a pair interacts, m.
     range: f64,
-    /// Adds the law's force system.
-    add_system: fn(&mut Simulation),
+    /// Adds the law's force system, in its place among the scene's laws.
+    add_system: fn(&mut Simulation, LawOrder),
 }
 
 /// What a law needs to know of the scene.
@@ -143,24 +143,52 @@ struct LawSetup<'a> {
     impact_speed: f64,
 }
 
+/// Where a law's parameters for a pair of materials are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Given {
+    /// Mixed from the two materials' `law` (the scene's `force_law`).
+    Materials(usize, usize),
+    /// `pair_laws[k].parameters`, on both sides.
+    Entry(usize),
+}
+
+/// What one of a scene's laws has of it.
+struct LawPlan {
+    /// By pair of species (`a * species + b`): this law's parameters for
+    /// it, `None` for another law's pair.
+    pairs: Vec<Option<Given>>,
+    /// By species: this law's parameters for its contacts with the walls.
+    walls: Vec<Option<Given>>,
+    /// Whether the scene has other laws.
+    shared: bool,
+    /// Its place in the scene's order of laws (the first starts the sums).
+    order: LawOrder,
+}
+
+/// The place of a law's forces among the scene's laws: each adds to the
+/// sums of the ones before.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LawOrder(pub usize);
+
 trait InstallLaw: Send + Sync {
     fn install(
         &self,
         file: &SceneFile,
         setup: &LawSetup,
+        plan: &LawPlan,
         world: &mut World,
     ) -> Result<LawReport, SceneError>;
 }
 
 struct Installer<L> {
-    add_system: fn(&mut Simulation),
     law: PhantomData<L>,
 }
 
-/// [`StateHooks::renumber`] of a law whose states are `S`.
-fn renumber_states<S: ContactState>(world: &mut World, to: &Renumbering) {
-    let mut states = world.resource_mut::<ContactStates<S>>();
-    let old = std::mem::take(&mut *states);
+/// [`StateHook::renumber`] of law `L`.
+fn renumber_states<L: ForceLaw>(world: &mut World, to: &Renumbering) {
+    let mut states = world.resource_mut::<LawStates<L>>();
+    let old = std::mem::take(&mut states.0);
+    let states = &mut states.0;
     states.pairs = to
         .pairs
         .iter()
@@ -172,15 +200,14 @@ fn renumber_states<S: ContactState>(world: &mut World, to: &Renumbering) {
     states.walls = to.walls.iter().map(|&k| old.walls[k as usize]).collect();
 }
 
-/// [`StateHooks::save`] of a law whose states are `S`.
-fn save_states<S: ContactState>(world: &World) -> Vec<u8> {
-    postcard::to_stdvec(world.resource::<ContactStates<S>>()).expect("plain data encodes")
+/// [`StateHook::save`] of law `L`.
+fn save_states<L: ForceLaw>(world: &World) -> Vec<u8> {
+    postcard::to_stdvec(&world.resource::<LawStates<L>>().0).expect("plain data encodes")
 }
 
-/// [`StateHooks::load`] of a law whose states are `S`: all the bytes, or
-/// an error.
-fn load_states<S: ContactState>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
-    let states: ContactStates<S> = decode_all(bytes)?;
+/// [`StateHook::load`] of law `L`: all the bytes, or an error.
+fn load_states<L: ForceLaw>(world: &mut World, bytes: &[u8]) -> Result<(), String> {
+    let states: ContactStates<L::State> = decode_all(bytes)?;
     let c = world.resource::<Contacts>();
     if (states.pairs.len(), states.walls.len()) != (c.carried.len(), c.carried_walls.len()) {
         return Err(format!(
@@ -191,7 +218,7 @@ fn load_states<S: ContactState>(world: &mut World, bytes: &[u8]) -> Result<(), S
             c.carried_walls.len()
         ));
     }
-    world.insert_resource(states);
+    world.insert_resource(LawStates::<L>(states));
     Ok(())
 }
 
@@ -222,31 +249,57 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
         &self,
         file: &SceneFile,
         setup: &LawSetup,
+        plan: &LawPlan,
         world: &mut World,
     ) -> Result<LawReport, SceneError> {
-        let mut materials = Vec::new();
-        for k in 0..file.scene.materials.len() {
-            let field = format!("materials[{k}].law");
+        let parse = |field: String| -> Result<L::Material, SceneError> {
             let parsed: L::Material = file.field_as(&field).map_err(|mut e| {
                 e.message = format!("{} parameters: {}", L::NAME, e.message);
                 e
             })?;
             L::validate(&parsed).map_err(|e| file.error(&field, e))?;
-            materials.push(parsed);
+            Ok(parsed)
+        };
+        let given = || plan.pairs.iter().chain(&plan.walls).flatten();
+        // The materials' own parameters where this law mixes them, each
+        // entry's where it has one.
+        let mut materials = Vec::new();
+        if given().any(|g| matches!(g, Given::Materials(..))) {
+            for k in 0..file.scene.materials.len() {
+                materials.push(parse(format!("materials[{k}].law"))?);
+            }
         }
+        let mut entries = BTreeMap::new();
+        for g in given() {
+            if let Given::Entry(k) = *g
+                && !entries.contains_key(&k)
+            {
+                let _ = entries.insert(k, parse(format!("pair_laws[{k}].parameters"))?);
+            }
+        }
+        // The two sides' parameters, and the first side's own.
+        let sides = |g: Given| match g {
+            Given::Materials(a, b) => (&materials[a], &materials[b]),
+            Given::Entry(k) => (&entries[&k], &entries[&k]),
+        };
         let sp = setup.species;
         let n = sp.len();
         let mut pairs = Vec::with_capacity(n * n);
         let mut critical = f64::INFINITY;
         let mut keeps = false;
         let mut range = 0.0f64;
+        let mut gates = Vec::new();
         // A fixed body is infinitely massive: its partner's mass is the pair's.
         let inverse = |s: &SpeciesData, m: f64| if s.fixed { 0.0 } else { 1.0 / m };
         let inertia = |s: &SpeciesData| s.inertia.min_element();
         let spec = &file.scene.materials;
         let rolling = |a: usize, b: usize| spec[a].rolling_friction.min(spec[b].rolling_friction);
-        for a in sp {
-            for b in sp {
+        // Another law's pairs hold this law's first pair (never used: their
+        // gates keep every contact out).
+        let filler = *given().next().expect("a law is installed for pairs it has");
+        let mut body: Option<(&'static str, f64)> = None;
+        for (x, a) in sp.iter().enumerate() {
+            for (y, b) in sp.iter().enumerate() {
                 let ctx = PairContext {
                     effective_mass: 1.0 / (inverse(a, a.mass) + inverse(b, b.mass)),
                     effective_mass_rotating: 1.0
@@ -257,72 +310,91 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
                     rolling_friction: rolling(a.material as usize, b.material as usize),
                     effective_inertia: 1.0 / (inverse(a, inertia(a)) + inverse(b, inertia(b))),
                 };
-                let p = L::pair(
-                    &materials[a.material as usize],
-                    &materials[b.material as usize],
-                    &ctx,
-                );
+                let mine = plan.pairs[x * n + y];
+                let (pa, pb) = sides(mine.unwrap_or(filler));
+                let p = L::pair(pa, pb, &ctx);
                 // Two fixed bodies never move each other.
-                if !(a.fixed && b.fixed) {
+                if let Some(g) = mine
+                    && !(a.fixed && b.fixed)
+                {
                     critical = critical.min(L::critical_time_step(&p, &ctx));
                     keeps |= L::keeps_state(&p);
                     range = range.max(L::range(&p));
+                    if !a.fixed {
+                        let context = BodyContext {
+                            radius: a.shape.radius(),
+                            density: spec[a.material as usize].density,
+                        };
+                        if let Some((name, t)) = L::body_time_step(sides(g).0, &context)
+                            && body.is_none_or(|(_, b)| t < b)
+                        {
+                            body = Some((name, t));
+                        }
+                    }
                 }
+                gates.push(gate::<L>(mine, &p));
                 pairs.push(p);
             }
         }
         let mut walls = Vec::with_capacity(n);
-        for a in sp {
-            let wm = setup.wall_material.unwrap_or(a.material as usize);
+        let mut wall_gates = Vec::new();
+        for (x, a) in sp.iter().enumerate() {
             let ctx = PairContext {
                 effective_mass: a.mass,
                 effective_mass_rotating: rotating_mass(a),
                 effective_radius: a.shape.radius(),
                 impact_speed: setup.impact_speed,
-                rolling_friction: rolling(a.material as usize, wm),
+                rolling_friction: rolling(
+                    a.material as usize,
+                    setup.wall_material.unwrap_or(a.material as usize),
+                ),
                 effective_inertia: inertia(a),
             };
+            let mine = plan.walls[x];
+            let (own, other) = sides(mine.unwrap_or(filler));
             let p = match &setup.rigid_walls {
-                Some(rigid) => L::rigid_wall(&materials[a.material as usize], rigid, &ctx)
-                    .ok_or_else(|| {
-                        file.error(
-                            "rigid_walls",
-                            format!("the `{}` force law has no rigid walls", L::NAME),
-                        )
-                    })?,
-                None => L::pair(&materials[a.material as usize], &materials[wm], &ctx),
+                Some(rigid) => L::rigid_wall(own, rigid, &ctx).ok_or_else(|| {
+                    file.error(
+                        "rigid_walls",
+                        format!("the `{}` force law has no rigid walls", L::NAME),
+                    )
+                })?,
+                None => L::pair(own, other, &ctx),
             };
-            if setup.wall_material.is_some() || setup.rigid_walls.is_some() {
+            if mine.is_some() && (setup.wall_material.is_some() || setup.rigid_walls.is_some()) {
                 critical = critical.min(L::critical_time_step(&p, &ctx));
                 keeps |= L::keeps_state(&p);
             }
+            wall_gates.push(gate::<L>(mine, &p));
             walls.push(p);
         }
-        let torques = pairs.iter().chain(&walls).any(L::exerts_torques);
+        let torques = pairs
+            .iter()
+            .zip(&plan.pairs)
+            .chain(walls.iter().zip(&plan.walls))
+            .any(|(p, g)| g.is_some() && L::exerts_torques(p));
+        if !plan.shared {
+            gates.clear();
+            wall_gates.clear();
+        }
         world.insert_resource(PairTable::<L> {
             species: n,
             pairs,
             walls,
             torques,
+            gates,
+            wall_gates,
+            first: plan.order.0 == 0,
         });
-        world.insert_resource(ContactStates::<L::State>::default());
-        world.insert_resource(StateHooks {
-            renumber: renumber_states::<L::State>,
-            save: save_states::<L::State>,
-            load: load_states::<L::State>,
-        });
-        let mut body: Option<(&'static str, f64)> = None;
-        for a in sp.iter().filter(|a| !a.fixed) {
-            let context = BodyContext {
-                radius: a.shape.radius(),
-                density: file.scene.materials[a.material as usize].density,
-            };
-            if let Some((name, t)) = L::body_time_step(&materials[a.material as usize], &context)
-                && body.is_none_or(|(_, b)| t < b)
-            {
-                body = Some((name, t));
-            }
-        }
+        world.insert_resource(LawStates::<L>::default());
+        world
+            .resource_mut::<StateHooks>()
+            .0
+            .push(crate::resources::StateHook {
+                renumber: renumber_states::<L>,
+                save: save_states::<L>,
+                load: load_states::<L>,
+            });
         Ok(LawReport {
             steps: TimeSteps {
                 critical: body.map_or(critical, |(_, t)| critical.min(t)),
@@ -333,8 +405,37 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
             keeps,
             torques,
             range,
-            add_system: self.add_system,
+            add_system: if plan.shared {
+                |sim, order| {
+                    let _ = sim.add_builtin_systems(
+                        Stage::Forces,
+                        crate::systems::forces::forces::<L, true>
+                            .in_set(ContactForces)
+                            .in_set(order),
+                    );
+                }
+            } else {
+                |sim, order| {
+                    let _ = sim.add_builtin_systems(
+                        Stage::Forces,
+                        crate::systems::forces::forces::<L, false>
+                            .in_set(ContactForces)
+                            .in_set(order),
+                    );
+                }
+            },
         })
+    }
+}
+
+/// Which contacts of a pair are law `L`'s, in a scene of several laws
+/// ([`PairTable::gates`]): those of its own pair (`mine`) that overlap,
+/// or within its range for a law with one.
+fn gate<L: ForceLaw>(mine: Option<Given>, pair: &L::Pair) -> f64 {
+    match mine {
+        None => f64::INFINITY,
+        Some(_) if L::range(pair) > 0.0 => f64::NEG_INFINITY,
+        Some(_) => 0.0,
     }
 }
 
@@ -575,19 +676,110 @@ impl SimulationBuilder {
     }
 
     /// Register the force law `L` under [`ForceLaw::NAME`]: a scene that
-    /// names it gets `L`'s pair table, and `add_system` adds the system that
-    /// turns its contacts into forces (in [`ContactForces`]).
-    pub fn register_law<L: ForceLaw>(&mut self, add_system: fn(&mut Simulation)) {
-        let installer = Installer::<L> {
-            add_system,
-            law: PhantomData,
-        };
+    /// names it gets `L`'s pair table and the system that turns its
+    /// contacts into forces ([`crate::systems::forces::forces`]`::<L, _>`,
+    /// in [`ContactForces`]).
+    pub fn register_law<L: ForceLaw>(&mut self) {
+        let installer = Installer::<L> { law: PhantomData };
         let _ = self.laws.insert(L::NAME, Box::new(installer));
     }
 
     /// Names of the registered force laws.
     pub fn laws(&self) -> Vec<&'static str> {
         self.laws.keys().copied().collect()
+    }
+
+    /// The registered law of `name`, or an error at `field`.
+    fn law(
+        &self,
+        file: &SceneFile,
+        field: &str,
+        name: &str,
+    ) -> Result<&dyn InstallLaw, SceneError> {
+        match self.laws.get(name) {
+            Some(law) => Ok(&**law),
+            None => Err(file.error(
+                field,
+                format!(
+                    "unknown force law `{name}`; registered: {}",
+                    self.laws().join(", ")
+                ),
+            )),
+        }
+    }
+
+    /// The scene's laws in its order (`force_law`, then the other laws of
+    /// `pair_laws` as they first appear), each with the pairs it has: a
+    /// pair of species takes the entry of its materials, the scene's
+    /// `force_law` without one; a species' contacts with the walls that of
+    /// its material and the walls' (its own against rigid walls). A law
+    /// with no pair is left out.
+    fn law_plans(
+        &self,
+        file: &SceneFile,
+        material_index: &BTreeMap<&str, usize>,
+        species: &[SpeciesData],
+        wall_material: Option<usize>,
+    ) -> Result<Vec<(&dyn InstallLaw, LawPlan)>, SceneError> {
+        let sc = &file.scene;
+        let mut names = vec![sc.force_law.as_str()];
+        let mut laws = vec![self.law(file, "force_law", &sc.force_law)?];
+        let m = sc.materials.len();
+        // By pair of materials: the law's place in `names` and where its
+        // parameters are.
+        let mut by_materials: Vec<(usize, Given)> = (0..m * m)
+            .map(|k| (0, Given::Materials(k / m, k % m)))
+            .collect();
+        let mut seen: BTreeMap<(usize, usize), usize> = BTreeMap::new();
+        for (k, entry) in sc.pair_laws.iter().enumerate() {
+            let field = format!("pair_laws[{k}]");
+            let (a, b) = &entry.materials;
+            let a = material(file, material_index, format!("{field}.materials"), a)?;
+            let b = material(file, material_index, format!("{field}.materials"), b)?;
+            if let Some(first) = seen.insert((a.min(b), a.max(b)), k) {
+                return Err(file.error(
+                    format!("{field}.materials"),
+                    format!("this pair of materials already has a law (pair_laws[{first}])"),
+                ));
+            }
+            let place = match names.iter().position(|n| *n == entry.law) {
+                Some(p) => p,
+                None => {
+                    laws.push(self.law(file, &format!("{field}.law"), &entry.law)?);
+                    names.push(&entry.law);
+                    names.len() - 1
+                }
+            };
+            by_materials[a * m + b] = (place, Given::Entry(k));
+            by_materials[b * m + a] = (place, Given::Entry(k));
+        }
+        let n = species.len();
+        let shared = names.len() > 1;
+        let mut plans: Vec<LawPlan> = (0..names.len())
+            .map(|_| LawPlan {
+                pairs: vec![None; n * n],
+                walls: vec![None; n],
+                shared,
+                order: LawOrder(0),
+            })
+            .collect();
+        for (x, a) in species.iter().enumerate() {
+            let ma = a.material as usize;
+            for (y, b) in species.iter().enumerate() {
+                let (law, given) = by_materials[ma * m + b.material as usize];
+                plans[law].pairs[x * n + y] = Some(given);
+            }
+            let (law, given) = by_materials[ma * m + wall_material.unwrap_or(ma)];
+            plans[law].walls[x] = Some(given);
+        }
+        let mut out = Vec::new();
+        for (law, mut plan) in laws.into_iter().zip(plans) {
+            if plan.pairs.iter().chain(&plan.walls).any(Option::is_some) {
+                plan.order = LawOrder(out.len());
+                out.push((law, plan));
+            }
+        }
+        Ok(out)
     }
 
     /// Check a scene and build its simulation. Every error names the field.
@@ -608,17 +800,8 @@ impl SimulationBuilder {
             None if walls.is_empty() || sc.rigid_walls.is_some() => None,
             None => Some(0),
         };
-        // The force law.
-        let law = self.laws.get(sc.force_law.as_str()).ok_or_else(|| {
-            file.error(
-                "force_law",
-                format!(
-                    "unknown force law `{}`; registered: {}",
-                    sc.force_law,
-                    self.laws().join(", ")
-                ),
-            )
-        })?;
+        // The force laws, and the pairs each has.
+        let plans = self.law_plans(file, &material_index, &table, wall_material)?;
         let mut world = World::new();
         let any_shape = table
             .iter()
@@ -638,7 +821,35 @@ impl SimulationBuilder {
             trace: !sc.output.trace.is_empty(),
             gravity: sc.gravity != DVec3::ZERO,
         };
-        let report = law.install(file, &setup, &mut world)?;
+        world.insert_resource(StateHooks::default());
+        let mut report = LawReport {
+            steps: TimeSteps {
+                critical: f64::INFINITY,
+                contact: f64::INFINITY,
+                body: None,
+                impact_speed: setup.impact_speed,
+            },
+            keeps: false,
+            torques: false,
+            range: 0.0,
+            add_system: |_, _| {},
+        };
+        let mut add_systems = Vec::new();
+        for (law, plan) in &plans {
+            let r = law.install(file, &setup, plan, &mut world)?;
+            let (steps, mine) = (&mut report.steps, r.steps);
+            steps.critical = steps.critical.min(mine.critical);
+            steps.contact = steps.contact.min(mine.contact);
+            if let Some((name, t)) = mine.body
+                && steps.body.is_none_or(|(_, b)| t < b)
+            {
+                steps.body = Some((name, t));
+            }
+            report.keeps |= r.keeps;
+            report.torques |= r.torques;
+            report.range = report.range.max(r.range);
+            add_systems.push((r.add_system, plan.order));
+        }
         let table = if report.range > 0.0 {
             reach_further(file, table, report.range)?
         } else {
@@ -794,7 +1005,13 @@ impl SimulationBuilder {
             scene_path: file.path.clone(),
             scene_text: Some(file.text.clone()),
         };
-        (report.add_system)(&mut sim);
+        for (add, order) in add_systems {
+            add(&mut sim, order);
+            if order.0 > 0 {
+                sim.schedule_mut()
+                    .configure_sets(order.after(LawOrder(order.0 - 1)));
+            }
+        }
         for plugin in &self.plugins {
             plugin.setup(&mut sim);
         }
@@ -1861,11 +2078,11 @@ impl Simulation {
         *self.world.resource::<Clock>()
     }
 
-    /// The states the force law kept of this step's contacts, if its states
-    /// are `S` (the built-in laws': `DVec3`, the tangential overlap), in the
-    /// order of [`Contacts::carried`] and [`Contacts::carried_walls`].
-    pub fn contact_states<S: ContactState>(&self) -> Option<&ContactStates<S>> {
-        self.world.get_resource::<ContactStates<S>>()
+    /// The states law `L` kept of this step's contacts, if the scene has
+    /// `L`, in the order of [`Contacts::carried`] and
+    /// [`Contacts::carried_walls`].
+    pub fn contact_states<L: ForceLaw>(&self) -> Option<&ContactStates<L::State>> {
+        self.world.get_resource::<LawStates<L>>().map(|s| &s.0)
     }
 
     /// The time steps of the scene's law (the critical one and its parts).

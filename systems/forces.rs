@@ -17,7 +17,7 @@ use crate::components::{
     Force, ParticleId, Position, SpeciesId, SpeciesTable, Torque, Velocity, values, values_mut,
 };
 use crate::contact::{
-    ContactContext, ContactState, ForceLaw, Interaction, PairTable, WALL, WALL_KIND,
+    ContactContext, ContactState, ForceLaw, Interaction, LawStates, PairTable, WALL, WALL_KIND,
 };
 use crate::posed::Posed;
 use crate::resources::{
@@ -111,9 +111,26 @@ struct Laws<'a, L: ForceLaw> {
     torques: bool,
     /// Whether each pair's force is kept ([`Contacts::forces`]).
     keep_forces: bool,
+    /// Whether this law's forces come first in the step: they start the
+    /// sums, the contacts' keys and the kept forces.
+    first: bool,
 }
 
 impl<L: ForceLaw> Laws<'_, L> {
+    /// Whether a pair contact is this law's, in a scene of several laws.
+    #[inline(always)]
+    fn has(&self, c: &Contact) -> bool {
+        let s = self.bodies.species;
+        let kind = s[c.i as usize] as usize * self.table.species + s[c.j as usize] as usize;
+        c.overlap > self.table.gates[kind]
+    }
+
+    /// Whether a wall contact is this law's, in a scene of several laws.
+    #[inline(always)]
+    fn has_wall(&self, c: &WallContact) -> bool {
+        c.overlap > self.table.wall_gates[self.bodies.species[c.i as usize] as usize]
+    }
+
     /// A contact's state as the last step left it, or a new one's.
     #[inline(always)]
     fn carried(old: &[L::State], at: u32) -> L::State {
@@ -217,7 +234,7 @@ type Summed = (
 /// Law `L`'s contact states: last step's (a resource, which checkpoints and
 /// renumbering see), and the buffers of the step before, reused.
 type StateBuffers<'w, 's, L> = (
-    ResMut<'w, ContactStates<<L as ForceLaw>::State>>,
+    ResMut<'w, LawStates<L>>,
     Local<'s, ContactStates<<L as ForceLaw>::State>>,
 );
 
@@ -237,7 +254,12 @@ type StateBuffers<'w, 's, L> = (
 /// wait for the pairs reaching into it before it could start. The states
 /// for the next step's narrow phase, and their keys, are written in their
 /// places in the same pass.
-pub fn forces<L: ForceLaw>(
+///
+/// In a scene of several laws (`SHARED`), each law's system takes the
+/// contacts of its own pairs ([`PairTable::gates`]) and adds to the sums
+/// of the laws before it, in the scene's order; a scene of one law tests
+/// no contact.
+pub fn forces<L: ForceLaw, const SHARED: bool>(
     table: Res<PairTable<L>>,
     clock: Res<Clock>,
     settings: Res<Settings>,
@@ -269,7 +291,8 @@ pub fn forces<L: ForceLaw>(
     };
     // Last step's states move aside, and their buffers of the step before
     // take this step's.
-    std::mem::swap(&mut *states, &mut *spare);
+    let states = &mut states.0;
+    std::mem::swap(states, &mut *spare);
     let laws = Laws {
         table: &table,
         bodies: Moving {
@@ -287,12 +310,13 @@ pub fn forces<L: ForceLaw>(
         torques: table.torques,
         // The contact output writes at the end of steps it divides.
         keep_forces: output.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every)),
+        first: table.first,
     };
     let run = particle_run(settings.orient);
     if settings.spin {
-        sums::<L, true>(&laws, &mut contacts, &mut states, force, torque, run);
+        sums::<L, true, SHARED>(&laws, &mut contacts, states, force, torque, run);
     } else {
-        sums::<L, false>(&laws, &mut contacts, &mut states, force, torque, run);
+        sums::<L, false, SHARED>(&laws, &mut contacts, states, force, torque, run);
     }
 }
 
@@ -305,7 +329,7 @@ fn cut<'a, T>(items: &'a mut [T], at: &[usize]) -> Vec<&'a mut [T]> {
 /// empty without), the bodies cut into one range per thread of at least
 /// `run` bodies. With states kept, every contact's is, in contact order,
 /// each written in its place by the range that has it, into `states`.
-fn sums<L: ForceLaw, const SPIN: bool>(
+fn sums<L: ForceLaw, const SPIN: bool, const SHARED: bool>(
     laws: &Laws<L>,
     c: &mut Contacts,
     states: &mut ContactStates<L::State>,
@@ -341,11 +365,13 @@ fn sums<L: ForceLaw, const SPIN: bool>(
     let (carried_at, carried_wall_at) = (kept(&pair_at), kept(&wall_at));
     // The keys, in contact order: the next step's narrow phase finds each
     // state by them.
-    carried.clear();
-    carried_walls.clear();
-    if laws.keep {
-        carried.extend(pairs.iter().map(|x| (x.i, x.j)));
-        carried_walls.extend(walls.iter().map(|x| (x.i, x.wall)));
+    if laws.first {
+        carried.clear();
+        carried_walls.clear();
+        if laws.keep {
+            carried.extend(pairs.iter().map(|x| (x.i, x.j)));
+            carried_walls.extend(walls.iter().map(|x| (x.i, x.wall)));
+        }
     }
     let ContactStates {
         pairs: pair_states,
@@ -355,7 +381,9 @@ fn sums<L: ForceLaw, const SPIN: bool>(
     pair_states.reserve_exact(carried_at[parts]);
     wall_states.clear();
     wall_states.reserve_exact(carried_wall_at[parts]);
-    forces.clear();
+    if laws.first {
+        forces.clear();
+    }
     let forces_at = if laws.keep_forces {
         forces.resize(pairs.len(), DVec3::ZERO);
         pair_at.clone()
@@ -376,7 +404,7 @@ fn sums<L: ForceLaw, const SPIN: bool>(
         .collect();
     let torque_at: Vec<usize> = if SPIN { lo.clone() } else { vec![0; parts + 1] };
     let sum_range = |(((p, force), torque), out): (((Part, _), _), _)| -> Vec<Crossing> {
-        p.sum::<L, SPIN>(laws, force, torque, out)
+        p.sum::<L, SPIN, SHARED>(laws, force, torque, out)
     };
     let work = runs
         .into_iter()
@@ -458,7 +486,7 @@ impl Part<'_> {
     /// as the sum reaches it. Returns the pairs whose j lies beyond the
     /// range, in the order met, for the later range's sum. The contacts'
     /// states go to `out`.
-    fn sum<L: ForceLaw, const SPIN: bool>(
+    fn sum<L: ForceLaw, const SPIN: bool, const SHARED: bool>(
         self,
         laws: &Laws<L>,
         force: &mut [DVec3],
@@ -468,10 +496,18 @@ impl Part<'_> {
         let position = laws.bodies.position;
         let (base, end) = (self.bodies.start, self.bodies.end);
         let keep = laws.keep;
-        force.fill(DVec3::ZERO);
-        torque.fill(DVec3::ZERO);
+        if laws.first {
+            force.fill(DVec3::ZERO);
+            torque.fill(DVec3::ZERO);
+        }
         let torques = laws.torques;
         for (k, x) in self.walls.iter_mut().enumerate() {
+            if SHARED && !laws.has_wall(x) {
+                if keep {
+                    let _ = out.1[k].write(L::State::default());
+                }
+                continue;
+            }
             let (turn, state) = laws.wall(x);
             let i = x.i as usize;
             force[i - base] -= x.force;
@@ -503,6 +539,12 @@ impl Part<'_> {
                 states.fill(L::State::default());
             }
             for (k, x) in block.iter().enumerate().rev() {
+                if SHARED && !laws.has(x) {
+                    if keep {
+                        let _ = out.0[next + k].write(L::State::default());
+                    }
+                    continue;
+                }
                 let (i, j) = (x.i as usize, x.j as usize);
                 let it = laws.pair(x, &mut states[k]);
                 let f = it.force;

@@ -236,8 +236,8 @@ pub fn drain(world: &mut World) {
     };
     // The law's states follow their keys (the engine does not know their
     // type; the law's hook does).
-    let renumber = world.resource::<StateHooks>().renumber;
-    renumber(world, &to);
+    let hooks = world.resource::<StateHooks>().clone();
+    hooks.renumber(world, &to);
     world.resource_mut::<Candidates>().0.clear();
     world.resource_mut::<ActiveBroadPhase>().0.forget();
     world.resource_mut::<Posed>().first.clear();

@@ -24,11 +24,13 @@ use crate::contact::ForceLaw;
 use crate::contact::capillary::Capillary;
 use crate::contact::hertz_mindlin::HertzMindlin;
 use crate::contact::linear::Linear;
+use crate::contact::plastic::ElastoPlastic;
 use crate::sim::{ContactForces, Needs, Plugin, Simulation, SimulationBuilder, Stage};
 
 impl Default for SimulationBuilder {
     /// A builder with the engine's systems ([`EnginePlugin`]), the built-in
-    /// laws (`linear`, `hertz_mindlin`, `capillary`) and the trace
+    /// laws (`linear`, `hertz_mindlin`, `capillary`, `elasto_plastic`) and
+    /// the trace
     /// ([`TracePlugin`]).
     fn default() -> Self {
         SimulationBuilder::empty()
@@ -36,6 +38,7 @@ impl Default for SimulationBuilder {
             .add_plugin(ForceLawPlugin::<Linear>::default())
             .add_plugin(ForceLawPlugin::<HertzMindlin>::default())
             .add_plugin(ForceLawPlugin::<Capillary>::default())
+            .add_plugin(ForceLawPlugin::<ElastoPlastic>::default())
             .add_plugin(TracePlugin)
     }
 }
@@ -106,10 +109,10 @@ impl Plugin for EnginePlugin {
 }
 
 /// Registers the force law `L` under [`ForceLaw::NAME`]; a scene selects it
-/// with `force_law: "<name>"` and gives each material's parameters as
-/// `law: (...)` in `L::Material`'s RON form. Its system is
-/// [`forces::forces`]`::<L>`, compiled for `L` (no dynamic call per
-/// contact).
+/// with `force_law: "<name>"` (or for some pairs in `pair_laws`) and
+/// gives each material's parameters as `law: (...)` in `L::Material`'s RON
+/// form. Its system is [`forces::forces`]`::<L, _>`, compiled for `L` (no
+/// dynamic call per contact).
 pub struct ForceLawPlugin<L: ForceLaw>(PhantomData<fn() -> L>);
 
 impl<L: ForceLaw> Default for ForceLawPlugin<L> {
@@ -120,10 +123,7 @@ impl<L: ForceLaw> Default for ForceLawPlugin<L> {
 
 impl<L: ForceLaw> Plugin for ForceLawPlugin<L> {
     fn build(&self, builder: &mut SimulationBuilder) {
-        builder.register_law::<L>(|sim| {
-            let _ =
-                sim.add_builtin_systems(Stage::Forces, forces::forces::<L>.in_set(ContactForces));
-        });
+        builder.register_law::<L>();
     }
 }
 

@@ -17,7 +17,7 @@ use std::path::Path;
 
 use glam::DVec3;
 use spherodem::checkpoint::resume;
-use spherodem::contact::capillary::Wet;
+use spherodem::contact::capillary::Capillary;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 use spherodem::systems::record::record_contacts;
@@ -177,7 +177,7 @@ fn a_resumed_wet_run_ends_in_the_uninterrupted_runs_bits() {
     let mut first = SimulationBuilder::default().build(&file).unwrap();
     first.run(Some(30_000)).unwrap();
     let bridges = first
-        .contact_states::<Wet>()
+        .contact_states::<Capillary>()
         .unwrap()
         .pairs
         .iter()

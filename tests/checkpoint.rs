@@ -9,6 +9,8 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use spherodem::checkpoint::resume;
+use spherodem::contact::hertz_mindlin::HertzMindlin;
+use spherodem::contact::linear::Linear;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
@@ -73,7 +75,10 @@ fn split_run(
         sim
     });
     let kept = |s: &[glam::DVec3]| s.iter().any(|h| *h != glam::DVec3::ZERO);
-    let states = sim.contact_states::<glam::DVec3>().unwrap();
+    let states = sim
+        .contact_states::<Linear>()
+        .or(sim.contact_states::<HertzMindlin>())
+        .unwrap();
     assert!(
         !histories || (kept(&states.pairs) && kept(&states.walls)),
         "no frictional history at the checkpoint: the test would prove little"

@@ -9,6 +9,7 @@ use std::path::Path;
 
 use glam::DVec3;
 use spherodem::checkpoint::resume;
+use spherodem::contact::linear::Linear;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
 
@@ -205,7 +206,7 @@ fn moving_walls_resume_bit_for_bit() {
     first.run(Some(15000)).unwrap();
     assert!(
         first
-            .contact_states::<DVec3>()
+            .contact_states::<Linear>()
             .unwrap()
             .walls
             .iter()

@@ -7,6 +7,7 @@
 pub mod capillary;
 pub mod hertz_mindlin;
 pub mod linear;
+pub mod plastic;
 
 use bevy_ecs::prelude::Resource;
 use glam::DVec3;
@@ -599,4 +600,28 @@ pub struct PairTable<L: ForceLaw> {
     pub walls: Vec<L::Pair>,
     /// Whether any of these pairs' contacts exert torques of their own.
     pub torques: bool,
+    /// Where the scene gives other pairs other laws: which contacts are
+    /// this law's, by the gate of their pair (`gates[a * species + b]`,
+    /// `wall_gates[a]`): a contact is this law's when its overlap is above
+    /// the gate (−∞ for a pair of this law with a range, 0 for one
+    /// without, +∞ for another law's pair). Empty in a scene of one law,
+    /// whose forces take every contact without a test.
+    pub gates: Vec<f64>,
+    /// The walls' gates, by species.
+    pub wall_gates: Vec<f64>,
+    /// Whether this law's forces come first in the step (they start the
+    /// bodies' sums; the other laws' add to them, in the scene's order).
+    pub first: bool,
+}
+
+/// Law `L`'s contact states: a resource of each law's own (two laws may
+/// keep states of one type). In a scene of several laws each keeps a
+/// state for every contact, its default for the other laws' contacts.
+#[derive(Resource)]
+pub struct LawStates<L: ForceLaw>(pub crate::resources::ContactStates<L::State>);
+
+impl<L: ForceLaw> Default for LawStates<L> {
+    fn default() -> Self {
+        LawStates(crate::resources::ContactStates::default())
+    }
 }

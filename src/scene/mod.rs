@@ -83,6 +83,22 @@ pub struct MaterialSpec {
     pub law: ron::Value,
 }
 
+/// The law of the contacts between two materials (either way round, and
+/// of each with the walls when the walls are of the other).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairLawSpec {
+    /// The two materials' names (the same name twice for a material's
+    /// contacts with itself).
+    pub materials: (String, String),
+    /// The law's name.
+    pub law: String,
+    /// The pair's parameters in that law's form: those of a material the
+    /// pair is made of on both sides (the law mixes them as for two grains
+    /// of that one material).
+    pub parameters: ron::Value,
+}
+
 /// The shape of a species.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -453,8 +469,13 @@ pub struct Scene {
     /// What to do beyond ξ_m.
     #[serde(default)]
     pub on_overlap: OverlapPolicy,
-    /// The force law's name (`"linear"`, `"hertz_mindlin"`, or a plugin's).
+    /// The force law's name (`"linear"`, `"hertz_mindlin"`, or a plugin's):
+    /// every pair's, but for those of `pair_laws`.
     pub force_law: String,
+    /// Laws of given pairs of materials, each with the pair's own
+    /// parameters (LAMMPS's `pair_style hybrid`).
+    #[serde(default)]
+    pub pair_laws: Vec<PairLawSpec>,
     /// Materials.
     pub materials: Vec<MaterialSpec>,
     /// Species.
