@@ -4,6 +4,9 @@
 //! run killed while checkpointing leaves the previous checkpoint whole; a
 //! numerical failure leaves the last checkpoint resumable.
 
+mod common;
+use common::on_threads;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -49,14 +52,6 @@ fn scratch(name: &str) -> PathBuf {
 fn build(text: &str) -> Simulation {
     let file = SceneFile::parse(Path::new("pour.ron"), text).unwrap();
     SimulationBuilder::default().build(&file).unwrap()
-}
-
-fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
 }
 
 /// Checkpoint bytes after `first` steps on `threads_a` threads, then a

@@ -11,10 +11,12 @@
 //!   grains as the one-law scene does (the sums' order aside);
 //! - a pair law's mistakes are located.
 
+mod common;
+use common::{bits, on_threads};
+
 use std::f64::consts::PI;
 use std::path::Path;
 
-use glam::DVec3;
 use spherodem::checkpoint::resume;
 use spherodem::contact::plastic::ElastoPlastic;
 use spherodem::scene::SceneFile;
@@ -33,21 +35,6 @@ fn build(text: &str) -> Simulation {
 
 fn mass() -> f64 {
     RHO * 4.0 / 3.0 * PI * R.powi(3)
-}
-
-fn bits(v: &[DVec3]) -> Vec<u64> {
-    v.iter()
-        .flat_map(|x| x.to_array())
-        .map(f64::to_bits)
-        .collect()
-}
-
-fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
 }
 
 /// A ball at `v` onto a fixed one of the elasto-plastic law: its speed

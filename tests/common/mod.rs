@@ -22,6 +22,23 @@ impl Write for Shared {
     }
 }
 
+/// `f` run on a pool of `threads` threads.
+pub fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// The bits of every coordinate, for comparisons to the bit.
+pub fn bits(v: &[DVec3]) -> Vec<u64> {
+    v.iter()
+        .flat_map(|x| x.to_array())
+        .map(f64::to_bits)
+        .collect()
+}
+
 /// Solve the m×m system g x = rhs by Gauss–Jordan with partial pivoting;
 /// `None` when singular.
 pub fn solve(g: &[[f64; 6]; 6], rhs: &[f64; 6], m: usize) -> Option<[f64; 6]> {
