@@ -163,6 +163,12 @@ fn command(cli: Cli) -> ExitCode {
                         limit.depth
                     )
                 };
+                let sc = &file.scene;
+                report += &format!("  laws: {}", sc.force_law);
+                for p in &sc.pair_laws {
+                    report += &format!("; {} for {}–{}", p.law, p.materials.0, p.materials.1);
+                }
+                report += "\n";
                 for s in sim.species() {
                     report += &format!(
                         "  species {}: {} skeleton, r = {:.4e} m, mass {:.4e} kg, {} covering sphere(s)\n",
@@ -173,7 +179,6 @@ fn command(cli: Cli) -> ExitCode {
                         s.covering.len()
                     );
                 }
-                let sc = &file.scene;
                 if !sc.walls.is_empty() {
                     report += &match (&sc.rigid_walls, &sc.wall_material) {
                         (Some(r), _) => format!(

@@ -356,3 +356,23 @@ fn a_pair_laws_mistakes_are_located() {
     assert!(e.message.contains("k2 must be"), "{}", e.message);
     assert!(e.line > 1);
 }
+
+#[test]
+fn check_names_each_pairs_law() {
+    let dir = std::env::temp_dir().join(format!("spherodem-pairs-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("pour.ron");
+    std::fs::write(&scene, pour(true)).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_spherodem"))
+        .arg("check")
+        .arg(&scene)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("  laws: linear; capillary for wet–dry\n"),
+        "{text}"
+    );
+}
