@@ -30,7 +30,7 @@ use serde::Deserialize;
 
 use super::{
     BodyContext, ContactContext, ForceLaw, Interaction, PairContext, RollingResistance,
-    capped_tangential,
+    capped_tangential, damped_critical_step,
 };
 
 /// Material parameters of Hertz–Mindlin.
@@ -144,9 +144,7 @@ impl ForceLaw for HertzMindlin {
             return f64::INFINITY;
         }
         let m = c.effective_mass_rotating;
-        let damping = -2.0 * (5.0f64 / 6.0).sqrt() * p.beta * (k * m).sqrt();
-        let zeta = damping / (2.0 * (k * m).sqrt());
-        2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / (k / m).sqrt()
+        damped_critical_step(k, m, -2.0 * (5.0f64 / 6.0).sqrt() * p.beta * (k * m).sqrt())
     }
 
     fn body_time_step(m: &HertzMaterial, body: &BodyContext) -> Option<(&'static str, f64)> {

@@ -22,7 +22,7 @@ use serde::Deserialize;
 
 use super::{
     ContactContext, ForceLaw, Interaction, PairContext, RollingResistance, capped_tangential,
-    damping_ratio,
+    damped_critical_step, damping_ratio, harmonic,
 };
 
 /// Material parameters of the linear law.
@@ -67,10 +67,6 @@ pub struct LinearPair {
     pub friction: f64,
     /// Rolling and twisting resistance.
     pub rolling: RollingResistance,
-}
-
-fn harmonic(a: f64, b: f64) -> f64 {
-    if a == b { a } else { 2.0 * a * b / (a + b) }
 }
 
 impl ForceLaw for Linear {
@@ -163,11 +159,7 @@ impl ForceLaw for Linear {
     }
 
     fn critical_time_step(p: &LinearPair, c: &PairContext) -> f64 {
-        let m = c.effective_mass_rotating;
-        let k = p.kn.max(p.kt);
-        let omega = (k / m).sqrt();
-        let zeta = p.cn.max(p.ct) / (2.0 * (k * m).sqrt());
-        2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / omega
+        damped_critical_step(p.kn.max(p.kt), c.effective_mass_rotating, p.cn.max(p.ct))
     }
 
     fn keeps_state(p: &LinearPair) -> bool {

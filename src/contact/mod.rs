@@ -198,20 +198,14 @@ impl RollingResistance {
     /// opposite).
     #[inline]
     pub fn torque(&self, pressed: f64, c: &ContactContext) -> DVec3 {
-        let [a, b] = c.arms();
-        self.moment(pressed, c.relative_spin(), a.length(), b.length(), c.dt)
-    }
-
-    /// [`RollingResistance::torque`] for the relative spin `w`, arms of
-    /// lengths `a` and `b` and step `dt`.
-    #[inline]
-    fn moment(&self, pressed: f64, w: DVec3, a: f64, b: f64, dt: f64) -> DVec3 {
+        let w = c.relative_spin();
         let wl = w.length();
         if self.friction == 0.0 || pressed <= 0.0 || wl == 0.0 {
             return DVec3::ZERO;
         }
-        let arm = 1.0 / (1.0 / a + 1.0 / b);
-        let m = (self.friction * pressed * arm).min(self.inertia * wl / (ROLLING_STEPS * dt));
+        let [a, b] = c.arms();
+        let arm = 1.0 / (1.0 / a.length() + 1.0 / b.length());
+        let m = (self.friction * pressed * arm).min(self.inertia * wl / (ROLLING_STEPS * c.dt));
         -w * (m / wl)
     }
 
@@ -476,6 +470,21 @@ pub fn rotate_histories(history: [DVec3; 2], normal: [DVec3; 2]) -> [DVec3; 2] {
 pub fn damping_ratio(restitution: f64) -> f64 {
     let l = restitution.ln();
     -l / (std::f64::consts::PI.powi(2) + l * l).sqrt()
+}
+
+/// The critical step of symplectic Euler on a damped oscillator of
+/// stiffness `k`, mass `m` and dashpot `c`: 2(√(1 + ζ²) − ζ)/ω, with
+/// ω = √(k/m) and ζ = c / (2√(k m)).
+pub fn damped_critical_step(k: f64, m: f64, c: f64) -> f64 {
+    let omega = (k / m).sqrt();
+    let zeta = c / (2.0 * (k * m).sqrt());
+    2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / omega
+}
+
+/// The mixing of two materials' stiffnesses: their harmonic mean (equal
+/// materials keep their value).
+pub fn harmonic(a: f64, b: f64) -> f64 {
+    if a == b { a } else { 2.0 * a * b / (a + b) }
 }
 
 /// Coulomb cap shared by the built-in laws: the tangential force

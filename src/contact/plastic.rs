@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     ContactContext, ContactState, ForceLaw, Interaction, PairContext, RollingResistance,
-    capped_tangential,
+    capped_tangential, damped_critical_step, harmonic,
 };
 
 /// Material parameters of the elasto-plastic law.
@@ -102,10 +102,6 @@ impl ContactState for Plastic {
             ..self
         }
     }
-}
-
-fn harmonic(a: f64, b: f64) -> f64 {
-    if a == b { a } else { 2.0 * a * b / (a + b) }
 }
 
 impl ElastoPlastic {
@@ -189,10 +185,7 @@ impl ForceLaw for ElastoPlastic {
     /// The linear law's step at the stiffest of the springs (k₂, which
     /// reloading follows, or k_t).
     fn critical_time_step(p: &PlasticPair, c: &PairContext) -> f64 {
-        let m = c.effective_mass_rotating;
-        let k = p.k2.max(p.kt);
-        let zeta = p.cn / (2.0 * (k * m).sqrt());
-        2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / (k / m).sqrt()
+        damped_critical_step(p.k2.max(p.kt), c.effective_mass_rotating, p.cn)
     }
 
     /// δ_max is kept whenever unloading differs from loading.
