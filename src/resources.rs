@@ -35,17 +35,44 @@ pub struct OverlapLimit {
     pub given: bool,
 }
 
-/// The time steps a scene's law gives, for `check` and the summary.
+/// The time steps a scene's laws give, for `check` and the summary.
 #[derive(Resource, Debug, Clone, Copy, PartialEq)]
 pub struct TimeSteps {
-    /// The critical step: the smaller of `contact` and `body`, s.
-    pub critical: f64,
     /// The smallest of the pairs' critical steps at `impact_speed`, s.
     pub contact: f64,
-    /// The smallest body step of the law and its name (Rayleigh's), s.
+    /// The smallest body step of the laws and its name (Rayleigh's), s.
     pub body: Option<(&'static str, f64)>,
     /// The speed contacts are expected to be met at, m/s.
     pub impact_speed: f64,
+}
+
+impl TimeSteps {
+    /// The critical step: the smaller of `contact` and `body`, s.
+    pub fn critical(&self) -> f64 {
+        self.body.map_or(self.contact, |(_, t)| self.contact.min(t))
+    }
+
+    /// Each of these steps or `other`'s, whichever is shorter.
+    pub fn shortest(self, other: TimeSteps) -> TimeSteps {
+        TimeSteps {
+            contact: self.contact.min(other.contact),
+            body: shorter(self.body, other.body),
+            impact_speed: self.impact_speed,
+        }
+    }
+}
+
+/// The shorter of two named steps (the first on a tie), either or both
+/// absent.
+pub fn shorter(
+    a: Option<(&'static str, f64)>,
+    b: Option<(&'static str, f64)>,
+) -> Option<(&'static str, f64)> {
+    match (a, b) {
+        (Some(x), Some(y)) if y.1 < x.1 => Some(y),
+        (None, y) => y,
+        (x, _) => x,
+    }
 }
 
 impl OverlapLimit {

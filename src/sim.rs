@@ -325,14 +325,12 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
                             radius: a.shape.radius(),
                             density: spec[a.material as usize].density,
                         };
-                        if let Some((name, t)) = L::body_time_step(sides(g).0, &context)
-                            && body.is_none_or(|(_, b)| t < b)
-                        {
-                            body = Some((name, t));
-                        }
+                        body = shorter(body, L::body_time_step(sides(g).0, &context));
                     }
                 }
-                gates.push(gate::<L>(mine, &p));
+                if plan.shared {
+                    gates.push(gate::<L>(mine, &p));
+                }
                 pairs.push(p);
             }
         }
@@ -365,7 +363,9 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
                 critical = critical.min(L::critical_time_step(&p, &ctx));
                 keeps |= L::keeps_state(&p);
             }
-            wall_gates.push(gate::<L>(mine, &p));
+            if plan.shared {
+                wall_gates.push(gate::<L>(mine, &p));
+            }
             walls.push(p);
         }
         let torques = pairs
@@ -373,15 +373,12 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
             .zip(&plan.pairs)
             .chain(walls.iter().zip(&plan.walls))
             .any(|(p, g)| g.is_some() && L::exerts_torques(p));
-        if !plan.shared {
-            gates.clear();
-            wall_gates.clear();
-        }
         world.insert_resource(PairTable::<L> {
             species: n,
             pairs,
             walls,
             torques,
+            materials: sp.iter().map(|s| s.material).collect(),
             gates,
             wall_gates,
             first: plan.order.0 == 0,
@@ -397,7 +394,6 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
             });
         Ok(LawReport {
             steps: TimeSteps {
-                critical: body.map_or(critical, |(_, t)| critical.min(t)),
                 contact: critical,
                 body,
                 impact_speed: setup.impact_speed,
@@ -406,26 +402,22 @@ impl<L: ForceLaw> InstallLaw for Installer<L> {
             torques,
             range,
             add_system: if plan.shared {
-                |sim, order| {
-                    let _ = sim.add_builtin_systems(
-                        Stage::Forces,
-                        crate::systems::forces::forces::<L, true>
-                            .in_set(ContactForces)
-                            .in_set(order),
-                    );
-                }
+                add_forces::<L, true>
             } else {
-                |sim, order| {
-                    let _ = sim.add_builtin_systems(
-                        Stage::Forces,
-                        crate::systems::forces::forces::<L, false>
-                            .in_set(ContactForces)
-                            .in_set(order),
-                    );
-                }
+                add_forces::<L, false>
             },
         })
     }
+}
+
+/// Adds law `L`'s force system in its place among the scene's laws.
+fn add_forces<L: ForceLaw, const SHARED: bool>(sim: &mut Simulation, order: LawOrder) {
+    let _ = sim.add_builtin_systems(
+        Stage::Forces,
+        crate::systems::forces::forces::<L, SHARED>
+            .in_set(ContactForces)
+            .in_set(order),
+    );
 }
 
 /// Which contacts of a pair are law `L`'s, in a scene of several laws
@@ -822,53 +814,41 @@ impl SimulationBuilder {
             gravity: sc.gravity != DVec3::ZERO,
         };
         world.insert_resource(StateHooks::default());
-        let mut report = LawReport {
-            steps: TimeSteps {
-                critical: f64::INFINITY,
-                contact: f64::INFINITY,
-                body: None,
-                impact_speed: setup.impact_speed,
-            },
-            keeps: false,
-            torques: false,
-            range: 0.0,
-            add_system: |_, _| {},
+        let mut steps = TimeSteps {
+            contact: f64::INFINITY,
+            body: None,
+            impact_speed: setup.impact_speed,
         };
+        let (mut keeps, mut torques, mut range) = (false, false, 0.0f64);
         let mut add_systems = Vec::new();
         for (law, plan) in &plans {
             let r = law.install(file, &setup, plan, &mut world)?;
-            let (steps, mine) = (&mut report.steps, r.steps);
-            steps.critical = steps.critical.min(mine.critical);
-            steps.contact = steps.contact.min(mine.contact);
-            if let Some((name, t)) = mine.body
-                && steps.body.is_none_or(|(_, b)| t < b)
-            {
-                steps.body = Some((name, t));
-            }
-            report.keeps |= r.keeps;
-            report.torques |= r.torques;
-            report.range = report.range.max(r.range);
+            steps = steps.shortest(r.steps);
+            keeps |= r.keeps;
+            torques |= r.torques;
+            range = range.max(r.range);
             add_systems.push((r.add_system, plan.order));
         }
-        let table = if report.range > 0.0 {
-            reach_further(file, table, report.range)?
+        let critical = steps.critical();
+        let table = if range > 0.0 {
+            reach_further(file, table, range)?
         } else {
             table
         };
         // A traced particle's orientation is reported, so it is integrated
         // even where nothing depends on it (a sphere's).
-        needs.spin = report.keeps || report.torques || any_shape || needs.trace;
+        needs.spin = keeps || torques || any_shape || needs.trace;
         let dt = match sc.time_step {
             TimeStep::Seconds(s) => {
-                if s > report.steps.critical {
+                if s > critical {
                     return Err(file.error(
                         "time_step",
-                        format!("{s:e} s is above the critical step {:e} s of this scene: use at most that, or Critical(0.1)", report.steps.critical),
+                        format!("{s:e} s is above the critical step {:e} s of this scene: use at most that, or Critical(0.1)", critical),
                     ));
                 }
                 s
             }
-            TimeStep::Critical(f) => f * report.steps.critical,
+            TimeStep::Critical(f) => f * critical,
         };
         if !(dt.is_finite() && dt > 0.0) {
             return Err(file.error(
@@ -876,7 +856,7 @@ impl SimulationBuilder {
                 format!(
                     "gives a step of {dt:e} s (the scene's critical step is {:e} s): a step must be finite and > 0; \
                      check the materials' densities and stiffnesses and the shapes' sizes",
-                    report.steps.critical
+                    critical
                 ),
             ));
         }
@@ -923,8 +903,8 @@ impl SimulationBuilder {
             on_overlap: sc.on_overlap,
             spin: needs.spin,
             orient: any_shape || needs.trace,
-            keep_states: report.keeps,
-            range: report.range,
+            keep_states: keeps,
+            range,
         };
         world.insert_resource(SpeciesTable(table));
         world.insert_resource(Gravity(sc.gravity));
@@ -932,9 +912,9 @@ impl SimulationBuilder {
             step: 0,
             time: 0.0,
             dt,
-            critical_dt: report.steps.critical,
+            critical_dt: critical,
         });
-        world.insert_resource(report.steps);
+        world.insert_resource(steps);
         world.insert_resource(settings);
         if !moving.is_empty() {
             world.insert_resource(WallMotion {

@@ -14,7 +14,7 @@ use crate::components::one_table;
 use crate::par::{particle_run, tile};
 
 use crate::components::{
-    Force, ParticleId, Position, SpeciesId, SpeciesTable, Torque, Velocity, values, values_mut,
+    Force, ParticleId, Position, SpeciesId, Torque, Velocity, values, values_mut,
 };
 use crate::contact::{
     ContactContext, ContactState, ForceLaw, Interaction, LawStates, PairTable, WALL, WALL_KIND,
@@ -264,7 +264,6 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
     clock: Res<Clock>,
     settings: Res<Settings>,
     motion: Option<Res<WallMotion>>,
-    species_table: Res<SpeciesTable>,
     posed: Res<Posed>,
     output: Option<Res<ContactOutput>>,
     mut contacts: ResMut<Contacts>,
@@ -283,7 +282,6 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
         values(position),
         values(velocity),
     );
-    let materials: Vec<u16> = species_table.0.iter().map(|s| s.material).collect();
     let force = values_mut(force.bypass_change_detection());
     let torque = match (&mut torque, settings.spin) {
         (Some(t), true) => values_mut(t.bypass_change_detection()),
@@ -298,7 +296,7 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
         bodies: Moving {
             ids,
             species,
-            materials: &materials,
+            materials: &table.materials,
             position,
             velocity,
             angular_velocity: &posed.angular_velocity,

@@ -64,8 +64,8 @@ fn hertz_steps_are_rayleighs_and_the_impacts() {
     let stiffness = 2.0 * e_star * (r * peak).sqrt();
     let contact = 2.0 / (stiffness * 3.5 / m).sqrt();
     close(t.contact, contact, "contact step");
-    close(t.critical, contact.min(rayleigh), "critical step");
-    assert_eq!(sim.clock().dt, 0.2 * t.critical);
+    close(t.critical(), contact.min(rayleigh), "critical step");
+    assert_eq!(sim.clock().dt, 0.2 * t.critical());
 }
 
 #[test]
@@ -83,7 +83,7 @@ fn critical_steps_do_not_depend_on_max_overlap() {
 fn a_still_scene_takes_rayleighs_step() {
     let t = build(&ball("", 0.0)).unwrap().time_steps();
     assert_eq!(t.contact, f64::INFINITY);
-    assert_eq!(t.critical, t.body.unwrap().1);
+    assert_eq!(t.critical(), t.body.unwrap().1);
 }
 
 /// Grains poured at 0.3 m/s from a region whose top is 40 mm above the
@@ -107,7 +107,7 @@ fn a_pours_impact_speed_adds_the_fall() {
     );
     // The linear law has no body step; its contact step is the critical one.
     assert_eq!(t.body, None);
-    assert_eq!(t.critical, t.contact);
+    assert_eq!(t.critical(), t.contact);
 }
 
 /// Spheres of radii 1 and 2 mm without `max_overlap`: the run stops only

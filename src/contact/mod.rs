@@ -609,6 +609,8 @@ pub struct PairTable<L: ForceLaw> {
     pub walls: Vec<L::Pair>,
     /// Whether any of these pairs' contacts exert torques of their own.
     pub torques: bool,
+    /// Each species' material ([`ContactContext::materials`]).
+    pub materials: Vec<u16>,
     /// Where the scene gives other pairs other laws: which contacts are
     /// this law's, by the gate of their pair (`gates[a * species + b]`,
     /// `wall_gates[a]`): a contact is this law's when its overlap is above
