@@ -135,9 +135,15 @@ fn pour(mixed: bool) -> String {
     )
 }
 
-/// The pour run for `steps + more` steps, and for `steps`, checkpointed
-/// and resumed for `more`: the uninterrupted and the resumed runs.
-fn resumed(text: &str, steps: u64, more: u64) -> (Simulation, Simulation) {
+/// The pour run for `steps + more` steps, and for `steps`, looked at
+/// (`at_checkpoint`), checkpointed and resumed for `more`: the
+/// uninterrupted and the resumed runs.
+fn resumed(
+    text: &str,
+    steps: u64,
+    more: u64,
+    at_checkpoint: impl FnOnce(&Simulation),
+) -> (Simulation, Simulation) {
     let dir = std::env::temp_dir().join(format!(
         "spherodem-pairs-{}-{}",
         std::process::id(),
@@ -151,6 +157,7 @@ fn resumed(text: &str, steps: u64, more: u64) -> (Simulation, Simulation) {
     whole.run(Some(steps + more)).unwrap();
     let mut first = SimulationBuilder::default().build(&file).unwrap();
     first.run(Some(steps)).unwrap();
+    at_checkpoint(&first);
     let ckpt = dir.join("pour.ckpt");
     first.write_checkpoint(&ckpt).unwrap();
     let (_, mut second) = resume(&SimulationBuilder::default(), &ckpt, None).unwrap();
@@ -170,17 +177,16 @@ fn assert_same_bits(a: &Simulation, b: &Simulation) {
 #[test]
 fn a_resumed_elasto_plastic_run_ends_in_the_uninterrupted_runs_bits() {
     let text = pour(false);
-    let mut probe = build(&text);
-    probe.run(Some(20_000)).unwrap();
-    let plastic = probe
-        .contact_states::<ElastoPlastic>()
-        .unwrap()
-        .pairs
-        .iter()
-        .filter(|s| s.peak > 0.0)
-        .count();
-    assert!(plastic > 10, "{plastic} plastic contacts at the checkpoint");
-    let (whole, second) = resumed(&text, 20_000, 20_000);
+    let (whole, second) = resumed(&text, 20_000, 20_000, |first| {
+        let plastic = first
+            .contact_states::<ElastoPlastic>()
+            .unwrap()
+            .pairs
+            .iter()
+            .filter(|s| s.peak > 0.0)
+            .count();
+        assert!(plastic > 10, "{plastic} plastic contacts at the checkpoint");
+    });
     assert_same_bits(&whole, &second);
 }
 
@@ -250,12 +256,10 @@ fn a_scene_of_two_laws_keeps_its_bits_across_threads_and_checkpoints() {
         sim.run(Some(30_000)).unwrap();
         sim
     });
-    let two = on_threads(2, || {
-        let mut sim = build(&text);
-        sim.run(Some(30_000)).unwrap();
-        sim
-    });
+    // On two threads, uninterrupted and through a checkpoint.
+    let (two, second) = on_threads(2, || resumed(&text, 15_000, 15_000, |_| {}));
     assert_same_bits(&one, &two);
+    assert_same_bits(&two, &second);
     let wet = one
         .contacts()
         .pairs
@@ -266,9 +270,6 @@ fn a_scene_of_two_laws_keeps_its_bits_across_threads_and_checkpoints() {
         wet > 0,
         "no bridge across a gap: the test would prove little"
     );
-    let (whole, second) = resumed(&text, 15_000, 15_000);
-    assert_same_bits(&whole, &second);
-    assert_same_bits(&whole, &one);
 }
 
 #[test]
