@@ -34,10 +34,11 @@ use crate::resources::{Removed, Sinks, Sources};
 use crate::scene::SceneFile;
 use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_batch};
 
-/// The checkpoint format this build writes and reads: 4 since particles
-/// carry their ids and sinks their counts (3 held the particles as arrays;
-/// 1 and 2 were bincode).
-pub const FORMAT_VERSION: u32 = 5;
+/// The checkpoint format this build writes and reads: 6 since a particle
+/// meets a wall at each of its skeleton's vertices that reaches it (5 had
+/// one wall contact per particle and wall, 4 kept the tangential histories
+/// in the contacts, 3 held the particles as arrays, 1 and 2 were bincode).
+pub const FORMAT_VERSION: u32 = 6;
 
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"SPHDCKPT";
@@ -204,7 +205,8 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
         let why = if version < u64::from(FORMAT_VERSION) {
             ", written by an older spherodem (versions 1 and 2 encoded the state with bincode, \
              version 3 held the particles as arrays, without ids or sinks, version 4 \
-             the tangential histories in the contacts, not the law's own states); \
+             the tangential histories in the contacts, not the law's own states, version 5 \
+             one wall contact per particle and wall, not one per vertex); \
              resume it with the spherodem that wrote it"
         } else {
             ", written by a newer spherodem"
@@ -341,11 +343,11 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         .contacts
         .walls
         .iter()
-        .find(|c| !in_range(c.i) || c.wall as usize >= walls)
+        .find(|c| !in_range(c.i) || c.wall as usize >= walls || c.vertex > 3)
     {
         return Err(format!(
-            "wall contact ({}, wall {}) names no particle or wall",
-            c.i, c.wall
+            "wall contact ({}, wall {}, vertex {}) names no particle, wall or vertex",
+            c.i, c.wall, c.vertex
         ));
     }
     if let Some(&(i, j)) = state

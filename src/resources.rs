@@ -125,13 +125,16 @@ pub struct Contact {
     pub carried: u32,
 }
 
-/// A particle–wall contact. P = particle, Q = wall.
+/// A particle–wall contact: one per vertex of the particle's skeleton
+/// whose sphere of radius r reaches into the wall. P = particle, Q = wall.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WallContact {
     /// The particle.
     pub i: u32,
     /// The wall's index.
     pub wall: u32,
+    /// The skeleton's vertex (0 for a sphere).
+    pub vertex: u32,
     /// ξ_n, m.
     pub overlap: f64,
     /// u_n, particle to wall.
@@ -145,9 +148,19 @@ pub struct WallContact {
     pub force: DVec3,
 }
 
+impl WallContact {
+    /// The key of its state in [`Contacts::carried_walls`]: the particle,
+    /// then the wall and vertex (a skeleton has at most four vertices),
+    /// so that keys sort as contacts do.
+    #[inline]
+    pub fn key(&self) -> (u32, u32) {
+        (self.i, self.wall << 2 | self.vertex)
+    }
+}
+
 /// This step's contacts, and the keys of the states the forces stage left
 /// for the next step's narrow phase to find again ((i, j) of a pair,
-/// (i, wall) of a wall contact; 8 bytes each, the states themselves in the
+/// [`WallContact::key`] of a wall contact; 8 bytes each, the states themselves in the
 /// law's [`ContactStates`] in the same order). The forces stage keeps
 /// every contact's state when the law keeps any, and none otherwise.
 #[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
@@ -156,7 +169,7 @@ pub struct Contacts {
     pub pairs: Vec<Contact>,
     /// The keys of the pairs' kept states, sorted.
     pub carried: Vec<(u32, u32)>,
-    /// Wall contacts, sorted by (i, wall).
+    /// Wall contacts, sorted by their keys.
     pub walls: Vec<WallContact>,
     /// The keys of the wall contacts' kept states, sorted.
     pub carried_walls: Vec<(u32, u32)>,

@@ -1747,7 +1747,7 @@ fn check_region(
         for p in &points {
             // Points of the region are particle centres at most `reach`
             // inside its boundary; the particle must clear the wall.
-            let (d, _, _) = wall_distance(wall, std::slice::from_ref(p));
+            let d = wall_distance(wall, std::slice::from_ref(p));
             if d < 0.0 {
                 return Err(file.error(
                     field,
@@ -1813,7 +1813,7 @@ fn check_initial_overlaps(
         for i in 0..position.len() {
             let s = &table[kinds[i] as usize];
             let skeleton = posed.skeleton_at(position, i, s.vertex_count());
-            let (d, _, _) = wall_distance(wall, skeleton);
+            let d = wall_distance(wall, skeleton);
             if s.shape.radius() - d > limit {
                 return Err(file.error(
                     format!("particles[{i}]"),
@@ -2217,7 +2217,7 @@ impl Simulation {
             .filter(|(_, x)| {
                 walls
                     .iter()
-                    .any(|w| wall_distance(w, std::slice::from_ref(&x.0)).0 < 0.0)
+                    .any(|w| wall_distance(w, std::slice::from_ref(&x.0)) < 0.0)
             })
             .map(|(id, _)| id.0)
             .collect()

@@ -368,7 +368,7 @@ fn sums<L: ForceLaw, const SPIN: bool, const SHARED: bool>(
         carried_walls.clear();
         if laws.keep {
             carried.extend(pairs.iter().map(|x| (x.i, x.j)));
-            carried_walls.extend(walls.iter().map(|x| (x.i, x.wall)));
+            carried_walls.extend(walls.iter().map(WallContact::key));
         }
     }
     let ContactStates {

@@ -1,4 +1,4 @@
-//! Wall contacts: each skeleton's closest point to each wall, the
+//! Wall contacts: each skeleton vertex whose sphere reaches into a wall, the
 //! tangential histories carried from the last step, the particles beyond a
 //! wall; and the moving walls carried to the step's time.
 
@@ -11,7 +11,7 @@ use crate::components::{Position, SpeciesId, SpeciesTable, one_table, values};
 use crate::geometry::walls::{Wall, clearance, point_to_wall, wall_distance};
 use crate::par::{concat, particle_run};
 use crate::posed::Posed;
-use crate::resources::{Clock, Contacts, Renumbered, WallContact, WallMotion, Walls};
+use crate::resources::{Clock, Contacts, NEW_CONTACT, Renumbered, WallContact, WallMotion, Walls};
 
 /// What the wall contacts saw this step, for the monitor.
 #[derive(Resource, Debug, Clone)]
@@ -129,32 +129,39 @@ impl WallFinder<'_> {
                     close |= bit;
                 }
                 let (centre, centre_normal) = point_to_wall(wall, x);
-                let (d, normal, p) = if kind.vertices == 1 {
-                    // A sphere's skeleton is its mass centre.
-                    (centre, centre_normal, x)
-                } else if centre > clear {
-                    continue;
-                } else {
-                    wall_distance(wall, self.posed.skeleton(i, kind.vertices))
-                };
                 let (i, w) = (i as u32, w as u32);
-                if d < 0.0 && centre < 0.0 {
+                if kind.vertices == 1 {
+                    // A sphere's skeleton is its mass centre.
+                    if centre < 0.0 {
+                        gone.push((i, w));
+                    }
+                    touch(
+                        (i, w, 0),
+                        kind.radius,
+                        (x, centre, centre_normal),
+                        &mut histories,
+                        found,
+                        &mut worst,
+                    );
+                    continue;
+                }
+                if centre > clear {
+                    continue;
+                }
+                let skeleton = self.posed.skeleton(i as usize, kind.vertices);
+                if centre < 0.0 && wall_distance(wall, skeleton) < 0.0 {
                     gone.push((i, w));
                 }
-                if d < kind.radius {
-                    let overlap = kind.radius - d;
-                    if overlap > worst.0 {
-                        worst = (overlap, i, w);
-                    }
-                    found.push(WallContact {
-                        i,
-                        wall: w,
-                        overlap,
-                        normal,
-                        point: p + normal * d,
-                        carried: histories.of((i, w)),
-                        force: DVec3::ZERO,
-                    });
+                for (v, p) in (0u32..).zip(skeleton) {
+                    let (d, normal) = point_to_wall(wall, *p);
+                    touch(
+                        (i, w, v),
+                        kind.radius,
+                        (*p, d, normal),
+                        &mut histories,
+                        found,
+                        &mut worst,
+                    );
                 }
             }
             if !within {
@@ -165,6 +172,39 @@ impl WallFinder<'_> {
         }
         worst
     }
+}
+
+/// The contact of vertex `v` of particle `i`'s skeleton with wall `w`,
+/// given the vertex, its distance to the wall and the normal there, when
+/// the vertex's sphere of `radius` reaches into the wall.
+#[inline]
+fn touch(
+    (i, w, v): (u32, u32, u32),
+    radius: f64,
+    (p, d, normal): (DVec3, f64, DVec3),
+    histories: &mut Histories,
+    found: &mut Vec<WallContact>,
+    worst: &mut Worst,
+) {
+    if d >= radius {
+        return;
+    }
+    let overlap = radius - d;
+    if overlap > worst.0 {
+        *worst = (overlap, i, w);
+    }
+    let mut c = WallContact {
+        i,
+        wall: w,
+        vertex: v,
+        overlap,
+        normal,
+        point: p + normal * d,
+        carried: NEW_CONTACT,
+        force: DVec3::ZERO,
+    };
+    c.carried = histories.of(c.key());
+    found.push(c);
 }
 
 /// Walls at this step's time: each moving wall carried from its scene pose,

@@ -131,34 +131,52 @@ fn sphere_settles_to_weight_over_stiffness() {
 }
 
 /// A spherosegment a billionth of its radius long behaves as the sphere,
-/// step for step, through bounces and rolling with friction. (A segment of
-/// exactly zero length is refused as degenerate by the shape constructor.)
+/// step for step, through bounces off and rolling on a fixed ball of five
+/// times its radius, with friction. (A segment of exactly zero length is
+/// refused as degenerate by the shape constructor. Against a wall it would
+/// not: each of its two vertices meets the wall, as each end of a rod
+/// lying on a floor does.)
 #[test]
 fn vanishing_spherosegment_moves_as_the_sphere() {
-    let x0 = (0.0, 0.0, 1.5 * R);
-    let v0 = (0.3, 0.1, -0.2);
-    let mut ball = resting(&format!("Sphere(radius: {R})"), 0.4, x0, v0, -9.81, 20_000);
-    let mut rod = resting(
-        &format!("Regular(kind: Segment, l: {:e}, radius: {R})", 1e-9 * R),
-        0.4,
-        x0,
-        v0,
-        -9.81,
-        20_000,
-    );
+    let on_a_ball = |shape: &str| {
+        build(&format!(
+            "(time_step: Critical(0.2), end: Steps(100000000), max_overlap: 1e-4, gravity: (0.0, 0.0, -9.81),
+              force_law: \"linear\",
+              materials: [(name: \"m\", density: {RHO}, law: (kn: {KN}, restitution: 0.3, friction: 0.4))],
+              species: [(name: \"s\", material: \"m\", shape: {shape}),
+                        (name: \"big\", material: \"m\", shape: Sphere(radius: {}))],
+              particles: [(species: \"big\", position: (0.0, 0.0, 0.0), fixed: true),
+                          (species: \"s\", position: (0.0, 0.0, {}), velocity: (0.03, 0.01, -0.2))])",
+            5.0 * R,
+            6.5 * R
+        ))
+    };
+    // The small one is particle 1.
+    let small = |sim: &Simulation| {
+        let p = sim.particles();
+        p.position[p.id.iter().position(|&i| i == 1).unwrap()]
+    };
+    let mut ball = on_a_ball(&format!("Sphere(radius: {R})"));
+    let mut rod = on_a_ball(&format!(
+        "Regular(kind: Segment, l: {:e}, radius: {R})",
+        1e-9 * R
+    ));
     assert!((ball.clock().dt - rod.clock().dt).abs() < 1e-9 * ball.clock().dt);
     let mut worst: f64 = 0.0;
+    let mut touching = 0;
     for _ in 0..20_000 {
         ball.step().unwrap();
         rod.step().unwrap();
-        let (a, b) = (ball.particles(), rod.particles());
-        worst = worst.max((a.position[0] - b.position[0]).length());
+        worst = worst.max((small(&ball) - small(&rod)).length());
+        touching += ball.contacts().pairs.len();
     }
     // The rod is heavier by its cylinder, a relative 1.5e-9: over a bouncing,
-    // rolling path of centimetres that moves it by ~1e-11 m.
+    // rolling path of millimetres that moves it by ~1e-11 m.
     assert!(worst < 1e-6 * R, "deviation {worst:e} m");
-    // It rolled and bounced: the check was not vacuous.
-    assert!(ball.particles().position[0].x > 2.0 * R);
+    // It bounced, then rolled down the ball: the check was not vacuous.
+    assert!(touching > 2000, "in contact for {touching} steps only");
+    let x = small(&ball);
+    assert!(x.x.hypot(x.y) > R, "it stayed on top, at {x}");
 }
 
 /// A vector as RON writes it.

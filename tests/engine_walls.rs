@@ -271,3 +271,88 @@ fn wall_contacts_are_the_same_when_every_particle_is_measured_every_step() {
         "only {touching} wall contacts: nothing landed"
     );
 }
+
+/// A rod lying flat on a floor, spun about the vertical: it rests on both
+/// ends (two wall contacts, each carrying m g / 2), and sliding friction at
+/// the two ends brakes it at the closed-form rate α = μ m g l / I (l the
+/// skeleton's half-length, I the transverse moment), so that it has half
+/// its spin at t = ω₀ I / (2 μ m g l) and none after twice that. With one
+/// contact point per wall a flat rod balances on its middle, where the
+/// spin slides nothing: it would turn for good.
+#[test]
+fn rod_flat_on_a_floor_stands_on_both_ends_and_friction_stops_its_spin() {
+    let (r, l, kn, mu, w0) = (0.001, 0.003, 1e4, 0.3, 20.0);
+    let rod = |z: f64, spin: f64| {
+        format!(
+            r#"(
+    gravity: (0.0, 0.0, -{G}),
+    time_step: Critical(0.2),
+    end: Steps(100000000),
+    max_overlap: 1e-4,
+    force_law: "linear",
+    materials: [(name: "m", density: {RHO}, law: (kn: {kn:e}, restitution: 0.5, friction: {mu}, gamma_t: 5000.0))],
+    species: [(name: "rod", material: "m", shape: Vertices(vertices: [(-{l}, 0.0, 0.0), ({l}, 0.0, 0.0)], radius: {r}))],
+    particles: [(species: "rod", position: (0.0, 0.0, {z:e}), angular_velocity: (0.0, 0.0, {spin}))],
+    walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+)"#
+        )
+    };
+    let probe = build(&rod(r, 0.0));
+    let species = &probe.species()[0];
+    let (m, inertia) = (species.mass, species.inertia.max_element());
+    // At its static overlap from the start: each end carries m g / 2.
+    let mut sim = build(&rod(r - m * G / (2.0 * kn), w0));
+    let half = w0 * inertia / (2.0 * mu * m * G * l);
+    let dt = sim.clock().dt;
+    let steps = (half / dt).round() as u64;
+    sim.run(Some(steps)).unwrap();
+    let walls = &sim.contacts().walls;
+    assert_eq!(walls.len(), 2, "{walls:?}");
+    for c in walls {
+        assert!(
+            (c.force.z + m * G / 2.0).abs() < 1e-3 * m * G,
+            "an end carries {:e} N, not m g / 2 = {:e} N",
+            -c.force.z,
+            m * G / 2.0
+        );
+    }
+    let spin = sim.particles().angular_velocity[0].z;
+    let t = sim.clock().time;
+    let expected = w0 - mu * m * G * l / inertia * t;
+    assert!(
+        (spin - expected).abs() < 5e-3 * w0,
+        "spin {spin} rad/s at t = {t:e} s, not {expected} (ω₀ = {w0})"
+    );
+    sim.run(Some(3 * steps)).unwrap();
+    let spin = sim.particles().angular_velocity[0].length();
+    assert!(spin < 1e-3 * w0, "still turning at {spin} rad/s");
+}
+
+/// A flake dropped flat onto a floor comes to rest: each of its three
+/// vertices meets the floor, so its weight is shared and nothing rocks it.
+#[test]
+fn flake_dropped_flat_on_a_floor_comes_to_rest() {
+    let text = format!(
+        r#"(
+    gravity: (0.0, 0.0, -{G}),
+    time_step: Critical(0.2),
+    end: Steps(100000000),
+    max_overlap: 5e-5,
+    force_law: "linear",
+    materials: [(name: "m", density: {RHO}, law: (kn: 1e4, restitution: 0.5, friction: 0.5, gamma_t: 5000.0))],
+    species: [(name: "flake", material: "m", shape: Regular(kind: Triangle, l: 0.002, radius: 0.0008))],
+    particles: [(species: "flake", position: (0.0, 0.0, 0.001), velocity: (0.0, 0.0, -0.3))],
+    walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+)"#
+    );
+    let mut sim = build(&text);
+    let steps = (0.1 / sim.clock().dt) as u64;
+    sim.run(Some(steps)).unwrap();
+    assert_eq!(sim.contacts().walls.len(), 3);
+    let p = sim.particles();
+    let (v, w) = (p.velocity[0].length(), p.angular_velocity[0].length());
+    assert!(
+        v < 1e-6 && w < 1e-4,
+        "still moving: v = {v:e} m/s, ω = {w:e} rad/s"
+    );
+}

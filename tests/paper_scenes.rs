@@ -1,6 +1,5 @@
 //! The paper's experiments as shipped: all 1000 grains poured into the
-//! cylinder and none leaves it; the first two beds come to rest (the rod
-//! beds do not yet: see `paper_rod_pours_pour_every_rod`). The first is run
+//! cylinder, none leaves it, and the bed comes to rest. The first is run
 //! whole, as a user would; the others, whose runs take minutes, resume from
 //! a checkpoint their own scene wrote 2000 steps before its end (the
 //! resume checks that the checkpoint is this scene's, text and all), so
@@ -47,9 +46,8 @@ fn summary(args: &[&std::ffi::OsStr], name: &str) -> serde_json::Value {
 /// At rest means here: the bed's kinetic energy is below 1e-5 of N m g d,
 /// the work of lifting every grain by its own diameter d (the scene's
 /// grains all have the volume of a 2 mm sphere). That is an rms speed of
-/// 0.3 % of √(2 g d), what a grain gains falling its own diameter. What is
-/// left at the end is a few grains spinning on a contact or rocking on the
-/// floor; over seeds 0–5 it ended at about 0.02–0.3 of this bound.
+/// 0.3 % of √(2 g d), what a grain gains falling its own diameter. The
+/// four scenes end at 1e-5 to 0.06 of it.
 /// A scene's end, as the summary tells it, against the paper's: 1000
 /// grains, all inside, at rest, no overlap past ξ_m.
 fn assert_poured_and_at_rest(scene: &Path, s: &serde_json::Value) {
@@ -108,19 +106,14 @@ fn paper_exp2_ends_poured_and_at_rest() {
     assert_poured_and_at_rest(&scene, &s);
 }
 
-/// The rod pours (l/r = 3 and 6) pour all their rods and keep them inside,
-/// overlaps within ξ_m. They do not come to rest by the bound above: a few
-/// rods touching the floor keep turning (rotational energy about 1e-8 J of
-/// a bound of 2e-9 J, flat over the last second), which rolling friction
-/// does not stop; the claim is left out until that is understood.
 #[test]
-fn paper_rod_pours_pour_every_rod() {
-    for n in [3, 4] {
-        let (scene, s) = from_near_end(n);
-        let name = scene.display();
-        assert_eq!(s["particles"], 1000, "{name}");
-        assert_eq!(s["sources"][0]["poured"], 1000, "{name}");
-        assert_eq!(s["outside_walls"], 0, "{name}");
-        assert!(s["max_overlap"].as_f64().unwrap() < 5e-5, "{name}");
-    }
+fn paper_exp3_ends_poured_and_at_rest() {
+    let (scene, s) = from_near_end(3);
+    assert_poured_and_at_rest(&scene, &s);
+}
+
+#[test]
+fn paper_exp4_ends_poured_and_at_rest() {
+    let (scene, s) = from_near_end(4);
+    assert_poured_and_at_rest(&scene, &s);
 }

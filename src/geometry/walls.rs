@@ -4,7 +4,6 @@
 use glam::{DQuat, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
-use super::closest::PARALLEL;
 use super::mass::any_perpendicular;
 
 /// A wall, as the narrow phase sees it (at the current time, for a moving
@@ -251,33 +250,13 @@ pub fn clearance(wall: &Wall, p: DVec3, margin: f64) -> Option<f64> {
     }
 }
 
-/// Closest point of a posed skeleton to a wall: (signed distance to the wall
-/// surface, unit normal from the particle towards the wall, the point). The
-/// distance is the closest vertex's (exact for planes and the inside of
-/// cylinders, whose distance is concave along the skeleton; a funnel's shell
-/// is curved on both sides, and a skeleton straddling its rim is measured
-/// at its vertices). The vertices tied for closest (a face flat on a plane,
-/// a segment along a cylinder, to within `geometry::closest::PARALLEL`
-/// radians) give their barycenter as the point, and the normal there.
+/// Signed distance of a posed skeleton to a wall's surface: its closest
+/// vertex's (exact for planes and the inside of cylinders, whose distance
+/// is concave along the skeleton; a funnel's shell is curved on both sides,
+/// and a skeleton straddling its rim is measured at its vertices).
 #[inline]
-pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> (f64, DVec3, DVec3) {
-    if let [p] = v {
-        let (d, normal) = point_to_wall(wall, *p);
-        return (d, normal, *p);
-    }
-    let scale = v.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max);
-    let extent = v.iter().map(|p| (*p - v[0]).length()).fold(0.0, f64::max);
-    let tol = (64.0 * f64::EPSILON * scale.max(1.0)).max(PARALLEL * extent);
-    let mut d = [0.0; 4];
-    for (k, p) in v.iter().enumerate() {
-        d[k] = point_to_wall(wall, *p).0;
-    }
-    let least = d[..v.len()].iter().copied().fold(f64::INFINITY, f64::min);
-    let (sum, n) = v
-        .iter()
-        .zip(d)
-        .filter(|(_, dk)| *dk <= least + tol)
-        .fold((DVec3::ZERO, 0.0), |(s, n), (p, _)| (s + *p, n + 1.0));
-    let x = sum / n;
-    (least, point_to_wall(wall, x).1, x)
+pub fn wall_distance(wall: &Wall, v: &[DVec3]) -> f64 {
+    v.iter()
+        .map(|p| point_to_wall(wall, *p).0)
+        .fold(f64::INFINITY, f64::min)
 }
