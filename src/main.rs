@@ -309,6 +309,7 @@ fn execute(
     }
     let outputs = Outputs {
         trace: args.trace.as_deref(),
+        recording: recording.as_deref(),
         contacts: contacts.as_deref().map(|p| (p, file.scene.output.every)),
         summary: args.summary.as_deref(),
         checkpoint,
@@ -453,9 +454,24 @@ fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// Where a run writes besides its recording.
+/// Seconds between two progress lines when stderr is not a terminal.
+const PROGRESS_SECONDS: f64 = 10.0;
+
+/// A progress line: steps done of `total`, the simulated time, the rate
+/// and the time left, rounded to what they mean.
+fn progress(done: u64, total: u64, time: f64, seconds: f64) -> String {
+    let rate = done as f64 / seconds.max(1e-9);
+    let left = total.saturating_sub(done) as f64 / rate.max(1e-9);
+    format!(
+        "step {done} of {total} ({:.0} %), t = {time:.4} s, {rate:.0} steps/s, {left:.0} s left",
+        100.0 * done as f64 / total.max(1) as f64
+    )
+}
+
+/// Where a run writes.
 struct Outputs<'a> {
     trace: Option<&'a Path>,
+    recording: Option<&'a Path>,
     /// The contact output and its interval.
     contacts: Option<(&'a Path, u64)>,
     summary: Option<&'a Path>,
@@ -570,17 +586,26 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
         contact_output_error(sim).map(|e| format!("{}: {e}", path.unwrap_or_default()))
     };
     let total = steps.unwrap_or_else(|| sim.end_step().saturating_sub(sim.clock().step));
-    let bar = if std::io::stderr().is_terminal() {
+    let terminal = std::io::stderr().is_terminal();
+    let bar = if terminal {
         let b = ProgressBar::new(total);
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {per_sec}, eta {eta}")
-                .expect("a valid template"),
+            ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {rate}, eta {eta}")
+                .expect("a valid template")
+                .with_key(
+                    "rate",
+                    |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                        let _ = write!(w, "{:.0} steps/s", s.per_sec());
+                    },
+                ),
         );
         b
     } else {
         ProgressBar::hidden()
     };
     let start = Instant::now();
+    // Through a pipe or into a log, a plain line now and then instead.
+    let mut told = start;
     let mark = CpuMark::now();
     let first = sim.clock().step;
     // The engine's totals and peaks, as a library user's summary has them.
@@ -636,7 +661,15 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
             io.push(e);
         }
         if sim.clock().step.is_multiple_of(64) {
-            bar.set_position(sim.clock().step - first);
+            let done = sim.clock().step - first;
+            bar.set_position(done);
+            if !terminal && told.elapsed().as_secs_f64() >= PROGRESS_SECONDS {
+                told = Instant::now();
+                eprintln!(
+                    "{}",
+                    progress(done, total, sim.clock().time, start.elapsed().as_secs_f64())
+                );
+            }
         }
     }
     bar.finish_and_clear();
@@ -718,8 +751,15 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
         }
     }
     let particle_steps = spherodem::systems::record::summary(sim).particle_steps;
+    let wrote: Vec<String> = [trace, paths.contacts.map(|(p, _)| p), summary]
+        .into_iter()
+        .flatten()
+        .chain(paths.recording)
+        .chain(checkpoints.as_ref().map(|c| c.path.as_path()))
+        .map(|p| p.display().to_string())
+        .collect();
     let done = format!(
-        "{} steps to t = {:.6} s, {} particles, in {wall:.1} s{}",
+        "{} steps to t = {:.6} s, {} particles, kinetic energy {energy:.3e} J, in {wall:.1} s{}{}",
         sim.clock().step - first,
         sim.clock().time,
         sim.particle_count(),
@@ -727,7 +767,12 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
             .map_or(String::new(), |c| format!(
                 " ({:.3} CPU µs per particle-step)",
                 c * 1e6 / particle_steps as f64
-            ))
+            )),
+        if wrote.is_empty() {
+            String::new()
+        } else {
+            format!("; wrote {}", wrote.join(", "))
+        }
     );
     Ended { failure, io, done }
 }

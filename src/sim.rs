@@ -27,7 +27,8 @@ use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_speci
 use crate::posed::{PoseInput, Posed};
 use crate::resources::*;
 use crate::scene::{
-    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, TimeStep, WallSpec,
+    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, TimeStep, TraceSpec, TraceWord,
+    WallSpec,
 };
 use crate::trace::{Trace, Traced};
 use crate::triangulation::TriangulationBroadPhase;
@@ -934,7 +935,10 @@ impl SimulationBuilder {
         world.insert_resource(Stats::default());
         world.insert_resource(Halt::default());
         world.insert_resource(Trace {
-            ids: sc.output.trace.iter().map(|i| *i as u32).collect(),
+            ids: match &sc.output.trace {
+                TraceSpec::All => None,
+                TraceSpec::Ids(ids) => Some(ids.iter().map(|i| *i as u32).collect()),
+            },
             every: sc.output.every,
             out: Box::new(std::io::sink()),
             error: None,
@@ -1656,8 +1660,15 @@ fn traced(file: &SceneFile) -> Result<(), SceneError> {
             ),
         ));
     }
-    for (k, id) in sc.output.trace.iter().enumerate() {
-        if let Some(first) = sc.output.trace[..k].iter().position(|i| i == id) {
+    let ids = match &sc.output.trace {
+        TraceSpec::All => {
+            file.field_as::<TraceWord>("output.trace")?;
+            &[][..]
+        }
+        TraceSpec::Ids(ids) => &ids[..],
+    };
+    for (k, id) in ids.iter().enumerate() {
+        if let Some(first) = ids[..k].iter().position(|i| i == id) {
             return Err(file.error(
                 format!("output.trace[{k}]"),
                 format!("particle {id} is traced already, by output.trace[{first}]"),

@@ -568,6 +568,44 @@ fn trace_rows_hold_one_state() {
     );
 }
 
+/// `trace: All` writes a row per particle at each output step, poured
+/// ones as they come, each the state's (the text reads back bit for bit).
+#[test]
+fn a_trace_of_all_follows_every_particle() {
+    use common::Shared;
+    let mut sim = build(
+        "(seed: 2, time_step: Critical(0.2), end: Steps(100000), max_overlap: 5e-5, force_law: \"linear\",
+          materials: [(name: \"m\", density: 2500.0, law: (kn: 5000.0, restitution: 0.5, friction: 0.5))],
+          species: [(name: \"ball\", material: \"m\", shape: Sphere(radius: 0.001))],
+          particles: [(species: \"ball\", position: (0.0, 0.0, 0.00101))],
+          sources: [(region: Box(min: (-0.01, -0.01, 0.01), max: (0.01, 0.01, 0.02)), rate: 20000.0, count: 30,
+                     mix: [(\"ball\", 1.0)])],
+          walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],
+          output: (every: 50, trace: All))",
+    );
+    let out = Shared::default();
+    sim.set_trace_output(Box::new(out.clone())).unwrap();
+    let mut seen = 0;
+    for _ in 0..40 {
+        sim.run(Some(50)).unwrap();
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        let rows: Vec<Vec<&str>> = text
+            .lines()
+            .filter(|r| r.split(',').next() == Some(&sim.clock().step.to_string()))
+            .map(|r| r.split(',').collect())
+            .collect();
+        let p = sim.particles();
+        assert_eq!(rows.len(), p.len(), "step {}", sim.clock().step);
+        for (k, row) in rows.iter().enumerate() {
+            assert_eq!(row[2].parse::<u32>().unwrap(), p.id[k]);
+            let x: Vec<f64> = row[3..6].iter().map(|v| v.parse().unwrap()).collect();
+            assert_eq!(x, p.position[k].to_array().to_vec(), "particle {}", p.id[k]);
+        }
+        seen = seen.max(rows.len());
+    }
+    assert_eq!(seen, 31, "the pour's 30 and the explicit one");
+}
+
 /// The angular velocities the last step's forces used.
 fn posed_spin(sim: &Simulation) -> Vec<DVec3> {
     sim.world

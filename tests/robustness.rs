@@ -327,6 +327,11 @@ fn overflowing_numbers_are_refused_with_a_located_error() {
             "end: Steps(50), output: (trace: [1, 0, 1]),",
             "output.trace[2]",
         ),
+        (
+            "end: Steps(50),",
+            "end: Steps(50), output: (trace: Every),",
+            "output.trace",
+        ),
     ];
     for (from, to, field) in cases {
         let text = good.replacen(from, to, 1);

@@ -387,10 +387,10 @@ pub struct OutputSpec {
     /// Recording path (.rrd), relative to the working directory.
     #[serde(default)]
     pub recording: Option<String>,
-    /// Particle ids to trace (explicit particles first, then poured ones in
-    /// insertion order).
+    /// The particles to trace: `All`, or their ids (explicit particles
+    /// first, then poured ones in insertion order).
     #[serde(default)]
-    pub trace: Vec<u64>,
+    pub trace: TraceSpec,
     /// Per-contact output (CSV), relative to the working directory: every
     /// `every` steps, each contact's bodies, point, normal, overlap and
     /// force (`systems::record::CONTACTS_HEADER`). Written by `spherodem
@@ -403,6 +403,63 @@ pub struct OutputSpec {
     /// Periodic checkpoints of the whole state, for `spherodem resume`.
     #[serde(default)]
     pub checkpoint: Option<CheckpointSpec>,
+}
+
+/// Which particles a trace follows.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TraceSpec {
+    /// Every particle, each row of the state in the particles' order.
+    All,
+    /// These ids, in this order.
+    Ids(Vec<u64>),
+}
+
+impl Default for TraceSpec {
+    fn default() -> Self {
+        TraceSpec::Ids(Vec::new())
+    }
+}
+
+impl TraceSpec {
+    /// Whether it traces nothing.
+    pub fn is_empty(&self) -> bool {
+        matches!(self, TraceSpec::Ids(ids) if ids.is_empty())
+    }
+}
+
+/// The one word a trace may be instead of a list: RON hands a bare word to
+/// a list-or-word field as a unit, its spelling lost, so the scene's text
+/// is read again as this (`SceneFile::field_as`) to refuse another word.
+#[derive(Debug, Deserialize)]
+pub enum TraceWord {
+    /// Every particle.
+    All,
+}
+
+impl<'de> Deserialize<'de> for TraceSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<TraceSpec, D::Error> {
+        struct Either;
+        impl<'de> serde::de::Visitor<'de> for Either {
+            type Value = TraceSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("`All` or a list of particle ids")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut a: A,
+            ) -> Result<TraceSpec, A::Error> {
+                let mut ids = Vec::new();
+                while let Some(id) = a.next_element()? {
+                    ids.push(id);
+                }
+                Ok(TraceSpec::Ids(ids))
+            }
+            fn visit_unit<E: serde::de::Error>(self) -> Result<TraceSpec, E> {
+                Ok(TraceSpec::All)
+            }
+        }
+        d.deserialize_any(Either)
+    }
 }
 
 /// Where and how often a run checkpoints.
@@ -435,7 +492,7 @@ impl Default for OutputSpec {
         OutputSpec {
             every: thousand(),
             recording: None,
-            trace: Vec::new(),
+            trace: TraceSpec::default(),
             contacts: None,
             color: ColorBy::Species,
             checkpoint: None,
