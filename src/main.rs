@@ -74,6 +74,10 @@ struct RunArgs {
     /// output interval (CSV), overriding the scene's `output.contacts`.
     #[arg(long)]
     contacts: Option<PathBuf>,
+    /// Write a ParaView time series: PREFIX.pvd and PREFIX_<step>_<part>.vtu
+    /// every output interval, overriding the scene's `output.vtk`.
+    #[arg(long, value_name = "PREFIX")]
+    vtk: Option<PathBuf>,
     /// Write a rerun recording here (.rrd), overriding the scene's.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -290,9 +294,15 @@ fn execute(
         .contacts
         .clone()
         .or_else(|| file.scene.output.contacts.as_ref().map(PathBuf::from));
+    let vtk = args
+        .vtk
+        .clone()
+        .or_else(|| file.scene.output.vtk.as_ref().map(PathBuf::from));
+    let collection = vtk.as_deref().map(spherodem::vtk::collection_path);
     let mut written: Vec<(&str, &Path)> = Vec::new();
     written.extend(args.trace.as_deref().map(|p| ("--trace", p)));
     written.extend(contacts.as_deref().map(|p| ("the contact output", p)));
+    written.extend(collection.as_deref().map(|p| ("the ParaView output", p)));
     written.extend(args.summary.as_deref().map(|p| ("--summary", p)));
     written.extend(recording.as_deref().map(|p| ("the recording", p)));
     if let Err(e) = check_outputs(
@@ -311,6 +321,7 @@ fn execute(
         trace: args.trace.as_deref(),
         recording: recording.as_deref(),
         contacts: contacts.as_deref().map(|p| (p, file.scene.output.every)),
+        vtk: vtk.as_deref().map(|p| (p, file.scene.output.every)),
         summary: args.summary.as_deref(),
         checkpoint,
     };
@@ -474,6 +485,8 @@ struct Outputs<'a> {
     recording: Option<&'a Path>,
     /// The contact output and its interval.
     contacts: Option<(&'a Path, u64)>,
+    /// The ParaView output's prefix and interval.
+    vtk: Option<(&'a Path, u64)>,
     summary: Option<&'a Path>,
     checkpoint: Option<Checkpoints>,
 }
@@ -581,6 +594,9 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
             Err(e) => io.push(e),
         }
     }
+    if let Some((prefix, every)) = paths.vtk {
+        spherodem::vtk::record_vtk(sim, prefix, every);
+    }
     let contact_error = |sim: &Simulation| {
         let path = paths.contacts.map(|(p, _)| p.display().to_string());
         contact_output_error(sim).map(|e| format!("{}: {e}", path.unwrap_or_default()))
@@ -651,6 +667,9 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
             ));
         }
         if let Some(e) = contact_error(sim) {
+            io.push(format!("step {}: {e}", sim.clock().step));
+        }
+        if let Some(e) = spherodem::vtk::vtk_error(sim) {
             io.push(format!("step {}: {e}", sim.clock().step));
         }
         if interrupted.load(Ordering::SeqCst) {
@@ -751,9 +770,11 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
         }
     }
     let particle_steps = spherodem::systems::record::summary(sim).particle_steps;
+    let collection = paths.vtk.map(|(p, _)| spherodem::vtk::collection_path(p));
     let wrote: Vec<String> = [trace, paths.contacts.map(|(p, _)| p), summary]
         .into_iter()
         .flatten()
+        .chain(collection.as_deref())
         .chain(paths.recording)
         .chain(checkpoints.as_ref().map(|c| c.path.as_path()))
         .map(|p| p.display().to_string())

@@ -266,6 +266,7 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
     motion: Option<Res<WallMotion>>,
     posed: Res<Posed>,
     output: Option<Res<ContactOutput>>,
+    vtk: Option<Res<crate::vtk::VtkOutput>>,
     mut contacts: ResMut<Contacts>,
     (mut states, mut spare): StateBuffers<L>,
     mut particles: Query<Summed>,
@@ -306,8 +307,10 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
         dt: clock.dt,
         keep: settings.keep_states,
         torques: table.torques,
-        // The contact output writes at the end of steps it divides.
-        keep_forces: output.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every)),
+        // The contact and ParaView outputs write at the end of steps they
+        // divide.
+        keep_forces: output.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every))
+            || vtk.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every)),
         first: table.first,
     };
     let run = particle_run(settings.orient);

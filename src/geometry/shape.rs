@@ -362,3 +362,84 @@ impl Spherosimplex {
         self.skeleton.extent() + self.radius
     }
 }
+
+/// A closed mesh of skeleton ⊕ B(0, r) in the body frame: a subdivided
+/// icosahedron of directions u mapped to the support point argmax_v(v·u) + r u.
+pub fn rounded_mesh(
+    skeleton: &Skeleton,
+    r: f64,
+    subdivisions: usize,
+) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+    let t = (1.0 + 5f64.sqrt()) / 2.0;
+    let mut dirs: Vec<DVec3> = [
+        (-1.0, t, 0.0),
+        (1.0, t, 0.0),
+        (-1.0, -t, 0.0),
+        (1.0, -t, 0.0),
+        (0.0, -1.0, t),
+        (0.0, 1.0, t),
+        (0.0, -1.0, -t),
+        (0.0, 1.0, -t),
+        (t, 0.0, -1.0),
+        (t, 0.0, 1.0),
+        (-t, 0.0, -1.0),
+        (-t, 0.0, 1.0),
+    ]
+    .iter()
+    .map(|&(x, y, z)| DVec3::new(x, y, z).normalize())
+    .collect();
+    let mut faces: Vec<[u32; 3]> = vec![
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ];
+    for _ in 0..subdivisions {
+        let mut cache = std::collections::HashMap::new();
+        let mut mid = |a: u32, b: u32, dirs: &mut Vec<DVec3>| {
+            *cache.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                dirs.push((dirs[a as usize] + dirs[b as usize]).normalize());
+                (dirs.len() - 1) as u32
+            })
+        };
+        let mut next = Vec::with_capacity(faces.len() * 4);
+        for [a, b, c] in faces {
+            let (ab, bc, ca) = (
+                mid(a, b, &mut dirs),
+                mid(b, c, &mut dirs),
+                mid(c, a, &mut dirs),
+            );
+            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+        }
+        faces = next;
+    }
+    let vertices = skeleton.vertices();
+    let points = dirs
+        .iter()
+        .map(|u| {
+            let top = vertices
+                .iter()
+                .copied()
+                .max_by(|a, b| a.dot(*u).total_cmp(&b.dot(*u)))
+                .expect("a skeleton has vertices");
+            top + *u * r
+        })
+        .collect();
+    (points, faces)
+}

@@ -397,6 +397,12 @@ pub struct OutputSpec {
     /// run`; a library user adds `systems::record::record_contacts`.
     #[serde(default)]
     pub contacts: Option<String>,
+    /// ParaView output (`crate::vtk`): `PREFIX.pvd` and a frame of
+    /// `PREFIX_<step>_<part>.vtu` files every `every` steps, relative to
+    /// the working directory. Written by `spherodem run`; a library user
+    /// adds `vtk::record_vtk`.
+    #[serde(default)]
+    pub vtk: Option<String>,
     /// How the recording colours particles.
     #[serde(default)]
     pub color: ColorBy,
@@ -494,6 +500,7 @@ impl Default for OutputSpec {
             recording: None,
             trace: TraceSpec::default(),
             contacts: None,
+            vtk: None,
             color: ColorBy::Species,
             checkpoint: None,
         }
