@@ -29,16 +29,20 @@ use serde::{Deserialize, Serialize};
 use crate::broad::ActiveBroadPhase;
 use crate::codec::decode_all;
 use crate::components::{ParticleId, SpeciesTable};
-use crate::resources::{Candidates, Clock, Contacts, NextId, Settings, StateHooks, Stats, Walls};
+use crate::resources::{
+    Candidates, Clock, Contacts, NextId, Renumbering, Settings, StageStart, StateHooks, Stats,
+    Walls,
+};
 use crate::resources::{Removed, Sinks, Sources};
-use crate::scene::SceneFile;
-use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, spawn_batch};
+use crate::scene::{SceneError, SceneFile};
+use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, scene_walls, spawn_batch};
 
-/// The checkpoint format this build writes and reads: 6 since a particle
-/// meets a wall at each of its skeleton's vertices that reaches it (5 had
-/// one wall contact per particle and wall, 4 kept the tangential histories
-/// in the contacts, 3 held the particles as arrays, 1 and 2 were bincode).
-pub const FORMAT_VERSION: u32 = 6;
+/// The checkpoint format this build writes and reads: 7 since it holds
+/// where its stage started (6 had no stages, 5 one wall contact per
+/// particle and wall, where a particle now meets a wall at each vertex that
+/// reaches it; 4 kept the tangential histories in the contacts, 3 held the
+/// particles as arrays, 1 and 2 were bincode).
+pub const FORMAT_VERSION: u32 = 7;
 
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"SPHDCKPT";
@@ -63,6 +67,7 @@ struct State {
     broad_phase: String,
     broad_state: Vec<u8>,
     clock: Clock,
+    stage: StageStart,
     particles: Vec<Saved>,
     next_id: u32,
     sinks: Vec<Removed>,
@@ -109,6 +114,7 @@ impl Simulation {
             broad_phase: self.broad_phase_name().into(),
             broad_state: w.resource::<ActiveBroadPhase>().0.save_state(),
             clock: *w.resource::<Clock>(),
+            stage: *w.resource::<StageStart>(),
             particles: {
                 let p = Particles::of(w);
                 (0..p.len())
@@ -206,7 +212,8 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
             ", written by an older spherodem (versions 1 and 2 encoded the state with bincode, \
              version 3 held the particles as arrays, without ids or sinks, version 4 \
              the tangential histories in the contacts, not the law's own states, version 5 \
-             one wall contact per particle and wall, not one per vertex); \
+             one wall contact per particle and wall, not one per vertex, version 6 no \
+             stages); \
              resume it with the spherodem that wrote it"
         } else {
             ", written by a newer spherodem"
@@ -231,9 +238,11 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<State, CheckpointError> {
     decode_all(payload).map_err(|e| fail(format!("cannot decode the state: {e}")))
 }
 
-/// Read a checkpoint and rebuild its simulation, ready to step on. If
-/// `scene` is given it must be the scene the checkpoint was written from.
-/// Nothing is written; every refusal names the file and the reason.
+/// Read a checkpoint and rebuild its simulation, ready to step on. With
+/// `scene`, the checkpoint's own scene carries on as it was; another scene
+/// starts a new stage from the checkpoint's state ([`stage_scene`] says
+/// what it may change). Nothing is written; every refusal names the file
+/// and the reason, and the field of `scene` it is about.
 pub fn resume(
     builder: &SimulationBuilder,
     path: &Path,
@@ -245,26 +254,99 @@ pub fn resume(
     };
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
     let state = decode(path, &bytes)?;
-    if let Some(s) = scene
-        && scene_hash(&s.text) != scene_hash(&state.scene_text)
-    {
-        return Err(fail(format!(
-            "written from another scene ({}), not {}",
-            state.scene_path.display(),
-            s.path.display()
-        )));
-    }
-    let file = SceneFile::parse(&state.scene_path, &state.scene_text)
+    let written = SceneFile::parse(&state.scene_path, &state.scene_text)
         .map_err(|e| fail(format!("its scene no longer parses: {e}")))?;
+    if let Some(next) = scene
+        && scene_hash(&next.text) != scene_hash(&state.scene_text)
+    {
+        let kept = stage_scene(&written, next).map_err(|e| fail(e.to_string()))?;
+        let mut sim = builder
+            .build_stage(next, Some(state.next_id))
+            .map_err(|e| fail(e.to_string()))?;
+        restore(&mut sim, state, Some(&kept)).map_err(fail)?;
+        return Ok((next.clone(), sim));
+    }
     let mut sim = builder
-        .build(&file)
+        .build_stage(&written, Some(state.stage.first_id))
         .map_err(|e| fail(format!("its scene no longer builds: {e}")))?;
-    restore(&mut sim, state).map_err(fail)?;
-    Ok((file, sim))
+    restore(&mut sim, state, None).map_err(fail)?;
+    Ok((written, sim))
 }
 
-/// Put a decoded state into a simulation freshly built from its scene.
-fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
+/// Whether `next` may start a stage from a checkpoint of `written`: it
+/// keeps what the grains and their contacts are made of (species,
+/// materials of the species, force laws, `max_overlap`, which sets the
+/// covering spheres, the explicit particles, the broad phase) and may
+/// change the rest: walls and their motions, gravity, sources, sinks, end,
+/// outputs, seed, the time step within its limit. Gives, for each of
+/// `next`'s walls, whether the contacts with it keep their states: those
+/// of a wall that is where it was in `written`, which did not move it.
+pub fn stage_scene(written: &SceneFile, next: &SceneFile) -> Result<Vec<bool>, SceneError> {
+    let (a, b) = (&written.scene, &next.scene);
+    let keeps = |field: &str, what: &str| {
+        next.error(
+            field,
+            format!(
+                "differs from the scene the checkpoint continues ({}): a stage keeps {what}",
+                written.path.display()
+            ),
+        )
+    };
+    if a.species.len() != b.species.len() {
+        return Err(keeps("species", "the species of its grains"));
+    }
+    if let Some(k) = (0..a.species.len()).find(|&k| a.species[k] != b.species[k]) {
+        return Err(keeps(&format!("species[{k}]"), "the species of its grains"));
+    }
+    for species in &b.species {
+        let find =
+            |s: &crate::scene::Scene| s.materials.iter().position(|m| m.name == species.material);
+        if let (Some(i), Some(j)) = (find(a), find(b))
+            && a.materials[i] != b.materials[j]
+        {
+            return Err(keeps(
+                &format!("materials[{j}]"),
+                "the materials of its grains",
+            ));
+        }
+    }
+    if a.force_law != b.force_law {
+        return Err(keeps("force_law", "its force laws"));
+    }
+    if a.pair_laws != b.pair_laws {
+        return Err(keeps("pair_laws", "its force laws"));
+    }
+    if a.max_overlap != b.max_overlap {
+        return Err(keeps(
+            "max_overlap",
+            "max_overlap, which sets the covering spheres",
+        ));
+    }
+    if a.particles != b.particles {
+        return Err(keeps(
+            "particles",
+            "the explicit particles of the scene it continues (its grains are the checkpoint's)",
+        ));
+    }
+    if a.broad_phase != b.broad_phase {
+        return Err(keeps("broad_phase", "its broad phase"));
+    }
+    let before = scene_walls(written)?;
+    Ok(scene_walls(next)?
+        .iter()
+        .enumerate()
+        .map(|(w, (wall, _))| {
+            before
+                .get(w)
+                .is_some_and(|(was, moved)| !moved && was == wall)
+        })
+        .collect())
+}
+
+/// Put a decoded state into a simulation freshly built from its scene, or,
+/// for a new stage, from the next scene, `kept` telling which of its walls
+/// keep their contacts' states.
+fn restore(sim: &mut Simulation, state: State, kept: Option<&[bool]>) -> Result<(), String> {
     if state.broad_phase != sim.broad_phase_name() {
         return Err(format!(
             "broad phase `{}` in the checkpoint, `{}` in its scene",
@@ -272,11 +354,11 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
             sim.broad_phase_name()
         ));
     }
-    let built = sim.clock();
-    if state.clock.dt.to_bits() != built.dt.to_bits() {
+    let clock = sim.clock();
+    if kept.is_none() && state.clock.dt.to_bits() != clock.dt.to_bits() {
         return Err(format!(
             "time step {:e} s in the checkpoint, {:e} s from its scene: written by another engine version ({})",
-            state.clock.dt, built.dt, state.engine
+            state.clock.dt, clock.dt, state.engine
         ));
     }
     let world = &mut sim.world;
@@ -289,36 +371,42 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
             p.id, p.species
         ));
     }
-    let explicit = world.resource::<NextId>().0;
-    let sources = &world.resource::<Sources>().0;
-    if state.sources.len() != sources.len() {
-        return Err(format!(
-            "{} pouring sources in the checkpoint, {} in its scene",
-            state.sources.len(),
-            sources.len()
-        ));
-    }
+    // The checkpoint's own stage: its sources and sinks against its scene's.
+    let (first, stage) = (state.stage.first_id, &state.stage);
     let poured: u64 = state.sources.iter().map(|s| s.0).sum();
-    let sinks = world.resource::<Sinks>().0.len();
-    if state.sinks.len() != sinks {
-        return Err(format!(
-            "{} sinks in the checkpoint, {sinks} in its scene",
-            state.sinks.len()
-        ));
-    }
     let removed = state
         .sinks
         .iter()
-        .fold(0u64, |all, s| all.saturating_add(s.count));
-    if u64::from(explicit) + poured != u64::from(state.next_id)
-        || n as u64 + removed != u64::from(state.next_id)
-        || sources
+        .fold(stage.removed, |all, s| all.saturating_add(s.count));
+    if kept.is_none() {
+        let sources = &world.resource::<Sources>().0;
+        if state.sources.len() != sources.len() {
+            return Err(format!(
+                "{} pouring sources in the checkpoint, {} in its scene",
+                state.sources.len(),
+                sources.len()
+            ));
+        }
+        let sinks = world.resource::<Sinks>().0.len();
+        if state.sinks.len() != sinks {
+            return Err(format!(
+                "{} sinks in the checkpoint, {sinks} in its scene",
+                state.sinks.len()
+            ));
+        }
+        if sources
             .iter()
             .zip(&state.sources)
             .any(|(s, c)| c.0 > s.count)
+        {
+            return Err("a source poured more than its count".into());
+        }
+    }
+    if u64::from(first) + poured != u64::from(state.next_id)
+        || n as u64 + removed != u64::from(state.next_id)
     {
         return Err(format!(
-            "{n} particles, {removed} removed and {} ids given do not match {explicit} explicit and {poured} poured ones",
+            "{n} particles, {removed} removed and {} ids given do not match {first} given before the stage and {poured} poured in it",
             state.next_id
         ));
     }
@@ -396,25 +484,69 @@ fn restore(sim: &mut Simulation, state: State) -> Result<(), String> {
         }),
     );
     world.insert_resource(NextId(state.next_id));
-    for (s, removed) in world.resource_mut::<Sinks>().0.iter_mut().zip(state.sinks) {
-        s.removed = removed;
-    }
-    world.insert_resource(state.clock);
-    for (s, (inserted, rng)) in world
-        .resource_mut::<Sources>()
-        .0
-        .iter_mut()
-        .zip(state.sources)
-    {
-        s.inserted = inserted;
-        s.rng = rng;
-    }
-    world.insert_resource(state.contacts);
     let hooks = world.resource::<StateHooks>().clone();
+    let Some(kept) = kept else {
+        for (s, removed) in world.resource_mut::<Sinks>().0.iter_mut().zip(state.sinks) {
+            s.removed = removed;
+        }
+        world.insert_resource(state.clock);
+        world.insert_resource(state.stage);
+        for (s, (inserted, rng)) in world
+            .resource_mut::<Sources>()
+            .0
+            .iter_mut()
+            .zip(state.sources)
+        {
+            s.inserted = inserted;
+            s.rng = rng;
+        }
+        world.insert_resource(state.contacts);
+        hooks
+            .load(world, &state.law_states)
+            .map_err(|e| format!("its contact states: {e}"))?;
+        world.insert_resource(Candidates(state.candidates));
+        world.insert_resource(state.stats);
+        sim.shift_end(stage.step);
+        return Ok(());
+    };
+    // A new stage: its sources and sinks start afresh, its clock at the
+    // checkpoint's step with its own time step, and the contacts with a
+    // wall that is not where it was lose their states.
+    let start = state.clock;
+    world.insert_resource(Clock {
+        step: start.step,
+        time: start.time,
+        ..clock
+    });
+    world.insert_resource(StageStart {
+        step: start.step,
+        time: start.time,
+        first_id: state.next_id,
+        removed,
+    });
+    let mut contacts = state.contacts;
+    let keeps = |key: u32| kept.get((key >> 2) as usize).copied().unwrap_or(false);
+    let walls: Vec<u32> = (0u32..)
+        .zip(&contacts.carried_walls)
+        .filter(|(_, key)| keeps(key.1))
+        .map(|(k, _)| k)
+        .collect();
+    world.insert_resource(contacts.clone());
     hooks
         .load(world, &state.law_states)
         .map_err(|e| format!("its contact states: {e}"))?;
+    let renumbering = Renumbering {
+        pairs: (0..contacts.carried.len() as u32)
+            .map(|k| (k, false))
+            .collect(),
+        walls,
+    };
+    hooks.renumber(world, &renumbering);
+    contacts.carried_walls.retain(|&(_, key)| keeps(key));
+    contacts.walls.retain(|c| keeps(c.wall << 2));
+    world.insert_resource(contacts);
     world.insert_resource(Candidates(state.candidates));
     world.insert_resource(state.stats);
+    sim.shift_end(start.step);
     Ok(())
 }

@@ -39,12 +39,17 @@ enum Command {
         #[command(flatten)]
         args: RunArgs,
     },
-    /// Carry on a run from a checkpoint, bit for bit as if it had not stopped.
+    /// Carry on a run from a checkpoint, bit for bit as if it had not
+    /// stopped, or start its next stage with another scene.
     Resume {
         /// The checkpoint file.
         #[arg(value_name = "CHECKPOINT")]
         from: PathBuf,
-        /// Refuse the checkpoint unless it was written from this scene.
+        /// The scene to carry on with: the checkpoint's own (checked to
+        /// be), or the next stage's, which starts from the checkpoint's
+        /// state with its own walls, motions, gravity, sources, sinks, end,
+        /// outputs and time step (its grains' species, materials, laws and
+        /// max_overlap must stay).
         #[arg(long)]
         scene: Option<PathBuf>,
         #[command(flatten)]

@@ -23,6 +23,31 @@ pub struct Clock {
     pub critical_dt: f64,
 }
 
+/// Where a scene's own clock starts. A run from its scene starts at step
+/// 0; a stage (a scene resumed from another scene's checkpoint) at that
+/// checkpoint's step: its `end`, its walls' motions and its sources' start
+/// times count from there.
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageStart {
+    /// The step it starts at.
+    pub step: u64,
+    /// The time it starts at, s.
+    pub time: f64,
+    /// The ids given before its sources pour: its explicit particles'
+    /// for a run from its scene, every id the run gave for a stage.
+    pub first_id: u32,
+    /// The particles that earlier stages' sinks removed.
+    pub removed: u64,
+}
+
+impl StageStart {
+    /// The time `clock` is at on this stage's own clock, s.
+    #[inline]
+    pub fn time_of(&self, clock: &Clock) -> f64 {
+        clock.time - self.time
+    }
+}
+
 /// The overlap beyond which a run stops (or warns, by the scene's
 /// `on_overlap`).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -778,7 +778,20 @@ impl SimulationBuilder {
     /// Check a scene and build its simulation. Every error names the field.
     /// `trace` receives the trace rows, if the scene or caller traces.
     pub fn build(&self, file: &SceneFile) -> Result<Simulation, SceneError> {
+        self.build_stage(file, None)
+    }
+
+    /// [`SimulationBuilder::build`] for a stage whose sources give ids from
+    /// `first_id` on (`None`: a run from its scene, its explicit particles
+    /// the first ids). The simulation starts at step 0: resuming sets its
+    /// [`StageStart`] and clock.
+    pub(crate) fn build_stage(
+        &self,
+        file: &SceneFile,
+        first_id: Option<u32>,
+    ) -> Result<Simulation, SceneError> {
         let sc = &file.scene;
+        let first_id = first_id.unwrap_or(sc.particles.len() as u32);
         settings(file)?;
         let material_index = materials(file)?;
         let (table, species_index, fixed_twin, overlap) = species(file, &material_index)?;
@@ -878,7 +891,7 @@ impl SimulationBuilder {
         };
         let sources = sources(file, &table, &species_index, &walls)?;
         let sinks = sinks(file)?;
-        traced(file)?;
+        traced(file, first_id)?;
         let skin = |skin: Option<f64>| match skin {
             Some(s) if !(s.is_finite() && s >= 0.0) => Err(file.error(
                 "broad_phase",
@@ -949,6 +962,10 @@ impl SimulationBuilder {
         // 64 bytes per particle (each resource a plugin adds still costs
         // 4: bevy gives a despawned entity's index to no new one).
         world.insert_resource(NextId(sc.particles.len() as u32));
+        world.insert_resource(StageStart {
+            first_id,
+            ..StageStart::default()
+        });
         world.insert_resource(needs);
         // Checked first, then spawned in one batch, which sizes the
         // particles' table exactly (one by one, each column doubles).
@@ -1382,6 +1399,16 @@ fn impact_speed(
     (initial * initial + 2.0 * g * height).sqrt() + wall_speed
 }
 
+/// The scene's walls in their scene poses, and whether each moves.
+pub(crate) fn scene_walls(file: &SceneFile) -> Result<Vec<(Wall, bool)>, SceneError> {
+    let (walls, moving, _) = walls(file)?;
+    Ok(walls
+        .into_iter()
+        .enumerate()
+        .map(|(w, wall)| (wall, moving.iter().any(|m| m.0 == w)))
+        .collect())
+}
+
 /// The walls.
 fn walls(file: &SceneFile) -> Result<WallParts, SceneError> {
     let sc = &file.scene;
@@ -1644,13 +1671,14 @@ fn explicit_particles(
     Ok(kinds)
 }
 
-/// The traced ids: each once, each a particle of the scene.
-fn traced(file: &SceneFile) -> Result<(), SceneError> {
+/// The traced ids: each once, each a particle of the scene (ids below
+/// `first_id` were given before its sources pour).
+fn traced(file: &SceneFile, first_id: u32) -> Result<(), SceneError> {
     let sc = &file.scene;
     let total_particles = sc
         .sources
         .iter()
-        .fold(sc.particles.len() as u64, |n, s| n.saturating_add(s.count));
+        .fold(u64::from(first_id), |n, s| n.saturating_add(s.count));
     if total_particles > u64::from(u32::MAX) {
         return Err(file.error(
             "sources",
@@ -2062,6 +2090,11 @@ impl Simulation {
     /// The step the scene ends at.
     pub fn end_step(&self) -> u64 {
         self.end_step
+    }
+
+    /// Move the scene's end by `steps` (a stage's starts at its first step).
+    pub(crate) fn shift_end(&mut self, steps: u64) {
+        self.end_step = self.end_step.saturating_add(steps);
     }
 
     /// The clock.

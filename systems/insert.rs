@@ -16,7 +16,7 @@ use crate::posed::Posed;
 use crate::resources::{Candidates, Contacts, Renumbered, Renumbering, Sinks, Sources, StateHooks};
 
 use crate::components::{Position, SpeciesId, SpeciesTable, values};
-use crate::resources::{Clock, NextId, Settings};
+use crate::resources::{Clock, NextId, Settings, StageStart};
 use crate::scene::Region;
 use crate::sim::{NewParticle, spawn_particle};
 
@@ -72,19 +72,21 @@ pub fn pour(
     species: Res<SpeciesTable>,
     settings: Res<Settings>,
     clock: Res<Clock>,
+    stage: Res<StageStart>,
 ) {
     let (position, kinds) = one_table(particles.contiguous_iter())
         .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let table = &species.0;
     let widest = table.iter().map(|s| s.bounding_radius).fold(0.0, f64::max);
+    // Sources start on the stage's clock.
+    let time = stage.time_of(&clock);
     for src in sources.0.iter_mut() {
-        if clock.time < src.start || src.inserted >= src.count {
+        if time < src.start || src.inserted >= src.count {
             continue;
         }
         // In floating point up to the count, so that a rate of 1e25/s does
         // not wrap the integer.
-        let due =
-            (((clock.time - src.start) * src.rate).floor() + 1.0).min(src.count as f64) as u64;
+        let due = (((time - src.start) * src.rate).floor() + 1.0).min(src.count as f64) as u64;
         if src.inserted >= due {
             continue;
         }

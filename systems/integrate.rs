@@ -19,7 +19,7 @@ use crate::components::{
     Velocity, values, values_mut,
 };
 use crate::failure::{Failure, Halt};
-use crate::resources::{Clock, Settings};
+use crate::resources::{Clock, Settings, StageStart};
 
 /// Ids of the particles whose entries are not finite (at most 16).
 fn non_finite(v: &[DVec3], ids: &[u32]) -> Vec<u32> {
@@ -45,11 +45,13 @@ pub fn translate(
     )>,
     species: Res<SpeciesTable>,
     mut clock: ResMut<Clock>,
+    stage: Res<StageStart>,
     mut halt: ResMut<Halt>,
 ) {
     let dt = clock.dt;
     clock.step += 1;
-    clock.time = clock.step as f64 * dt;
+    // From the stage's start, so that a stage's own step may differ.
+    clock.time = stage.time + (clock.step - stage.step) as f64 * dt;
     let Some((mut velocity, mut position, force, kind, ids)) =
         one_table(particles.contiguous_iter_mut())
     else {

@@ -11,7 +11,9 @@ use crate::components::{Position, SpeciesId, SpeciesTable, one_table, values};
 use crate::geometry::walls::{Wall, clearance, point_to_wall, wall_distance};
 use crate::par::{concat, particle_run};
 use crate::posed::Posed;
-use crate::resources::{Clock, Contacts, NEW_CONTACT, Renumbered, WallContact, WallMotion, Walls};
+use crate::resources::{
+    Clock, Contacts, NEW_CONTACT, Renumbered, StageStart, WallContact, WallMotion, Walls,
+};
 
 /// What the wall contacts saw this step, for the monitor.
 #[derive(Resource, Debug, Clone)]
@@ -207,12 +209,19 @@ fn touch(
     found.push(c);
 }
 
-/// Walls at this step's time: each moving wall carried from its scene pose,
+/// Walls at this step's time (on the stage's clock): each moving wall
+/// carried from its scene pose,
 /// and every wall's velocity field.
-pub fn move_walls(clock: Res<Clock>, mut motion: ResMut<WallMotion>, mut walls: ResMut<Walls>) {
+pub fn move_walls(
+    clock: Res<Clock>,
+    stage: Res<StageStart>,
+    mut motion: ResMut<WallMotion>,
+    mut walls: ResMut<Walls>,
+) {
     let m = &mut *motion;
+    let t = stage.time_of(&clock);
     for &(w, base, how) in &m.moving {
-        let ((centre, turn, shift), (v, omega)) = how.at(clock.time);
+        let ((centre, turn, shift), (v, omega)) = how.at(t);
         walls.0[w] = base.moved(centre, turn, shift);
         m.velocity[w] = (v, omega, centre + shift);
     }

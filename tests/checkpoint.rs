@@ -291,14 +291,11 @@ fn damaged_checkpoints_are_refused() {
             "checksum mismatch",
         );
     }
+    // Another scene is a next stage, which may not change the grains.
     let other = scratch("other.ron");
-    std::fs::write(&other, pour(700, "Grid()", "")).unwrap();
-    refused(
-        "other-scene",
-        &good,
-        Some(&other),
-        "written from another scene",
-    );
+    let grains = pour(700, "Grid()", "").replace("Sphere(radius: 0.001)", "Sphere(radius: 0.002)");
+    std::fs::write(&other, grains).unwrap();
+    refused("other-scene", &good, Some(&other), "species[0]: differs");
     // The good file itself resumes.
     let o = bin(&[
         "resume".as_ref(),
