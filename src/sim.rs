@@ -27,8 +27,8 @@ use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_speci
 use crate::posed::{PoseInput, Posed};
 use crate::resources::*;
 use crate::scene::{
-    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, TimeStep, TraceSpec, TraceWord,
-    WallSpec,
+    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, SizeSpec, TimeStep, TraceSpec,
+    TraceWord, WallSpec,
 };
 use crate::trace::{Trace, Traced};
 use crate::triangulation::TriangulationBroadPhase;
@@ -794,7 +794,7 @@ impl SimulationBuilder {
         let first_id = first_id.unwrap_or(sc.particles.len() as u32);
         settings(file)?;
         let material_index = materials(file)?;
-        let (table, species_index, fixed_twin, overlap) = species(file, &material_index)?;
+        let (table, species_index, fixed_twin, overlap, classes) = species(file, &material_index)?;
         let (walls, moving, wall_names) = walls(file)?;
         let wall_material = match &sc.wall_material {
             Some(name) => Some(material(
@@ -889,7 +889,7 @@ impl SimulationBuilder {
                 steps as u64
             }
         };
-        let sources = sources(file, &table, &species_index, &walls)?;
+        let sources = sources(file, &table, &species_index, &classes, &walls)?;
         let sinks = sinks(file)?;
         traced(file, first_id)?;
         let skin = |skin: Option<f64>| match skin {
@@ -1113,14 +1113,120 @@ fn material(
 
 /// A scene's species: the table (a species' fixed particles a twin species
 /// of their own, so that the pair tables treat them as infinitely
-/// massive), the index of each name, each species' fixed twin, and the
-/// overlap limit.
+/// massive), the index of each name, each species' fixed twin, the
+/// overlap limit, and the species a scene's species pours as, each with
+/// its number fraction (its size classes, or itself).
 type SpeciesParts<'a> = (
     Vec<SpeciesData>,
     BTreeMap<&'a str, usize>,
     Vec<Option<u16>>,
     OverlapLimit,
+    Vec<Vec<(u16, f64)>>,
 );
+
+/// The classes of a size distribution: (factor, number fraction), the
+/// fractions summing to 1. A continuous distribution's class has the mean
+/// factor of its share of the distribution, its weight that share
+/// (Simpson's rule over 64 pieces of the class: far below the class
+/// width's error).
+fn size_classes(
+    file: &SceneFile,
+    field: &str,
+    spec: &SizeSpec,
+) -> Result<Vec<(f64, f64)>, SceneError> {
+    let bad = |what: &str| file.error(field, what.to_string());
+    let factor = |f: f64| f.is_finite() && f > 0.0;
+    let classes = |k: u32| {
+        if (1..=64).contains(&k) {
+            Ok(k as usize)
+        } else {
+            Err(bad("classes must be 1 to 64"))
+        }
+    };
+    // ∫ w(x) dx and ∫ f(x) w(x) dx over [a, b] for a class of a continuous
+    // distribution of density w in x, the factor being f(x).
+    let class = |a: f64, b: f64, w: &dyn Fn(f64) -> f64, f: &dyn Fn(f64) -> f64| {
+        let n = 64;
+        let h = (b - a) / n as f64;
+        let (mut mass, mut moment) = (0.0, 0.0);
+        for i in 0..=n {
+            let x = a + h * i as f64;
+            let c = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            mass += c * w(x);
+            moment += c * w(x) * f(x);
+        }
+        (moment / mass, mass * h / 3.0)
+    };
+    let mut out: Vec<(f64, f64)> = match *spec {
+        SizeSpec::Discrete(ref list) => {
+            if list.is_empty() || list.len() > 64 {
+                return Err(bad(
+                    "a discrete distribution has 1 to 64 (factor, weight) pairs",
+                ));
+            }
+            if let Some(&(f, w)) = list.iter().find(|(f, w)| !(factor(*f) && factor(*w))) {
+                return Err(bad(&format!(
+                    "factor {f:e} and weight {w:e}: each must be finite and > 0"
+                )));
+            }
+            list.clone()
+        }
+        SizeSpec::Uniform {
+            min,
+            max,
+            classes: k,
+        } => {
+            if !(factor(min) && factor(max) && min < max) {
+                return Err(bad("min and max must be finite, > 0 and min < max"));
+            }
+            let k = classes(k)?;
+            let width = (max - min) / k as f64;
+            (0..k)
+                .map(|j| (min + width * (j as f64 + 0.5), 1.0))
+                .collect()
+        }
+        SizeSpec::Lognormal {
+            median,
+            sigma,
+            min,
+            max,
+            classes: k,
+        } => {
+            if !(factor(median) && factor(sigma) && factor(min) && factor(max) && min < max) {
+                return Err(bad(
+                    "median, sigma, min and max must be finite and > 0, and min < max",
+                ));
+            }
+            let k = classes(k)?;
+            let (mu, a, b) = (median.ln(), min.ln(), max.ln());
+            let w = |x: f64| (-0.5 * ((x - mu) / sigma).powi(2)).exp();
+            let width = (b - a) / k as f64;
+            (0..k)
+                .map(|j| {
+                    let lo = a + width * j as f64;
+                    class(lo, lo + width, &w, &f64::exp)
+                })
+                .collect()
+        }
+    };
+    let total: f64 = out.iter().map(|c| c.1).sum();
+    if !(total.is_finite() && total > 0.0) || out.iter().any(|c| !factor(c.0)) {
+        return Err(bad(
+            "the distribution has no part between min and max (the cut is too far in its tail)",
+        ));
+    }
+    out.retain(|c| c.1 > 0.0);
+    for c in &mut out {
+        c.1 /= total;
+    }
+    Ok(out)
+}
 
 /// The species: shapes, mass properties and covering spheres.
 fn species<'a>(
@@ -1177,15 +1283,38 @@ fn species<'a>(
             ));
         }
     }
+    // Each size class of a species with sizes is a species of its own,
+    // after the scene's: its shape scaled by the class's factor.
+    let n = sc.species.len();
+    let mut classes: Vec<Vec<(u16, f64)>> = (0..n).map(|k| vec![(k as u16, 1.0)]).collect();
+    let (mut scene_species, mut factors): (Vec<usize>, Vec<f64>) = ((0..n).collect(), vec![1.0; n]);
+    for (k, s) in sc.species.iter().enumerate() {
+        let Some(spec) = &s.sizes else { continue };
+        let field = format!("species[{k}].sizes");
+        classes[k].clear();
+        for (f, w) in size_classes(file, &field, spec)? {
+            let base = &shapes[k];
+            let vertices: Vec<DVec3> = base.skeleton().vertices().iter().map(|v| *v * f).collect();
+            let shape = Spherosimplex::new(Skel::from_vertices(&vertices), base.radius() * f)
+                .map_err(|e| file.error(&field, format!("the shape scaled by {f}: {e}")))?;
+            classes[k].push((shapes.len() as u16, w));
+            shapes.push(shape);
+            scene_species.push(k);
+            factors.push(f);
+        }
+    }
     let xi_m = overlap_limit(file, &shapes)?;
     let covers = cover_species(&shapes, sc.max_overlap.unwrap_or(0.0)).map_err(|e| match e {
-        crate::geometry::covering::CoveringError::TooSharp { species, .. } => {
-            file.error(format!("species[{species}].shape"), e.to_string())
-        }
+        crate::geometry::covering::CoveringError::TooSharp { species, .. } => file.error(
+            format!("species[{}].shape", scene_species[species]),
+            e.to_string(),
+        ),
         other => file.error("max_overlap", other.to_string()),
     })?;
     let mut table = Vec::new();
-    for (k, ((s, shape), cover)) in sc.species.iter().zip(shapes).zip(covers).enumerate() {
+    for (e, (shape, cover)) in shapes.into_iter().zip(covers).enumerate() {
+        let k = scene_species[e];
+        let s = &sc.species[k];
         let material = material(
             file,
             material_index,
@@ -1209,7 +1338,11 @@ fn species<'a>(
             ));
         }
         table.push(SpeciesData {
-            name: s.name.clone(),
+            name: if e < n {
+                s.name.clone()
+            } else {
+                format!("{}@{:.4}", s.name, factors[e])
+            },
             mass,
             inertia,
             bounding_radius: shape.bounding_radius(),
@@ -1238,7 +1371,7 @@ fn species<'a>(
             table.push(twin);
         }
     }
-    Ok((table, species_index, fixed_twin, xi_m))
+    Ok((table, species_index, fixed_twin, xi_m, classes))
 }
 
 /// The species of a law that acts across gaps up to `range`: each one's
@@ -1557,6 +1690,7 @@ fn sources(
     file: &SceneFile,
     table: &[SpeciesData],
     species_index: &BTreeMap<&str, usize>,
+    classes: &[Vec<(u16, f64)>],
     walls: &[Wall],
 ) -> Result<Vec<SourceState>, SceneError> {
     let sc = &file.scene;
@@ -1576,8 +1710,11 @@ fn sources(
         for (m, (name, w)) in s.mix.iter().enumerate() {
             let kind = species_named(file, species_index, format!("{field}.mix[{m}]"), name)?;
             positive(file, &format!("{field}.mix[{m}]"), *w)?;
-            total += w;
-            mix.push((kind, total));
+            // A species with sizes pours its classes in their fractions.
+            for &(class, share) in &classes[kind as usize] {
+                total += w * share;
+                mix.push((class, total));
+            }
         }
         for m in &mut mix {
             m.1 /= total;

@@ -147,6 +147,53 @@ pub struct SpeciesSpec {
     pub material: String,
     /// Shape.
     pub shape: ShapeSpec,
+    /// The sizes its poured particles take: each one the shape scaled by a
+    /// factor drawn from this distribution (explicit particles keep the
+    /// shape as given). None: every one the shape.
+    #[serde(default)]
+    pub sizes: Option<SizeSpec>,
+}
+
+/// A size distribution, by number, of factors that scale a species' shape
+/// (its skeleton and radius together). A continuous one is drawn in
+/// `classes` classes, each of its factors' mean, each class a shape with
+/// its own exact mass properties and covering spheres: the sizes poured
+/// are within half a class of the drawn ones.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum SizeSpec {
+    /// (factor, weight) pairs; the weights are number fractions, need not
+    /// sum to 1 (LIGGGHTS' `particledistribution/discrete`).
+    Discrete(Vec<(f64, f64)>),
+    /// Uniform between `min` and `max`.
+    Uniform {
+        /// Smallest factor.
+        min: f64,
+        /// Largest factor.
+        max: f64,
+        /// Classes, equally wide (default 16, at most 64).
+        #[serde(default = "sixteen")]
+        classes: u32,
+    },
+    /// ln(factor) normal about ln(`median`) with deviation `sigma`, cut to
+    /// [`min`, `max`].
+    Lognormal {
+        /// The median factor.
+        median: f64,
+        /// σ of ln(factor).
+        sigma: f64,
+        /// Smallest factor.
+        min: f64,
+        /// Largest factor.
+        max: f64,
+        /// Classes, equally wide in ln(factor) (default 16, at most 64).
+        #[serde(default = "sixteen")]
+        classes: u32,
+    },
+}
+
+fn sixteen() -> u32 {
+    16
 }
 
 /// An explicit particle.

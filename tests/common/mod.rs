@@ -147,3 +147,14 @@ pub fn sample_simplex(v: &[DVec3], k: usize) -> Vec<DVec3> {
     rec(0, k, &mut idx, v, k, &mut out);
     out
 }
+
+/// The error function by its Taylor series (|x| ≤ 4: better than 1e-10).
+#[allow(dead_code)]
+pub fn erf(x: f64) -> f64 {
+    let (mut term, mut sum) = (x, x);
+    for n in 1..200 {
+        term *= -x * x / n as f64;
+        sum += term / (2 * n + 1) as f64;
+    }
+    sum * 2.0 / std::f64::consts::PI.sqrt()
+}
