@@ -8,6 +8,7 @@ pub mod components;
 pub mod contact;
 pub mod failure;
 pub mod geometry;
+pub mod measure;
 pub mod par;
 pub mod posed;
 #[cfg(feature = "recording")]

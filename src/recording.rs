@@ -351,6 +351,22 @@ impl Recorder {
         ] {
             self.log(&format!("plots/{name}"), &Scalars::single(value))?;
         }
+        // The scene's measures, one plot each (the stress by its pressure).
+        if let Some(m) = world.get_resource::<crate::measure::Measures>() {
+            for (k, last) in m.last.iter().enumerate() {
+                use crate::measure::Value;
+                let (name, value) = match last.value {
+                    Value::Packing { fraction, .. } => ("packing_fraction", fraction),
+                    Value::Coordination { mean, .. } => ("coordination", mean),
+                    Value::Stress { pressure, .. } => ("pressure", pressure),
+                    Value::Flow { mass, .. } => ("mass_through", mass),
+                };
+                self.log(
+                    &format!("plots/measures/{k}_{name}"),
+                    &Scalars::single(value),
+                )?;
+            }
+        }
         self.frames += 1;
         Ok(())
     }

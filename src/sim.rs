@@ -27,8 +27,8 @@ use crate::geometry::{Skeleton as Skel, SkeletonKind, Spherosimplex, cover_speci
 use crate::posed::{PoseInput, Posed};
 use crate::resources::*;
 use crate::scene::{
-    BroadPhaseSpec, End, Region, SceneError, SceneFile, ShapeSpec, SizeSpec, TimeStep, TraceSpec,
-    TraceWord, WallSpec,
+    BroadPhaseSpec, End, MeasureSpec, Region, SceneError, SceneFile, ShapeSpec, SizeSpec, TimeStep,
+    TraceSpec, TraceWord, WallSpec,
 };
 use crate::trace::{Trace, Traced};
 use crate::triangulation::TriangulationBroadPhase;
@@ -947,6 +947,13 @@ impl SimulationBuilder {
         world.insert_resource(Contacts::default());
         world.insert_resource(Stats::default());
         world.insert_resource(Halt::default());
+        if !sc.measures.is_empty() {
+            measures(file)?;
+            world.insert_resource(crate::measure::Measures::new(
+                sc.measures.clone(),
+                sc.output.every,
+            ));
+        }
         world.insert_resource(Trace {
             ids: match &sc.output.trace {
                 TraceSpec::All => None,
@@ -1806,6 +1813,47 @@ fn explicit_particles(
         kinds.push(kind);
     }
     Ok(kinds)
+}
+
+/// The measures: finite regions and planes, samples to draw.
+fn measures(file: &SceneFile) -> Result<(), SceneError> {
+    let region = |field: String, r: &Region| {
+        let (lo, hi) = r.bounds();
+        if lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all() {
+            Ok(())
+        } else {
+            Err(file.error(
+                field,
+                "a measure's region needs finite bounds, min < max on every axis (a cylinder: radius > 0, bottom < top)",
+            ))
+        }
+    };
+    for (k, m) in file.scene.measures.iter().enumerate() {
+        let field = format!("measures[{k}]");
+        match m {
+            MeasureSpec::Packing { region: r, samples } => {
+                region(format!("{field}.region"), r)?;
+                if *samples == 0 {
+                    return Err(file.error(format!("{field}.samples"), "at least 1"));
+                }
+            }
+            MeasureSpec::Coordination { region: r } => {
+                if let Some(r) = r {
+                    region(format!("{field}.region"), r)?;
+                }
+            }
+            MeasureSpec::Stress { region: r } => region(format!("{field}.region"), r)?,
+            MeasureSpec::Flow { point, normal } => {
+                finite(file, &format!("{field}.point"), *point)?;
+                if !(normal.is_finite() && normal.length() > 0.0) {
+                    return Err(
+                        file.error(format!("{field}.normal"), "must be finite and not zero")
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The traced ids: each once, each a particle of the scene (ids below

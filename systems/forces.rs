@@ -238,6 +238,14 @@ type StateBuffers<'w, 's, L> = (
     Local<'s, ContactStates<<L as ForceLaw>::State>>,
 );
 
+/// What reads the pair forces on some steps: the contact and ParaView
+/// outputs and the measures.
+type ForceReaders<'w> = (
+    Option<Res<'w, ContactOutput>>,
+    Option<Res<'w, crate::vtk::VtkOutput>>,
+    Option<Res<'w, crate::measure::Measures>>,
+);
+
 /// Contact forces with law `L`, and per-body sums of forces (and torques
 /// with spin) in a fixed order, so that the result does not depend on the
 /// number of threads: each body's wall contacts in contact order, then its
@@ -265,8 +273,7 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
     settings: Res<Settings>,
     motion: Option<Res<WallMotion>>,
     posed: Res<Posed>,
-    output: Option<Res<ContactOutput>>,
-    vtk: Option<Res<crate::vtk::VtkOutput>>,
+    readers: ForceReaders,
     mut contacts: ResMut<Contacts>,
     (mut states, mut spare): StateBuffers<L>,
     mut particles: Query<Summed>,
@@ -307,10 +314,15 @@ pub fn forces<L: ForceLaw, const SHARED: bool>(
         dt: clock.dt,
         keep: settings.keep_states,
         torques: table.torques,
-        // The contact and ParaView outputs write at the end of steps they
-        // divide.
-        keep_forces: output.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every))
-            || vtk.is_some_and(|o| (clock.step + 1).is_multiple_of(o.every)),
+        keep_forces: {
+            // They read them at the end of steps they divide.
+            let (output, vtk, measures) = &readers;
+            let due =
+                |every: Option<u64>| every.is_some_and(|k| (clock.step + 1).is_multiple_of(k));
+            due(output.as_ref().map(|o| o.every))
+                || due(vtk.as_ref().map(|o| o.every))
+                || due(measures.as_ref().map(|o| o.every))
+        },
         first: table.first,
     };
     let run = particle_run(settings.orient);

@@ -30,8 +30,8 @@ use crate::sim::{ContactForces, Needs, Plugin, Simulation, SimulationBuilder, St
 impl Default for SimulationBuilder {
     /// A builder with the engine's systems ([`EnginePlugin`]), the built-in
     /// laws (`linear`, `hertz_mindlin`, `capillary`, `elasto_plastic`) and
-    /// the trace
-    /// ([`TracePlugin`]).
+    /// the trace ([`TracePlugin`]) and the scene's measures
+    /// ([`MeasurePlugin`]).
     fn default() -> Self {
         SimulationBuilder::empty()
             .add_plugin(EnginePlugin)
@@ -40,6 +40,7 @@ impl Default for SimulationBuilder {
             .add_plugin(ForceLawPlugin::<Capillary>::default())
             .add_plugin(ForceLawPlugin::<ElastoPlastic>::default())
             .add_plugin(TracePlugin)
+            .add_plugin(MeasurePlugin)
     }
 }
 
@@ -135,6 +136,18 @@ impl Plugin for TracePlugin {
     fn setup(&self, sim: &mut Simulation) {
         if sim.world.resource::<Needs>().trace {
             let _ = sim.add_builtin_systems(Stage::Record, record::trace);
+        }
+    }
+}
+
+/// The scene's `measures`, a system of [`Stage::Record`]
+/// ([`crate::measure::take_measures`]).
+pub struct MeasurePlugin;
+
+impl Plugin for MeasurePlugin {
+    fn setup(&self, sim: &mut Simulation) {
+        if sim.world.contains_resource::<crate::measure::Measures>() {
+            let _ = sim.add_builtin_systems(Stage::Record, crate::measure::take_measures);
         }
     }
 }

@@ -457,6 +457,8 @@ pub struct Summary {
     pub overlap_limit: f64,
     /// The broad phase.
     pub broad_phase: BroadSummary,
+    /// The scene's measures, as last taken.
+    pub measures: Vec<crate::measure::Measured>,
 }
 
 /// The summary of the run so far ([`SummaryPlugin`] keeps its totals).
@@ -518,5 +520,9 @@ pub fn summary(sim: &Simulation) -> Summary {
             filter_failures: stats.broad.filter_failures,
             placed: stats.broad.placed,
         },
+        measures: sim
+            .world
+            .get_resource::<crate::measure::Measures>()
+            .map_or_else(Vec::new, |m| m.last.clone()),
     }
 }

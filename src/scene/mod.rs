@@ -424,6 +424,44 @@ impl Default for BroadPhaseSpec {
     }
 }
 
+/// A measure of the bed, taken every output interval (`crate::measure`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum MeasureSpec {
+    /// The packing fraction of a region, the grains straddling its
+    /// boundary sampled at `samples` points each (default 1024).
+    Packing {
+        /// The region.
+        region: Region,
+        /// Points per straddling grain.
+        #[serde(default = "thousand_and_twenty_four")]
+        samples: u32,
+    },
+    /// Pair contacts per particle, of the particles whose centre is in the
+    /// region (all of them without one).
+    Coordination {
+        /// The region.
+        #[serde(default)]
+        region: Option<Region>,
+    },
+    /// The stress tensor of a region (Love–Weber).
+    Stress {
+        /// The region.
+        region: Region,
+    },
+    /// The mass through a plane along its normal.
+    Flow {
+        /// A point of the plane.
+        point: DVec3,
+        /// The direction that counts as through.
+        normal: DVec3,
+    },
+}
+
+fn thousand_and_twenty_four() -> u32 {
+    1024
+}
+
 /// What a run writes.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -616,6 +654,10 @@ pub struct Scene {
     /// Output.
     #[serde(default)]
     pub output: OutputSpec,
+    /// Measures of the bed, every `output.every` steps: in the summary,
+    /// and plotted in the recording.
+    #[serde(default)]
+    pub measures: Vec<MeasureSpec>,
 }
 
 /// RON options of scenes: `Some(x)` may be written `x`.
