@@ -889,7 +889,13 @@ impl SimulationBuilder {
                 steps as u64
             }
         };
-        let sources = sources(file, &table, &species_index, &classes, &walls)?;
+        let sources = sources(
+            file,
+            &table,
+            &species_index,
+            &classes,
+            (&walls, &wall_names),
+        )?;
         let sinks = sinks(file)?;
         traced(file, first_id)?;
         let skin = |skin: Option<f64>| match skin {
@@ -1698,7 +1704,7 @@ fn sources(
     table: &[SpeciesData],
     species_index: &BTreeMap<&str, usize>,
     classes: &[Vec<(u16, f64)>],
-    walls: &[Wall],
+    walls: (&[Wall], &[String]),
 ) -> Result<Vec<SourceState>, SceneError> {
     let sc = &file.scene;
     let mut sources = Vec::new();
@@ -1904,7 +1910,7 @@ fn check_region(
     field: &str,
     region: &Region,
     reach: f64,
-    walls: &[Wall],
+    (walls, names): (&[Wall], &[String]),
 ) -> Result<(), SceneError> {
     let points: Vec<DVec3> = match *region {
         Region::Box { min, max } => {
@@ -1976,8 +1982,8 @@ fn check_region(
                 return Err(file.error(
                     field,
                     format!(
-                        "reaches outside wall {w} (point {p} is {:e} m beyond it)",
-                        -d
+                        "reaches outside {} (point {p} is {:e} m beyond it)",
+                        names[w], -d
                     ),
                 ));
             }

@@ -316,6 +316,23 @@ fn paper_scenes_report_at_most_the_papers_covering_spheres() {
     }
 }
 
+/// A pouring region beyond a wall names the wall as the scene has it: a
+/// cylinder with a floor is one entry of two parts.
+#[test]
+fn a_region_beyond_a_wall_names_the_scene_s_wall() {
+    let t = mutate(
+        "radius: 0.004, bottom: 0.01, top: 0.02)",
+        "radius: 0.004, bottom: -0.01, top: 0.02)",
+    );
+    refused(
+        "region_below_floor",
+        &t,
+        line_of(&t, "region:"),
+        "sources[0].region",
+        "reaches outside walls[0] (part 2 of 2)",
+    );
+}
+
 #[test]
 fn bad_walls_and_motions() {
     let wall = "walls: [Cylinder(centre: (0.0, 0.0), radius: 0.006, floor: Some(0.0))],";
@@ -365,21 +382,28 @@ fn bad_walls_and_motions() {
     );
 }
 
-/// A run that ends well says so in one line: its steps, time and particles.
+/// A run that ends well says so in one line, through a pipe too: its
+/// steps, time, particles and kinetic energy, and the files it wrote.
 #[test]
 fn a_run_ends_with_a_line_of_what_it_did() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/quickstart.ron");
+    let summary = std::env::temp_dir().join(format!("spherodem-line-{}.json", std::process::id()));
     let out = Command::new(bin())
         .arg("run")
         .arg(&scene)
-        .args(["--steps", "10"])
+        .args(["--steps", "10", "--summary"])
+        .arg(&summary)
         .output()
         .unwrap();
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     let last = err.lines().last().unwrap_or_default();
     assert!(
-        last.starts_with("10 steps to t = ") && last.contains(" particles, in "),
+        last.starts_with("10 steps to t = ")
+            && last.contains(" particles, kinetic energy ")
+            && last.contains(" J, in ")
+            && last.ends_with(&format!("; wrote {}", summary.display())),
         "{err}"
     );
+    std::fs::remove_file(&summary).unwrap();
 }
