@@ -24,7 +24,7 @@ use crate::components::SpeciesData;
 use crate::geometry::Skeleton;
 use crate::geometry::shape::rounded_mesh;
 use crate::geometry::walls::Motion;
-use crate::scene::{Scene, WallSpec};
+use crate::scene::{Region, Scene, WallSpec};
 use bevy_ecs::world::World;
 
 use crate::components::SpeciesTable;
@@ -91,6 +91,11 @@ fn speed_color(s: f64, top: f64) -> Color {
         0.0
     };
     Color::from_rgb((255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8)
+}
+
+/// Whether the run's broad phase is the triangulation.
+fn triangulated(world: &World) -> bool {
+    world.resource::<crate::broad::ActiveBroadPhase>().0.name() == "triangulation"
 }
 
 impl Recorder {
@@ -261,14 +266,30 @@ impl Recorder {
                 self.moving.push((k, m.normalised()));
             }
         }
+        let grey = Color::from_rgb(90, 90, 90);
         for (k, s) in scene.sources.iter().enumerate() {
-            let (min, max) = s.region.bounds();
-            self.log_static(
-                &format!("sources/{k}"),
-                &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)])
-                    .with_colors([Color::from_rgb(90, 90, 90)]),
-            )?;
+            let path = format!("sources/{k}");
+            match s.region {
+                Region::Box { min, max } => self.log_static(
+                    &path,
+                    &Boxes3D::from_mins_and_sizes([v3(min)], [v3(max - min)]).with_colors([grey]),
+                )?,
+                Region::Cylinder {
+                    centre,
+                    radius,
+                    bottom,
+                    top,
+                } => {
+                    let (b, t) = (
+                        DVec3::new(centre.0, centre.1, bottom),
+                        DVec3::new(centre.0, centre.1, top),
+                    );
+                    let strips = [circle(b, DVec3::Z, radius), circle(t, DVec3::Z, radius)];
+                    self.log_static(&path, &LineStrips3D::new(strips).with_colors([grey]))?
+                }
+            }
         }
+        self.send_layout(scene, world)?;
         for (k, s) in world.resource::<SpeciesTable>().0.iter().enumerate() {
             if matches!(
                 s.shape.skeleton(),
@@ -338,6 +359,7 @@ impl Recorder {
         let stats = world.resource::<Stats>();
         let mean_overlap = c.mean_overlap();
         let limit = world.resource::<Settings>().max_overlap.depth;
+        let triangulation = triangulated(world);
         for (name, value) in [
             ("kinetic_energy", b.kinetic_energy(species)),
             ("contacts", (c.pairs.len() + c.walls.len()) as f64),
@@ -349,6 +371,9 @@ impl Recorder {
             ("triangulation_flips", stats.broad.flips as f64),
             ("wall_seconds_per_step", wall_seconds_per_step),
         ] {
+            if name.starts_with("triangulation") && !triangulation {
+                continue;
+            }
             self.log(&format!("plots/{name}"), &Scalars::single(value))?;
         }
         // The scene's measures, one plot each (the stress by its pressure).
@@ -369,6 +394,60 @@ impl Recorder {
         }
         self.frames += 1;
         Ok(())
+    }
+
+    /// The viewer's layout: the 3D view takes three quarters of the
+    /// window, the plots share a column beside it, one view per kind of
+    /// quantity, and only the plots the scene has (the triangulation's
+    /// with its broad phase, the measures with some).
+    fn send_layout(&self, scene: &Scene, world: &World) -> Result<(), RecordingError> {
+        use re_sdk::blueprint::{
+            Blueprint, BlueprintActivation, BlueprintOpts, ContainerLike, Horizontal,
+            Spatial3DView, TimeSeriesView, Vertical,
+        };
+        let plots = |name: &str, paths: &[&str]| -> ContainerLike {
+            TimeSeriesView::new(name)
+                .with_contents(paths.iter().map(|p| format!("+ /plots/{p}")))
+                .into()
+        };
+        let mut column = vec![
+            plots("kinetic energy (J)", &["kinetic_energy"]),
+            plots("contacts", &["contacts"]),
+            plots(
+                "overlap / ξ_m",
+                &["mean_overlap_over_xi_m", "max_overlap_over_xi_m"],
+            ),
+        ];
+        if triangulated(world) {
+            column.push(plots(
+                "triangulation",
+                &[
+                    "triangulation_edges",
+                    "triangulation_flips",
+                    "broad_phase_rebuilds",
+                ],
+            ));
+        } else {
+            column.push(plots(
+                "broad phase",
+                &["candidate_pairs", "broad_phase_rebuilds"],
+            ));
+        }
+        if !scene.measures.is_empty() {
+            column.push(plots("measures", &["measures/**"]));
+        }
+        column.push(plots("wall time per step (s)", &["wall_seconds_per_step"]));
+        let grains = Spatial3DView::new("grains")
+            .with_origin("/")
+            .with_contents(["+ /**", "- /plots/**"]);
+        let layout = Horizontal::new([grains.into(), Vertical::new(column).into()])
+            .with_column_shares([3.0, 1.0]);
+        self.stream
+            .send_blueprint_opts(&BlueprintOpts {
+                blueprint: Blueprint::new(layout),
+                activation: BlueprintActivation::default(),
+            })
+            .map_err(|e| RecordingError(e.to_string()))
     }
 
     fn log_species(

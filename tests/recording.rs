@@ -137,6 +137,17 @@ fn recording_holds_every_frame_and_pose() {
     ] {
         assert!(paths.contains(want), "no entity {want} in {paths:?}");
     }
+    // A grid run plots no triangulation.
+    assert!(
+        !paths.iter().any(|p| p.starts_with("plots/triangulation")),
+        "{paths:?}"
+    );
+    // The layout comes with it, made the viewer's default.
+    let file = std::fs::File::open(&rrd).unwrap();
+    let layouts = DecoderApp::decode_lazy(BufReader::new(file))
+        .filter(|m| matches!(m, Ok(LogMsg::BlueprintActivationCommand(c)) if c.make_default))
+        .count();
+    assert_eq!(layouts, 1);
     let frames = ball_frames(&chunks);
     assert_eq!(
         frames.keys().copied().collect::<Vec<_>>(),
