@@ -339,7 +339,12 @@ fn execute(
         sim.release_scene_text();
     }
     return_freed_memory();
-    let ended = pool.install(|| run(&mut sim, args.steps, outputs));
+    // With several threads, a pool of one for the steps the governor gives
+    // to one thread.
+    let solo = (pool.current_num_threads() > 1)
+        .then(|| rayon::ThreadPoolBuilder::new().num_threads(1).build().ok())
+        .flatten();
+    let ended = pool.install(|| run(&mut sim, args.steps, outputs, solo.as_ref()));
     eprintln!("{}", ended.done);
     if let Some(failure) = &ended.failure {
         eprintln!("error: run stopped: {failure}");
@@ -572,7 +577,79 @@ struct Ended {
 /// Whatever stopped it, every output that can still be written is: the
 /// trace and the recording flushed, the summary written, and a final
 /// checkpoint unless the state is broken.
-fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
+/// Chooses, window by window, whether steps run on all the pool's threads
+/// or on one: each mode's wall time per step is kept as a running mean, the
+/// faster one runs, and the other is tried again for a window every
+/// `PROBE` windows. On a machine that another process keeps busy, a second
+/// worker preempted while it holds a task stalls the step, and one thread
+/// is faster; idle, the pool is. The results are the same bits either way.
+struct Governor {
+    /// Seconds per step of (all threads, one thread), if measured.
+    mean: [Option<f64>; 2],
+    /// The mode of the current window: 0 all threads, 1 one.
+    mode: usize,
+    /// Windows done.
+    windows: u64,
+    /// The current window's first step and start.
+    start: (u64, Instant),
+    /// Steps run on one thread.
+    solo_steps: u64,
+}
+
+/// Steps in a governor's window.
+const WINDOW: u64 = 64;
+/// Every this many windows, the slower mode runs one again.
+const PROBE: u64 = 64;
+
+impl Governor {
+    fn new(step: u64, now: Instant) -> Governor {
+        Governor {
+            mean: [None; 2],
+            mode: 0,
+            windows: 0,
+            start: (step, now),
+            solo_steps: 0,
+        }
+    }
+
+    /// After `step`, ended at `now`: whether the next one runs on one
+    /// thread.
+    fn next(&mut self, step: u64, now: Instant) -> bool {
+        if self.mode == 1 {
+            self.solo_steps += 1;
+        }
+        let (first, at) = self.start;
+        if step - first >= WINDOW {
+            let per_step = (now - at).as_secs_f64() / (step - first) as f64;
+            let m = &mut self.mean[self.mode];
+            *m = Some(m.map_or(per_step, |old| 0.5 * (old + per_step)));
+            self.windows += 1;
+            self.mode = match self.mean {
+                // Each mode measured once first, then the faster one, the
+                // other again every PROBE windows.
+                [None, _] => 0,
+                [_, None] => 1,
+                [Some(all), Some(one)] => {
+                    let faster = usize::from(one < all);
+                    if self.windows.is_multiple_of(PROBE) {
+                        1 - faster
+                    } else {
+                        faster
+                    }
+                }
+            };
+            self.start = (step, now);
+        }
+        self.mode == 1
+    }
+}
+
+fn run(
+    sim: &mut Simulation,
+    steps: Option<u64>,
+    paths: Outputs,
+    solo: Option<&rayon::ThreadPool>,
+) -> Ended {
     let (trace, summary) = (paths.trace, paths.summary);
     let checkpoints = paths.checkpoint;
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -636,9 +713,18 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
     let mut sound = true;
     // The step of the last checkpoint written.
     let mut written = u64::MAX;
+    let mut governor = Governor::new(first, Instant::now());
+    let mut one_thread = false;
     while io.is_empty() && sim.clock().step - first < total {
         let step = sim.clock().step + 1;
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.step())) {
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match solo {
+            Some(pool) if one_thread => pool.install(|| sim.step()),
+            _ => sim.step(),
+        }));
+        if solo.is_some() {
+            one_thread = governor.next(step, Instant::now());
+        }
+        match stepped {
             Ok(Ok(())) => {}
             Ok(Err(f)) => {
                 // The state is broken: the last checkpoint stays as it is.
@@ -759,6 +845,7 @@ fn run(sim: &mut Simulation, steps: Option<u64>, paths: Outputs) -> Ended {
             "cpu_us_per_particle_step": cpu.filter(|_| particle_steps > 0).map(|c| c * 1e6 / particle_steps as f64),
             "steal": steal,
             "peak_rss_bytes": peak_rss_bytes(),
+            "steps_on_one_thread": governor.solo_steps,
             "failure": failure,
             "output_errors": io,
         });
@@ -814,6 +901,42 @@ fn return_freed_memory() {
         // SAFETY: malloc_trim only hands free pages of glibc's heap back to
         // the system; it touches no live allocation.
         let _ = unsafe { libc::malloc_trim(0) };
+    }
+}
+
+#[cfg(test)]
+mod governor {
+    use std::time::{Duration, Instant};
+
+    use super::{Governor, PROBE, WINDOW};
+
+    /// Steps through `windows` windows whose steps take `all` or `one`
+    /// seconds on all threads or one; gives the mode of each window.
+    fn modes(all: f64, one: f64, windows: u64) -> Vec<bool> {
+        let mut now = Instant::now();
+        let mut g = Governor::new(0, now);
+        let mut solo = false;
+        let mut out = Vec::new();
+        for step in 1..=windows * WINDOW {
+            now += Duration::from_secs_f64(if solo { one } else { all });
+            solo = g.next(step, now);
+            if step % WINDOW == 0 {
+                out.push(solo);
+            }
+        }
+        out
+    }
+
+    /// Each mode is measured once, then the faster runs, the slower again
+    /// for one window in PROBE.
+    #[test]
+    fn the_faster_mode_runs_and_the_slower_is_tried_again() {
+        for (all, one, faster) in [(3e-3, 1e-3, true), (1e-3, 3e-3, false)] {
+            let m = modes(all, one, 4 * PROBE);
+            assert!(m[0], "the second window runs on one thread");
+            let slower = m[1..].iter().filter(|&&s| s != faster).count();
+            assert_eq!(slower, 4, "one window in {PROBE}: {m:?}");
+        }
     }
 }
 

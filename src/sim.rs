@@ -2066,9 +2066,15 @@ fn check_initial_overlaps(
 /// virtual machine). Only when called inside the pool (`ThreadPool::install`, as the
 /// CLI and the benches do) with more than one thread: calls from outside it,
 /// as several tests make at once, would nest in each other's loops. The
-/// kept workers spin until `work` ends, returning or panicking: the panic
-/// then reaches the caller once they have stopped.
+/// kept workers poll until `work` ends, returning or panicking (the panic
+/// then reaches the caller once they have stopped): spinning through the
+/// short gaps between loops, and past a bound yielding the core to the
+/// system at each poll, so that another process on the machine runs
+/// while the step is serial, instead of a worker burning it.
 pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
+    /// Idle polls a kept worker spins through before it yields its core to
+    /// the system at each poll: about the serial work between two loops.
+    const SPIN: u32 = 2000;
     /// Tells the kept workers to stop when dropped, on a panic too.
     struct Release<'a>(&'a AtomicBool);
     impl Drop for Release<'_> {
@@ -2084,9 +2090,17 @@ pub fn keep_workers<R: Send>(work: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|s| {
         for _ in 1..threads {
             s.spawn(|_| {
+                // Idle polls since the last task taken: past SPIN of them,
+                // each poll first gives the core to whatever else wants it.
+                let mut idle = 0u32;
                 while !done.load(Ordering::Acquire) {
-                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                    if rayon::yield_now() == Some(rayon::Yield::Executed) {
+                        idle = 0;
+                    } else if idle < SPIN {
+                        idle += 1;
                         std::hint::spin_loop();
+                    } else {
+                        std::thread::yield_now();
                     }
                 }
             });
