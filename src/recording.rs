@@ -397,13 +397,14 @@ impl Recorder {
     }
 
     /// The viewer's layout: the 3D view takes three quarters of the
-    /// window, the plots share a column beside it, one view per kind of
+    /// window (the side panels folded), the plots share a column beside it, one view per kind of
     /// quantity, and only the plots the scene has (the triangulation's
     /// with its broad phase, the measures with some).
     fn send_layout(&self, scene: &Scene, world: &World) -> Result<(), RecordingError> {
+        use re_sdk::blueprint::components::PanelState;
         use re_sdk::blueprint::{
-            Blueprint, BlueprintActivation, BlueprintOpts, ContainerLike, Horizontal,
-            Spatial3DView, TimeSeriesView, Vertical,
+            Blueprint, BlueprintActivation, BlueprintOpts, BlueprintPanel, ContainerLike,
+            Horizontal, SelectionPanel, Spatial3DView, TimeSeriesView, Vertical,
         };
         let plots = |name: &str, paths: &[&str]| -> ContainerLike {
             TimeSeriesView::new(name)
@@ -444,7 +445,11 @@ impl Recorder {
             .with_column_shares([3.0, 1.0]);
         self.stream
             .send_blueprint_opts(&BlueprintOpts {
-                blueprint: Blueprint::new(layout),
+                // The side panels folded: the window is the grains' and
+                // the plots'.
+                blueprint: Blueprint::new(layout)
+                    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+                    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed)),
                 activation: BlueprintActivation::default(),
             })
             .map_err(|e| RecordingError(e.to_string()))
