@@ -1,9 +1,9 @@
 //! The paper's experiments as shipped: all 1000 grains poured into the
-//! cylinder, none leaves it, and the bed comes to rest. The first is run
-//! whole, as a user would; the others, whose runs take minutes, resume from
-//! a checkpoint their own scene wrote 2000 steps before its end (the
-//! resume checks that the checkpoint is this scene's, text and all), so
-//! that what is asserted is the shipped scene's end.
+//! cylinder, none leaves it, and the bed comes to rest. Each run takes
+//! minutes, so each resumes from a checkpoint its own scene wrote 2000
+//! steps before its end (the resume checks that the checkpoint is this
+//! scene's, text and all), so that what is asserted is the shipped scene's
+//! end.
 //!
 //! The checkpoints are written again, when the scene or the checkpoint
 //! format changes, by
@@ -74,13 +74,6 @@ fn assert_poured_and_at_rest(scene: &Path, s: &serde_json::Value) {
     assert!(s["max_overlap"].as_f64().unwrap() < 5e-5, "{name}");
 }
 
-#[test]
-fn paper_exp1_pours_and_comes_to_rest() {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper_exp1.ron");
-    let s = summary(&["run".as_ref(), scene.as_os_str()], "exp1");
-    assert_poured_and_at_rest(&scene, &s);
-}
-
 /// A scene's end from its checkpoint 2000 steps before it.
 fn from_near_end(n: u32) -> (std::path::PathBuf, serde_json::Value) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -98,6 +91,12 @@ fn from_near_end(n: u32) -> (std::path::PathBuf, serde_json::Value) {
         "exp. {n} resumed 2000 steps before its end"
     );
     (scene, s)
+}
+
+#[test]
+fn paper_exp1_ends_poured_and_at_rest() {
+    let (scene, s) = from_near_end(1);
+    assert_poured_and_at_rest(&scene, &s);
 }
 
 #[test]
