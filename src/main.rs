@@ -677,7 +677,7 @@ fn run(
         }
     }
     if let Some((prefix, every)) = paths.vtk {
-        spherodem::vtk::record_vtk(sim, prefix, every);
+        spherodem::systems::record::record_vtk(sim, prefix, every);
     }
     let contact_error = |sim: &Simulation| {
         let path = paths.contacts.map(|(p, _)| p.display().to_string());
@@ -760,7 +760,7 @@ fn run(
         if let Some(e) = contact_error(sim) {
             io.push(format!("step {}: {e}", sim.clock().step));
         }
-        if let Some(e) = spherodem::vtk::vtk_error(sim) {
+        if let Some(e) = spherodem::systems::record::vtk_error(sim) {
             io.push(format!("step {}: {e}", sim.clock().step));
         }
         if interrupted.load(Ordering::SeqCst) {

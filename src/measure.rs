@@ -23,15 +23,14 @@
 use std::collections::HashMap;
 
 use bevy_ecs::prelude::*;
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DMat3, DVec3};
 use serde::Serialize;
 
-use crate::components::{
-    Orientation, ParticleId, Position, SpeciesId, SpeciesTable, one_table, values,
-};
+use crate::components::SpeciesTable;
 use crate::geometry::closest::closest_vertices;
 use crate::resources::{Clock, Contacts};
 use crate::scene::{MeasureSpec, Region};
+use crate::trace::Traced;
 
 /// The scene's measures, their last values and what the flow keeps.
 #[derive(Resource, Debug)]
@@ -132,78 +131,56 @@ impl Measures {
     }
 }
 
-/// What the measures read of the particles, by row.
-type MeasureQuery<'w, 's> = Query<
-    'w,
-    's,
-    (
-        &'static ParticleId,
-        &'static SpeciesId,
-        &'static Position,
-        &'static Orientation,
-    ),
->;
-
-/// Take the measures due at this step; the flows every step.
-pub fn take_measures(
-    mut measures: ResMut<Measures>,
-    clock: Res<Clock>,
-    particles: MeasureQuery,
-    species: Res<SpeciesTable>,
-    contacts: Res<Contacts>,
-) {
-    let empty = (&[][..], &[][..], &[][..], &[][..]);
-    let (id, kind, x, q) = one_table(particles.contiguous_iter()).map_or(empty, |(i, k, x, q)| {
-        (values(i), values(k), values(x), values(q))
-    });
-    let due = clock.step.is_multiple_of(measures.every);
-    let Measures {
-        specs, last, flows, ..
-    } = &mut *measures;
-    for ((spec, last), flow) in specs.iter().zip(last.iter_mut()).zip(flows.iter_mut()) {
-        if let MeasureSpec::Flow { point, normal } = spec {
-            let crossed = crossings(flow, id, kind, x, *point, normal.normalize(), &species);
-            flow.mass += crossed;
-            flow.gathered += crossed;
-        }
-        if !due {
-            continue;
-        }
-        let value = match spec {
-            MeasureSpec::Flow { .. } => {
-                let seconds = clock.time - flow.since;
-                let rate = if seconds > 0.0 {
-                    flow.gathered / seconds
-                } else {
-                    0.0
-                };
-                (flow.gathered, flow.since) = (0.0, clock.time);
-                Value::Flow {
-                    mass: flow.mass,
-                    rate,
+impl Measures {
+    /// Take the measures due at this step of `rows`; the flows every step.
+    pub fn take(
+        &mut self,
+        clock: &Clock,
+        rows: &Traced,
+        species: &SpeciesTable,
+        contacts: &Contacts,
+    ) {
+        let (id, kind, x) = (rows.id, rows.species, rows.position);
+        let due = clock.step.is_multiple_of(self.every);
+        let Measures {
+            specs, last, flows, ..
+        } = self;
+        for ((spec, last), flow) in specs.iter().zip(last.iter_mut()).zip(flows.iter_mut()) {
+            if let MeasureSpec::Flow { point, normal } = spec {
+                let crossed = crossings(flow, id, kind, x, *point, normal.normalize(), species);
+                flow.mass += crossed;
+                flow.gathered += crossed;
+            }
+            if !due {
+                continue;
+            }
+            let value = match spec {
+                MeasureSpec::Flow { .. } => {
+                    let seconds = clock.time - flow.since;
+                    let rate = if seconds > 0.0 {
+                        flow.gathered / seconds
+                    } else {
+                        0.0
+                    };
+                    (flow.gathered, flow.since) = (0.0, clock.time);
+                    Value::Flow {
+                        mass: flow.mass,
+                        rate,
+                    }
                 }
-            }
-            MeasureSpec::Packing { region, samples } => {
-                let rows = Rows { id, kind, x, q };
-                packing(region, *samples, clock.step, &rows, &species)
-            }
-            MeasureSpec::Coordination { region } => coordination(region.as_ref(), x, &contacts),
-            MeasureSpec::Stress { region } => stress(region, x, &contacts),
-        };
-        *last = Measured {
-            step: clock.step,
-            time: clock.time,
-            value,
-        };
+                MeasureSpec::Packing { region, samples } => {
+                    packing(region, *samples, clock.step, rows, species)
+                }
+                MeasureSpec::Coordination { region } => coordination(region.as_ref(), x, contacts),
+                MeasureSpec::Stress { region } => stress(region, x, contacts),
+            };
+            *last = Measured {
+                step: clock.step,
+                time: clock.time,
+                value,
+            };
+        }
     }
-}
-
-/// The particles' rows a packing fraction reads.
-struct Rows<'a> {
-    id: &'a [u32],
-    kind: &'a [u16],
-    x: &'a [DVec3],
-    q: &'a [DQuat],
 }
 
 /// What a flow keeps between steps: each row's side of its plane and the
@@ -301,8 +278,8 @@ fn ball_inside(region: &Region, c: DVec3, radius: f64) -> bool {
     }
 }
 
-fn packing(region: &Region, samples: u32, step: u64, p: &Rows, species: &SpeciesTable) -> Value {
-    let Rows { id, kind, x, q } = *p;
+fn packing(region: &Region, samples: u32, step: u64, p: &Traced, species: &SpeciesTable) -> Value {
+    let (id, kind, x, q) = (p.id, p.species, p.position, p.orientation);
     let (lo, hi) = region.bounds();
     let (mut inside, mut variance) = (0.0, 0.0);
     for i in 0..x.len() {

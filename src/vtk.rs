@@ -33,22 +33,19 @@ use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 use bevy_ecs::prelude::*;
-use bevy_ecs::system::RunSystemOnce;
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 
-use crate::components::{
-    AngularMomentum, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Velocity,
-    one_table, values,
-};
+use crate::components::{SpeciesData, SpeciesTable};
 use crate::geometry::shape::rounded_mesh;
 use crate::geometry::walls::Wall;
-use crate::resources::{Clock, Contacts, Walls};
-use crate::sim::{Simulation, Stage};
+use crate::resources::{Clock, Contacts};
+use crate::trace::Traced;
 
 /// A mesh: its points and triangles.
 type Mesh = (Vec<DVec3>, Vec<[u32; 3]>);
 
-/// Where the ParaView output goes and how often ([`record_vtk`]).
+/// Where the ParaView output goes and how often
+/// (`systems::record::record_vtk`).
 #[derive(Resource)]
 pub struct VtkOutput {
     /// Interval in steps.
@@ -66,38 +63,48 @@ pub struct VtkOutput {
 /// The parts of a frame, in the collection's part numbers.
 const PARTS: [&str; 4] = ["particles", "shapes", "walls", "contacts"];
 
-/// Write a ParaView frame to `prefix`'s files (module documentation) now
-/// and every `every` steps. Adds the system that writes them to
-/// [`Stage::Record`].
-pub fn record_vtk(sim: &mut Simulation, prefix: &Path, every: u64) {
-    let meshes = sim
-        .species()
-        .iter()
-        .map(|s| {
-            (s.shape.skeleton().vertices().len() > 1)
-                .then(|| rounded_mesh(s.shape.skeleton(), s.shape.radius(), 1))
-        })
-        .collect();
-    let first = !sim.world.contains_resource::<VtkOutput>();
-    sim.insert_resource(VtkOutput {
-        every: every.max(1),
-        prefix: prefix.to_path_buf(),
-        meshes,
-        frames: Vec::new(),
-        error: None,
-    });
-    if first {
-        let _ = sim.add_builtin_systems(Stage::Record, write_vtk);
+impl VtkOutput {
+    /// The output to `prefix`'s files every `every` steps, for these
+    /// species (their meshes made once).
+    pub fn new(prefix: &Path, every: u64, species: &[SpeciesData]) -> VtkOutput {
+        let meshes = species
+            .iter()
+            .map(|s| {
+                (s.shape.skeleton().vertices().len() > 1)
+                    .then(|| rounded_mesh(s.shape.skeleton(), s.shape.radius(), 1))
+            })
+            .collect();
+        VtkOutput {
+            every: every.max(1),
+            prefix: prefix.to_path_buf(),
+            meshes,
+            frames: Vec::new(),
+            error: None,
+        }
     }
-    // The state it starts from is the first frame.
-    let _ = sim.world.run_system_once(write_vtk);
-}
 
-/// The ParaView output's first write error, if any.
-pub fn vtk_error(sim: &Simulation) -> Option<String> {
-    sim.world
-        .get_resource::<VtkOutput>()
-        .and_then(|o| o.error.clone())
+    /// Write the frame of this state (module documentation), keeping the
+    /// first error.
+    pub fn frame(
+        &mut self,
+        clock: &Clock,
+        rows: &Traced,
+        species: &SpeciesTable,
+        (contacts, walls): (&Contacts, &[Wall]),
+    ) {
+        if self.error.is_some() {
+            return;
+        }
+        let mut grids = vec![(0, particle_grid(rows, species))];
+        if self.meshes.iter().any(Option::is_some) {
+            grids.push((1, shape_grid(rows, &self.meshes)));
+        }
+        grids.push((2, wall_grid(walls, rows, species)));
+        grids.push((3, contact_grid(contacts, rows)));
+        if let Err(e) = self.write_frame(clock.step, clock.time, &grids) {
+            self.error = Some(e);
+        }
+    }
 }
 
 /// The `.pvd` collection a prefix writes.
@@ -105,63 +112,6 @@ pub fn collection_path(prefix: &Path) -> PathBuf {
     let mut name = prefix.as_os_str().to_owned();
     name.push(".pvd");
     PathBuf::from(name)
-}
-
-/// What a frame reads of the particles, by row.
-type FrameQuery<'w, 's> = Query<
-    'w,
-    's,
-    (
-        &'static ParticleId,
-        &'static SpeciesId,
-        &'static Position,
-        &'static Orientation,
-        &'static Velocity,
-        &'static AngularMomentum,
-    ),
->;
-
-/// This step's frame, if it is one of the output's.
-fn write_vtk(
-    mut output: ResMut<VtkOutput>,
-    clock: Res<Clock>,
-    particles: FrameQuery,
-    species: Res<SpeciesTable>,
-    contacts: Res<Contacts>,
-    walls: Res<Walls>,
-) {
-    if !clock.step.is_multiple_of(output.every) || output.error.is_some() {
-        return;
-    }
-    let empty = (&[][..], &[][..], &[][..], &[][..], &[][..], &[][..]);
-    let (id, kind, x, q, v, l) =
-        one_table(particles.contiguous_iter()).map_or(empty, |(id, kind, x, q, v, l)| {
-            (
-                values(id),
-                values(kind),
-                values(x),
-                values(q),
-                values(v),
-                values(l),
-            )
-        });
-    let rows = Rows {
-        id,
-        kind,
-        position: x,
-        orientation: q,
-        velocity: v,
-        angular_momentum: l,
-    };
-    let mut grids = vec![(0, particle_grid(&rows, &species))];
-    if output.meshes.iter().any(Option::is_some) {
-        grids.push((1, shape_grid(&rows, &output.meshes)));
-    }
-    grids.push((2, wall_grid(&walls.0, &rows, &species)));
-    grids.push((3, contact_grid(&contacts, &rows)));
-    if let Err(e) = output.write_frame(clock.step, clock.time, &grids) {
-        output.error = Some(e);
-    }
 }
 
 impl VtkOutput {
@@ -198,16 +148,6 @@ impl VtkOutput {
         crate::checkpoint::write_atomic(&path, pvd.as_bytes())
             .map_err(|e| format!("{}: {e}", path.display()))
     }
-}
-
-/// The particles' rows.
-struct Rows<'a> {
-    id: &'a [u32],
-    kind: &'a [u16],
-    position: &'a [DVec3],
-    orientation: &'a [DQuat],
-    velocity: &'a [DVec3],
-    angular_momentum: &'a [DVec3],
 }
 
 /// The values of one data array.
@@ -351,21 +291,21 @@ impl Grid {
 }
 
 /// A vertex per particle, with its state.
-fn particle_grid(p: &Rows, species: &SpeciesTable) -> Grid {
+fn particle_grid(p: &Traced, species: &SpeciesTable) -> Grid {
     let mut g = Grid::default();
     for &x in p.position {
         g.cell([x], VERTEX);
     }
     let spin = (0..p.id.len()).map(|i| {
         let q = p.orientation[i];
-        q * ((q.inverse() * p.angular_momentum[i]) / species.0[usize::from(p.kind[i])].inertia)
+        q * ((q.inverse() * p.angular_momentum[i]) / species.0[usize::from(p.species[i])].inertia)
     });
     g.point_data = vec![
         Array::ids("id", p.id.iter().copied()),
-        Array::ids("species", p.kind.iter().map(|&k| u32::from(k))),
+        Array::ids("species", p.species.iter().map(|&k| u32::from(k))),
         Array::scalars(
             "radius",
-            p.kind
+            p.species
                 .iter()
                 .map(|&k| species.0[usize::from(k)].shape.radius()),
         ),
@@ -387,18 +327,18 @@ fn particle_grid(p: &Rows, species: &SpeciesTable) -> Grid {
 }
 
 /// Each non-sphere particle's rounded mesh, posed.
-fn shape_grid(p: &Rows, meshes: &[Option<Mesh>]) -> Grid {
+fn shape_grid(p: &Traced, meshes: &[Option<Mesh>]) -> Grid {
     let mut g = Grid::default();
     let (mut ids, mut kinds) = (Vec::new(), Vec::new());
     for i in 0..p.id.len() {
-        let Some((points, faces)) = &meshes[usize::from(p.kind[i])] else {
+        let Some((points, faces)) = &meshes[usize::from(p.species[i])] else {
             continue;
         };
         let (x, q) = (p.position[i], p.orientation[i]);
         for f in faces {
             g.cell(f.iter().map(|&k| x + q * points[k as usize]), TRIANGLE);
             ids.push(p.id[i]);
-            kinds.push(u32::from(p.kind[i]));
+            kinds.push(u32::from(p.species[i]));
         }
     }
     g.cell_data = vec![
@@ -413,7 +353,7 @@ const FACETS: usize = 48;
 
 /// The walls as polygons, the unbounded ones cut to the particles' box
 /// grown by a fifth (and by two of the largest particles).
-fn wall_grid(walls: &[Wall], p: &Rows, species: &SpeciesTable) -> Grid {
+fn wall_grid(walls: &[Wall], p: &Traced, species: &SpeciesTable) -> Grid {
     let (mut lo, mut hi) = p
         .position
         .iter()
@@ -533,7 +473,7 @@ fn surface_of_revolution(g: &mut Grid, origin: DVec3, axis: DVec3, a: (f64, f64)
 }
 
 /// A line per contact, with its force.
-fn contact_grid(c: &Contacts, p: &Rows) -> Grid {
+fn contact_grid(c: &Contacts, p: &Traced) -> Grid {
     let mut g = Grid::default();
     let (mut kind, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
     let (mut overlap, mut normal, mut f_n, mut f_t) =

@@ -141,13 +141,13 @@ impl Plugin for TracePlugin {
 }
 
 /// The scene's `measures`, a system of [`Stage::Record`]
-/// ([`crate::measure::take_measures`]).
+/// ([`record::take_measures`]).
 pub struct MeasurePlugin;
 
 impl Plugin for MeasurePlugin {
     fn setup(&self, sim: &mut Simulation) {
         if sim.world.contains_resource::<crate::measure::Measures>() {
-            let _ = sim.add_builtin_systems(Stage::Record, crate::measure::take_measures);
+            let _ = sim.add_builtin_systems(Stage::Record, record::take_measures);
         }
     }
 }

@@ -12,9 +12,11 @@ use glam::DVec3;
 use crate::components::one_table;
 use serde::Serialize;
 
-use crate::resources::Contacts;
+use crate::measure::Measures;
+use crate::resources::{Contacts, Walls};
 use crate::sim::{Plugin, Simulation, Stage};
 use crate::trace::{Trace, Traced};
+use crate::vtk::VtkOutput;
 
 use crate::components::{
     AngularMomentum, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Velocity, values,
@@ -148,17 +150,76 @@ pub fn write_rows(
     species: &SpeciesTable,
     clock: &Clock,
 ) {
-    if let Some((id, x, q, v, l, kind)) = one_table(particles.contiguous_iter()) {
-        let traced = Traced {
+    trace.write_rows(rows(particles), species, clock);
+}
+
+/// The particles' state by row, as the trace, the ParaView output and the
+/// measures read it.
+fn rows<'a>(particles: &'a TraceQuery) -> Traced<'a> {
+    match one_table(particles.contiguous_iter()) {
+        Some((id, x, q, v, l, kind)) => Traced {
             id: values(id),
             species: values(kind),
             position: values(x),
             orientation: values(q),
             velocity: values(v),
             angular_momentum: values(l),
-        };
-        trace.write_rows(traced, species, clock);
+        },
+        None => Traced {
+            id: &[],
+            species: &[],
+            position: &[],
+            orientation: &[],
+            velocity: &[],
+            angular_momentum: &[],
+        },
     }
+}
+
+/// Write a ParaView frame to `prefix`'s files ([`crate::vtk`]) now and
+/// every `every` steps. Adds the system that writes them to
+/// [`Stage::Record`].
+pub fn record_vtk(sim: &mut Simulation, prefix: &std::path::Path, every: u64) {
+    let first = !sim.world.contains_resource::<VtkOutput>();
+    let output = VtkOutput::new(prefix, every, sim.species());
+    sim.insert_resource(output);
+    if first {
+        let _ = sim.add_builtin_systems(Stage::Record, write_vtk);
+    }
+    // The state it starts from is the first frame.
+    let _ = bevy_ecs::system::RunSystemOnce::run_system_once(&mut sim.world, write_vtk);
+}
+
+/// The ParaView output's first write error, if any.
+pub fn vtk_error(sim: &Simulation) -> Option<String> {
+    sim.world
+        .get_resource::<VtkOutput>()
+        .and_then(|o| o.error.clone())
+}
+
+/// This step's ParaView frame, if it is one of the output's.
+fn write_vtk(
+    mut output: ResMut<VtkOutput>,
+    clock: Res<Clock>,
+    particles: TraceQuery,
+    species: Res<SpeciesTable>,
+    contacts: Res<Contacts>,
+    walls: Res<Walls>,
+) {
+    if clock.step.is_multiple_of(output.every) {
+        output.frame(&clock, &rows(&particles), &species, (&contacts, &walls.0));
+    }
+}
+
+/// Take the scene's measures due at this step ([`Measures::take`]).
+pub fn take_measures(
+    mut measures: ResMut<Measures>,
+    clock: Res<Clock>,
+    particles: TraceQuery,
+    species: Res<SpeciesTable>,
+    contacts: Res<Contacts>,
+) {
+    measures.take(&clock, &rows(&particles), &species, &contacts);
 }
 
 #[cfg(feature = "recording")]

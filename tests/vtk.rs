@@ -8,7 +8,8 @@ use std::process::Command;
 use glam::DVec3;
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
-use spherodem::vtk::{collection_path, record_vtk};
+use spherodem::systems::record::record_vtk;
+use spherodem::vtk::collection_path;
 use vtkio::model::{Attribute, DataSet, UnstructuredGridPiece, Vtk};
 
 /// Balls, rods and flakes poured into a cylinder onto a tilted plane.

@@ -485,7 +485,7 @@ pub struct OutputSpec {
     /// ParaView output (`crate::vtk`): `PREFIX.pvd` and a frame of
     /// `PREFIX_<step>_<part>.vtu` files every `every` steps, relative to
     /// the working directory. Written by `spherodem run`; a library user
-    /// adds `vtk::record_vtk`.
+    /// adds `systems::record::record_vtk`.
     #[serde(default)]
     pub vtk: Option<String>,
     /// How the recording colours particles.
