@@ -53,6 +53,7 @@ impl Plugin for EnginePlugin {
         sim.world
             .insert_resource(narrow_phase::PairChecks::default());
         sim.world.insert_resource(walls::WallChecks::default());
+        sim.world.insert_resource(narrow_phase::Hints::default());
         sim.world
             .insert_resource(crate::resources::Renumbered::default());
         let _ = match (needs.sinks, needs.sources) {

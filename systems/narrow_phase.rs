@@ -11,9 +11,10 @@ use crate::components::one_table;
 use crate::par::{MIN_LEN, concat, tile};
 
 use crate::components::{Position, SpeciesData, SpeciesId, SpeciesTable, values};
-use crate::contact::{ContactGeometry, pair_geometry, sphere_pair, spheres_within};
+use crate::contact::{ContactGeometry, pair_geometry_hinted, sphere_pair, spheres_within};
+use crate::geometry::closest::NO_HINT;
 use crate::posed::Posed;
-use crate::resources::{Candidates, Contact, Contacts, NEW_CONTACT, Settings};
+use crate::resources::{Candidates, Contact, Contacts, NEW_CONTACT, Renumbered, Settings};
 
 /// What the narrow phase saw of this step's particle pairs, for the
 /// monitor.
@@ -102,8 +103,27 @@ const SIFT: usize = 256;
 /// 256, 0.27 with 64; 0.50 on one thread).
 const SHAPE_CANDIDATES: usize = 128;
 
-/// A chunk's contacts and their checks.
-type ChunkContacts = (Vec<Contact>, PairChecks);
+/// A chunk's contacts, their checks and its pairs' hints.
+type ChunkContacts = (Vec<Contact>, PairChecks, Vec<Hint>);
+
+/// A pair's closest-point candidate that won this step: the warm start of
+/// its next ([`crate::geometry::closest::closest_vertices_hinted`]).
+type Hint = ((u32, u32), u8);
+
+/// The winning closest-point candidates of last step's pairs of
+/// non-spheres, by key (sorted), that warm-start this step's. A hint
+/// changes no result, only the work, so hints are not checkpointed (a
+/// resumed run starts cold) and are dropped when particles leave instead
+/// of renumbered.
+#[derive(Resource, Debug, Default)]
+pub struct Hints {
+    /// Last step's, sorted by key.
+    pairs: Vec<Hint>,
+    /// The buffer of the step before, reused for this step's.
+    spare: Vec<Hint>,
+    /// [`Renumbered`]'s count when they were found.
+    renumbered: u64,
+}
 
 /// Particle–particle contacts of the candidate pairs, with last step's
 /// tangential histories carried over.
@@ -114,19 +134,27 @@ pub fn narrow_phase(
     species: Res<SpeciesTable>,
     mut contacts: ResMut<Contacts>,
     mut checks: ResMut<PairChecks>,
-    settings: Res<Settings>,
+    (settings, renumbered, mut hints): (Res<Settings>, Res<Renumbered>, ResMut<Hints>),
 ) {
     let (position, kind) = one_table(particles.contiguous_iter())
         .map_or((&[][..], &[][..]), |(x, k)| (values(x), values(k)));
     let kinds = reaching(&species.0);
     let c = &mut *contacts;
     let only_spheres = kinds.iter().all(|k| k.vertices == 1);
+    let hints = &mut *hints;
+    if hints.renumbered != renumbered.0 {
+        hints.pairs.clear();
+        hints.renumbered = renumbered.0;
+    }
+    let mut found_hints = std::mem::take(&mut hints.spare);
+    found_hints.clear();
     let finder = Finder {
         kinds: &kinds,
         position,
         species: kind,
         posed: &posed,
         carried: &c.carried,
+        hints: &hints.pairs,
         range: settings.range,
     };
     // Last step's share of candidates in contact sizes the buffers (all of
@@ -162,7 +190,7 @@ pub fn narrow_phase(
         *checks = if only_spheres {
             finder.spheres(&candidates.0, |x| pairs.push(x))
         } else {
-            finder.shapes(&candidates.0, |x| pairs.push(x))
+            finder.shapes(&candidates.0, |x| pairs.push(x), &mut found_hints)
         };
     } else if only_spheres && let Some(kept) = finder.sift_chunks(&candidates.0) {
         // Spheres on several threads: each chunk's kept pairs are exactly
@@ -213,19 +241,22 @@ pub fn narrow_phase(
             .par_chunks(chunk)
             .map(|chunk| {
                 let mut out = Vec::with_capacity(room(chunk.len()));
+                let mut hints = Vec::new();
                 let seen = if only_spheres {
                     finder.spheres(chunk, |x| out.push(x))
                 } else {
-                    finder.shapes(chunk, |x| out.push(x))
+                    finder.shapes(chunk, |x| out.push(x), &mut hints)
                 };
-                (out, seen)
+                (out, seen, hints)
             })
             .collect();
         *checks = found
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
         concat(found.iter().map(|f| &f.0[..]), pairs);
+        concat(found.iter().map(|f| &f.2[..]), &mut found_hints);
     }
+    hints.spare = std::mem::replace(&mut hints.pairs, found_hints);
 }
 
 /// What finding a run of candidates' contacts reads.
@@ -235,6 +266,8 @@ struct Finder<'a> {
     species: &'a [u16],
     posed: &'a Posed,
     carried: &'a [(u32, u32)],
+    /// Last step's [`Hints`].
+    hints: &'a [Hint],
     /// The law's range (the kinds are grown by half of it).
     range: f64,
 }
@@ -338,9 +371,17 @@ impl Finder<'_> {
     }
 
     /// The contacts of candidates `run` of any shapes, each given its
-    /// carried history, in order to `push`.
-    fn shapes(&self, run: &[(u32, u32)], push: impl FnMut(Contact)) -> PairChecks {
+    /// carried history, in order to `push`, their closest points
+    /// warm-started from last step's hints and this step's added to `hints`.
+    fn shapes(
+        &self,
+        run: &[(u32, u32)],
+        push: impl FnMut(Contact),
+        hints: &mut Vec<Hint>,
+    ) -> PairChecks {
         let mut out = Out::new(self, run.first().copied(), push);
+        let first = run.first().copied().unwrap_or_default();
+        let mut last = self.hints.partition_point(|h| h.0 < first);
         for &(i, j) in run {
             let (a, b) = (i as usize, j as usize);
             let (ka, kb) = (self.kind(a), self.kind(b));
@@ -356,12 +397,24 @@ impl Finder<'_> {
                 if (position[b] - position[a]).length_squared() >= reach * reach {
                     continue;
                 }
-                pair_geometry(
+                while self.hints.get(last).is_some_and(|h| h.0 < (i, j)) {
+                    last += 1;
+                }
+                let hint = match self.hints.get(last) {
+                    Some(&(key, hint)) if key == (i, j) => hint,
+                    _ => NO_HINT,
+                };
+                let (geometry, winner) = pair_geometry_hinted(
                     self.posed.skeleton(a, ka.vertices),
                     ka.radius,
                     self.posed.skeleton(b, kb.vertices),
                     kb.radius,
-                )
+                    hint,
+                );
+                if winner != NO_HINT {
+                    hints.push(((i, j), winner));
+                }
+                geometry
             };
             if let Some(g) = geometry {
                 out.found(i, j, g);

@@ -15,7 +15,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::geometry::Closest;
-use crate::geometry::closest::closest_vertices_within;
+use crate::geometry::closest::{NO_HINT, closest_vertices_hinted, closest_vertices_within};
 
 /// What a force law knows of a pair of bodies before any contact: set once per
 /// pair of species (or species and wall) when the simulation is built.
@@ -591,10 +591,25 @@ pub fn spheres_within(a: DVec3, ra: f64, b: DVec3, rb: f64, d2: f64) -> Option<C
 /// Contact geometry of a pair of posed particles, `None` when apart.
 #[inline]
 pub fn pair_geometry(va: &[DVec3], ra: f64, vb: &[DVec3], rb: f64) -> Option<ContactGeometry> {
+    pair_geometry_hinted(va, ra, vb, rb, NO_HINT).0
+}
+
+/// [`pair_geometry`] warm-started from the closest-point candidate that won
+/// for the pair last step ([`closest_vertices_hinted`]: the same result,
+/// for less work); returns this step's winner too.
+#[inline]
+pub fn pair_geometry_hinted(
+    va: &[DVec3],
+    ra: f64,
+    vb: &[DVec3],
+    rb: f64,
+    hint: u8,
+) -> (Option<ContactGeometry>, u8) {
     if let ([a], [b]) = (va, vb) {
-        return sphere_pair(*a, ra, *b, rb);
+        return (sphere_pair(*a, ra, *b, rb), NO_HINT);
     }
-    closest_vertices_within(va, vb, ra + rb).map(|c| ContactGeometry::from_closest(&c, ra, rb))
+    let (c, winner) = closest_vertices_hinted(va, vb, ra + rb, hint);
+    (c.map(|c| ContactGeometry::from_closest(&c, ra, rb)), winner)
 }
 
 /// A law's coefficients for every pair of species, and for every species

@@ -173,7 +173,7 @@ pub fn closest_points(p: &Skeleton, q: &Skeleton) -> Closest {
 
 /// [`closest_points`] on raw vertex lists (1 to 4 vertices each).
 pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
-    dispatch(a, b, tolerance(a, b), f64::INFINITY)
+    dispatch(a, b, tolerance(a, b), f64::INFINITY, NO_HINT).0
 }
 
 /// [`closest_vertices`] of skeletons nearer than `reach`, `None` for the
@@ -183,6 +183,28 @@ pub fn closest_vertices(a: &[DVec3], b: &[DVec3]) -> Closest {
 /// points at all, and pairs that turn out apart skip the barycenter rule.
 #[inline(always)]
 pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<Closest> {
+    closest_vertices_hinted(a, b, reach, NO_HINT).0
+}
+
+/// [`closest_vertices_within`] warm-started, as GJK codes are, from what an
+/// earlier call learnt of the pair: `hint` is the candidate that call
+/// returned (the second of the pair; [`NO_HINT`] for none). The candidate
+/// is computed first, and the difference of its points is the axis on
+/// which every other vertex and edge pair is bounded from below: those
+/// that lie further along it than the candidate's distance are not
+/// computed. A skipped candidate could not have been taken (it is further
+/// by more than rounding), and the others are taken in the list's order
+/// with its ties, so the result is bit for bit the cold one whatever the
+/// hint: a hint only saves work, a stale or wrong one costs the
+/// candidate's closed form. Returns the winning candidate, the hint for
+/// the next call (or [`NO_HINT`]).
+#[inline(always)]
+pub fn closest_vertices_hinted(
+    a: &[DVec3],
+    b: &[DVec3],
+    reach: f64,
+    hint: u8,
+) -> (Option<Closest>, u8) {
     let tol = tolerance(a, b);
     let apart = match (a, b) {
         ([_], [_]) => false,
@@ -190,10 +212,10 @@ pub fn closest_vertices_within(a: &[DVec3], b: &[DVec3], reach: f64) -> Option<C
         _ => centroid_apart(a, b, tol, reach),
     };
     if apart {
-        return None;
+        return (None, hint);
     }
-    let c = dispatch(a, b, tol, reach);
-    (c.distance() < reach).then_some(c)
+    let (c, which) = dispatch(a, b, tol, reach, hint);
+    ((c.distance() < reach).then_some(c), which)
 }
 
 /// Whether skeletons `a` and `b` are provably further apart than `reach`:
@@ -254,13 +276,13 @@ fn across_apart(a0: DVec3, a1: DVec3, b0: DVec3, b1: DVec3, tol: f64, reach: f64
 /// at least `reach` the result only says so: its distance is at least
 /// `reach`, and neither it nor its points need be the skeletons'.
 #[inline]
-fn dispatch(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
+fn dispatch(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest, u8) {
     if let ([a0, a1], [b0, b1]) = (a, b)
         && let Some(c) = apart_segments([*a0, *a1], [*b0, *b1], tol, reach)
     {
-        return c;
+        return (c, NO_HINT);
     }
-    general(a, b, tol, reach)
+    general(a, b, tol, reach, hint)
 }
 
 /// Two segments apart whose minimiser is unique: the rod beds' common case,
@@ -328,11 +350,13 @@ fn apart_segments(a: [DVec3; 2], b: [DVec3; 2], tol: f64, reach: f64) -> Option<
     })
 }
 
-/// [`closest_vertices`] for any pair, the method of the module docs.
-fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
+/// [`closest_vertices`] for any pair, the method of the module docs, with
+/// the candidate that won last step for this pair (`hint`, [`NO_HINT`]
+/// when there is none); returns the winner too.
+fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest, u8) {
     if let ([pa], [pb]) = (a, b) {
         let d = (*pb - *pa).length();
-        return if d > tol {
+        let c = if d > tol {
             Closest::Separated {
                 on_p: *pa,
                 on_q: *pb,
@@ -345,33 +369,56 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
                 depth: 0.0,
             }
         };
+        return (c, NO_HINT);
     }
 
-    let (mut best, mut crossing) = vertex_candidates(a, b);
-    // With edges on both sides, the shadows on the least difference so far
-    // bound the distance from below, and each edge pair's.
-    let mut split = false;
-    if a.len() > 1 && b.len() > 1 {
-        let shadows = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+    let edged = a.len() > 1 && b.len() > 1;
+    let (mut best, mut crossing, mut split);
+    if edged && let Some((xa, xb)) = candidate(a, b, hint) {
+        // Warm: last step's winner bounds the distance from above, and its
+        // difference is the axis of the shadows that leave out the other
+        // candidates.
+        let shadows = Shadows::new(a, b, xa, xb - xa, tol);
         if shadows.beyond(reach) {
-            // Further apart than the reach: the caller needs no more.
-            return Closest::Separated {
-                on_p: best.xa,
-                on_q: best.xb,
-                distance: best.d2.sqrt(),
+            let c = Closest::Separated {
+                on_p: xa,
+                on_q: xb,
+                distance: (xb - xa).length(),
             };
+            return (c, hint);
         }
+        (best, crossing) = shadowed_vertex_candidates(a, b, &shadows);
         split = shadows.split();
-        if a.len() + b.len() < 7 {
-            best = every_edge_pair(a, b, best);
-        } else {
-            best = edge_pairs(a, b, &shadows, best);
+        best = edge_pairs(a, b, &shadows, best);
+    } else {
+        (best, crossing) = vertex_candidates(a, b);
+        // With edges on both sides, the shadows on the least difference so
+        // far bound the distance from below, and each edge pair's.
+        split = false;
+        if edged {
+            let shadows = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+            if shadows.beyond(reach) {
+                // Further apart than the reach: the caller needs no more.
+                let c = Closest::Separated {
+                    on_p: best.xa,
+                    on_q: best.xb,
+                    distance: best.d2.sqrt(),
+                };
+                return (c, best.which);
+            }
+            split = shadows.split();
+            if a.len() + b.len() < 7 {
+                best = every_edge_pair(a, b, best);
+            } else {
+                best = edge_pairs(a, b, &shadows, best);
+            }
         }
     }
     let Best {
         d2: best_d2,
         mut xa,
         mut xb,
+        which,
     } = best;
     // The search tests each edge of one against each face of the other
     // (none with a point, or between segments). Skeletons split by the
@@ -396,60 +443,121 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64) -> Closest {
             let band = parallel_band(a, b, point, tol);
             point = barycenter(a, b, point, direction, DVec3::ZERO, band);
         }
-        return Closest::Intersecting {
+        let c = Closest::Intersecting {
             point,
             direction,
             depth,
         };
+        return (c, which);
     }
-    if a.len() > 1 && b.len() > 1 && d < reach {
+    if edged && d < reach {
         let v = xb - xa;
         let band = parallel_band(a, b, xa, tol);
         xa = barycenter(a, b, xa, v / d, v, band);
         xb = xa + v;
     }
-    Closest::Separated {
+    let c = Closest::Separated {
         on_p: xa,
         on_q: xb,
         distance: d,
-    }
+    };
+    (c, which)
 }
 
 /// The candidates of every vertex of each skeleton against the other, and
 /// a vertex inside a tetrahedron, if any (the last one found).
 #[inline(always)]
 fn vertex_candidates(a: &[DVec3], b: &[DVec3]) -> (Best, Option<DVec3>) {
-    let mut best = Best {
-        d2: f64::INFINITY,
-        xa: a[0],
-        xb: b[0],
-    };
+    let mut best = Best::NONE;
     let mut crossing: Option<DVec3> = None;
     let (solid_a, solid_b) = (solid(a), solid(b));
-    for &v in a {
+    for (i, &v) in a.iter().enumerate() {
         let (y, inside) = point_simplex(v, b, &solid_b);
         if inside {
             crossing = Some(v);
         }
-        best.consider(v, y);
+        best.consider(v, y, i as u8);
     }
-    for &w in b {
+    for (k, &w) in b.iter().enumerate() {
         let (x, inside) = point_simplex(w, a, &solid_a);
         if inside {
             crossing = Some(w);
         }
-        best.consider(x, w);
+        best.consider(x, w, B_VERTEX + k as u8);
     }
     (best, crossing)
+}
+
+/// [`vertex_candidates`] but for the vertices whose shadow on the axis of
+/// `shadows` lies further from the other skeleton's than the axis' length
+/// (by more than rounding): their candidates cannot come closer than the
+/// candidate the axis came from, so they would not be taken, and a vertex
+/// inside the other skeleton is never left out (its shadow lies within
+/// the other's). A tetrahedron's planes are computed only when a vertex is
+/// tested against it.
+#[inline(always)]
+fn shadowed_vertex_candidates(
+    a: &[DVec3],
+    b: &[DVec3],
+    shadows: &Shadows,
+) -> (Best, Option<DVec3>) {
+    let mut best = Best::NONE;
+    let mut crossing: Option<DVec3> = None;
+    let (mut solid_a, mut solid_b) = (None, None);
+    for (i, &v) in a.iter().enumerate() {
+        if shadows.beyond_length(shadows.bottom - shadows.a[i]) {
+            continue;
+        }
+        let solid = solid_b.get_or_insert_with(|| solid(b));
+        let (y, inside) = point_simplex(v, b, solid);
+        if inside {
+            crossing = Some(v);
+        }
+        best.consider(v, y, i as u8);
+    }
+    for (k, &w) in b.iter().enumerate() {
+        if shadows.beyond_length(shadows.b[k] - shadows.top) {
+            continue;
+        }
+        let solid = solid_a.get_or_insert_with(|| solid(a));
+        let (x, inside) = point_simplex(w, a, solid);
+        if inside {
+            crossing = Some(w);
+        }
+        best.consider(x, w, B_VERTEX + k as u8);
+    }
+    (best, crossing)
+}
+
+/// The points of candidate `which` of [`general`]'s list (a vertex of `a`
+/// against `b`, a vertex of `b` against `a`, or an edge pair), computed as
+/// the list computes them; `None` for [`NO_HINT`] or a candidate the pair
+/// does not have.
+#[inline]
+fn candidate(a: &[DVec3], b: &[DVec3], which: u8) -> Option<(DVec3, DVec3)> {
+    let w = usize::from(which);
+    if w < a.len() {
+        let (y, _) = point_simplex(a[w], b, &solid(b));
+        return Some((a[w], y));
+    }
+    if (usize::from(B_VERTEX)..usize::from(B_VERTEX) + b.len()).contains(&w) {
+        let v = b[w - usize::from(B_VERTEX)];
+        let (x, _) = point_simplex(v, a, &solid(a));
+        return Some((x, v));
+    }
+    let e = w.checked_sub(usize::from(EDGE_PAIR))?;
+    let (ea, eb) = (edges(a.len()), edges(b.len()));
+    let (&(i, j), &(k, l)) = (ea.get(e / 6)?, eb.get(e % 6)?);
+    Some(segment_segment(a[i], a[j], b[k], b[l]))
 }
 
 /// `best` after every edge pair of `a` and `b`, none left out.
 #[inline(always)]
 fn every_edge_pair(a: &[DVec3], b: &[DVec3], mut best: Best) -> Best {
-    for &(i, j) in edges(a.len()) {
-        for &(k, l) in edges(b.len()) {
+    for (e, &(i, j)) in edges(a.len()).iter().enumerate() {
+        for (f, &(k, l)) in edges(b.len()).iter().enumerate() {
             let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-            best.consider(x, y);
+            best.consider(x, y, edge_pair(e, f));
         }
     }
     best
@@ -464,35 +572,64 @@ fn every_edge_pair(a: &[DVec3], b: &[DVec3], mut best: Best) -> Best {
 /// its candidates in registers for the small pairs.
 #[inline(never)]
 fn edge_pairs(a: &[DVec3], b: &[DVec3], shadows: &Shadows, mut best: Best) -> Best {
-    for &(i, j) in edges(a.len()) {
-        for &(k, l) in edges(b.len()) {
+    for (e, &(i, j)) in edges(a.len()).iter().enumerate() {
+        for (f, &(k, l)) in edges(b.len()).iter().enumerate() {
             if shadows.edges_apart((i, j), (k, l)) {
                 continue;
             }
             let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
-            best.consider(x, y);
+            best.consider(x, y, edge_pair(e, f));
         }
     }
     best
 }
 
-/// The least squared distance among the candidates so far and its points
-/// (the first of equals).
+/// The least squared distance among the candidates so far, its points
+/// (the first of equals) and which candidate it was.
 #[derive(Clone, Copy)]
 struct Best {
     d2: f64,
     xa: DVec3,
     xb: DVec3,
+    which: u8,
 }
 
 impl Best {
+    /// No candidate yet.
+    const NONE: Best = Best {
+        d2: f64::INFINITY,
+        xa: DVec3::ZERO,
+        xb: DVec3::ZERO,
+        which: NO_HINT,
+    };
+
     #[inline]
-    fn consider(&mut self, x: DVec3, y: DVec3) {
+    fn consider(&mut self, x: DVec3, y: DVec3, which: u8) {
         let d2 = (y - x).length_squared();
         if d2 < self.d2 {
-            *self = Best { d2, xa: x, xb: y };
+            *self = Best {
+                d2,
+                xa: x,
+                xb: y,
+                which,
+            };
         }
     }
+}
+
+/// No candidate: a pair not seen last step, or one whose candidates give
+/// no warm start (two points).
+pub const NO_HINT: u8 = u8::MAX;
+
+/// The first of [`general`]'s candidates of a vertex of `b` against `a`
+/// (those of `a`'s vertices against `b` are 0 to 3), and of its edge pairs.
+const B_VERTEX: u8 = 4;
+const EDGE_PAIR: u8 = 8;
+
+/// The candidate of edge `e` of `a` and edge `f` of `b`.
+#[inline(always)]
+fn edge_pair(e: usize, f: usize) -> u8 {
+    EDGE_PAIR + (6 * e + f) as u8
 }
 
 /// The shadows of two skeletons on the difference v = xb − xa of two of
@@ -555,7 +692,14 @@ impl Shadows {
     /// Whether edges (i, j) of a and (k, l) of b are further apart than |v|.
     #[inline]
     fn edges_apart(&self, (i, j): (usize, usize), (k, l): (usize, usize)) -> bool {
-        let gap = self.b[k].min(self.b[l]) - self.a[i].max(self.a[j]);
+        self.beyond_length(self.b[k].min(self.b[l]) - self.a[i].max(self.a[j]))
+    }
+
+    /// Whether a gap between shadows is more than |v| (by more than
+    /// rounding): the features it lies between are further apart than the
+    /// candidate v came from.
+    #[inline]
+    fn beyond_length(&self, gap: f64) -> bool {
         gap > (self.length + self.margin) * self.length
     }
 }
@@ -836,7 +980,7 @@ mod tests {
     fn agree(a: [DVec3; 2], b: [DVec3; 2]) -> bool {
         let tol = tolerance(&a, &b);
         let fast = apart_segments(a, b, tol, f64::INFINITY);
-        let full = general(&a, &b, tol, f64::INFINITY);
+        let full = general(&a, &b, tol, f64::INFINITY, NO_HINT).0;
         if let Some(c) = fast {
             assert_eq!(c, full, "{a:?} {b:?}");
         }
@@ -846,7 +990,7 @@ mod tests {
         for reach in [0.5, 0.9, 1.0, 1.1, 2.0].map(|f| f * full.distance()) {
             let want = (full.distance() < reach).then_some(full);
             assert_eq!(closest_vertices_within(&a, &b, reach), want);
-            let general = general(&a, &b, tol, reach);
+            let general = general(&a, &b, tol, reach, NO_HINT).0;
             assert_eq!((general.distance() < reach).then_some(general), want);
         }
         fast.is_some()
@@ -1042,6 +1186,51 @@ mod tests {
             let shadows = Shadows::new(&a, &b, start.xa, start.xb - start.xa, tol);
             let pruned = edge_pairs(&a, &b, &shadows, start);
             prop_assert_eq!((pruned.d2, pruned.xa, pruned.xb), (every.d2, every.xa, every.xb));
+        }
+
+        /// A warm start changes nothing but the work: from every hint (each
+        /// candidate, one the pair does not have, none, and the winner of
+        /// the pair a little moved, as a narrow phase's next step gives),
+        /// the result within every reach is bit for bit the cold one, for
+        /// every pair of skeleton kinds apart, touching, crossing, face to
+        /// face or nearly so, at scales 1e-6..1e3 and offsets to 1e4.
+        #[test]
+        fn warm_starts_give_the_cold_result(
+            (n, m) in (1usize..5, 1usize..5),
+            a in simplex(4),
+            b in simplex(4),
+            shift in (-2.5..2.5f64, -2.5..2.5f64, -2.5..2.5f64),
+            parallel in prop::sample::select(vec![0.0, 1e-12, 1e-7, 1e-3]),
+            nudge in (-1e-2..1e-2f64, -1e-2..1e-2f64, -1e-2..1e-2f64),
+            scale_exp in -6i32..4,
+            offset in (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64),
+        ) {
+            let (s, o) = (10f64.powi(scale_exp), DVec3::new(offset.0, offset.1, offset.2));
+            let d = DVec3::new(shift.0, shift.1, shift.2);
+            let mut b: Vec<DVec3> = b.iter().map(|p| *p + d).collect();
+            if parallel > 0.0 && n > 2 && m > 2 {
+                // b's first face in the plane of a's, moved along its
+                // normal and tilted by `parallel` rad.
+                let normal = (a[1] - a[0]).cross(a[2] - a[0]).normalize_or_zero();
+                let tilt = DQuat::from_axis_angle(any_perpendicular(normal), parallel);
+                for k in 0..3 {
+                    b[k] = tilt * (a[k] - a[0]) + a[0] + d - normal * normal.dot(d) + normal * (shift.0 * 0.1);
+                }
+            }
+            let (a, b) = (placed(&a[..n], o, s), placed(&b[..m], o, s));
+            let valid = |v: &[DVec3]| Skeleton::from_vertices(v).validate().is_ok();
+            prop_assume!(valid(&a) && valid(&b));
+            let moved: Vec<DVec3> = b.iter().map(|p| *p + DVec3::new(nudge.0, nudge.1, nudge.2) * s).collect();
+            let last = closest_vertices_hinted(&a, &moved, f64::INFINITY, NO_HINT).1;
+            let distance = closest_vertices(&a, &b).distance();
+            for reach in [0.5, 1.0, 2.0].map(|f| f * s).into_iter().chain([distance, 1.000_001 * distance, f64::INFINITY]) {
+                let (cold, winner) = closest_vertices_hinted(&a, &b, reach, NO_HINT);
+                prop_assert_eq!(cold, closest_vertices_within(&a, &b, reach));
+                for hint in (0..EDGE_PAIR + 36).chain([winner, last, NO_HINT, 200]) {
+                    let (warm, _) = closest_vertices_hinted(&a, &b, reach, hint);
+                    prop_assert_eq!(warm, cold, "hint {} at reach {}", hint, reach);
+                }
+            }
         }
 
         /// Skeletons whose shadows split them have no edge crossing a face, and
