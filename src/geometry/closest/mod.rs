@@ -13,7 +13,12 @@
 //!    bound the distance from below: a pair further apart than the caller's
 //!    reach stops there, and for a triangle or tetrahedron against a
 //!    tetrahedron an edge pair whose shadows lie further apart than that
-//!    difference is not computed (it could not be taken).
+//!    difference is not computed (it could not be taken). When the planes
+//!    normal to the best vertex candidate's difference through its points
+//!    split the skeletons to rounding, that candidate is the distance and no
+//!    edge pair is computed. A narrow phase warm-starts the list from last
+//!    step's winner ([`closest_vertices_hinted`]), which leaves out the
+//!    vertices behind its axis and changes no result.
 //! 2. Intersection: an edge of one crossing a 2-face of the other, a vertex
 //!    inside a tetrahedron, or a candidate distance within rounding of zero.
 //!    The edges and faces are searched unless the plane normal to the least
@@ -389,7 +394,9 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
         }
         (best, crossing) = shadowed_vertex_candidates(a, b, &shadows);
         split = shadows.split();
-        best = edge_pairs(a, b, &shadows, best);
+        if !(best.which != NO_HINT && vertices_settle(a, b, &best, tol)) {
+            best = edge_pairs(a, b, &shadows, best);
+        }
     } else {
         (best, crossing) = vertex_candidates(a, b);
         // With edges on both sides, the shadows on the least difference so
@@ -407,7 +414,9 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
                 return (c, best.which);
             }
             split = shadows.split();
-            if a.len() + b.len() < 7 {
+            if vertices_settle(a, b, &best, tol) {
+                // No edge pair comes closer than rounding.
+            } else if a.len() + b.len() < 7 {
                 best = every_edge_pair(a, b, best);
             } else {
                 best = edge_pairs(a, b, &shadows, best);
@@ -490,7 +499,7 @@ fn vertex_candidates(a: &[DVec3], b: &[DVec3]) -> (Best, Option<DVec3>) {
 
 /// [`vertex_candidates`] but for the vertices whose shadow on the axis of
 /// `shadows` lies further from the other skeleton's than the axis' length
-/// (by more than rounding): their candidates cannot come closer than the
+/// (by four margins, [`Shadows::vertex_beyond`]): their candidates cannot come closer than the
 /// candidate the axis came from, so they would not be taken, and a vertex
 /// inside the other skeleton is never left out (its shadow lies within
 /// the other's). A tetrahedron's planes are computed only when a vertex is
@@ -505,7 +514,7 @@ fn shadowed_vertex_candidates(
     let mut crossing: Option<DVec3> = None;
     let (mut solid_a, mut solid_b) = (None, None);
     for (i, &v) in a.iter().enumerate() {
-        if shadows.beyond_length(shadows.bottom - shadows.a[i]) {
+        if shadows.vertex_beyond(shadows.bottom - shadows.a[i]) {
             continue;
         }
         let solid = solid_b.get_or_insert_with(|| solid(b));
@@ -516,7 +525,7 @@ fn shadowed_vertex_candidates(
         best.consider(v, y, i as u8);
     }
     for (k, &w) in b.iter().enumerate() {
-        if shadows.beyond_length(shadows.b[k] - shadows.top) {
+        if shadows.vertex_beyond(shadows.b[k] - shadows.top) {
             continue;
         }
         let solid = solid_a.get_or_insert_with(|| solid(a));
@@ -527,6 +536,25 @@ fn shadowed_vertex_candidates(
         best.consider(x, w, B_VERTEX + k as u8);
     }
     (best, crossing)
+}
+
+/// Whether the best vertex candidate `best` is the skeletons' distance up
+/// to rounding, so that no edge pair need be computed: the planes normal
+/// to its difference v through its points leave every vertex of `a` behind
+/// the first and every vertex of `b` beyond the second (within `tol`, a few
+/// ulps of the coordinates: not the relative 1e-9 of the shadows' margin,
+/// which would let an edge pair nearer by that much go), so the skeletons
+/// are at least |v| − 2 tol apart. Then an edge pair could only tie with
+/// it, by rounding. Pairs of segments are left to their edge pair (the
+/// fast path's candidates).
+#[inline]
+fn vertices_settle(a: &[DVec3], b: &[DVec3], best: &Best, tol: f64) -> bool {
+    if a.len() + b.len() < 5 {
+        return false;
+    }
+    let s = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+    let slack = tol * s.length;
+    s.length > 0.0 && s.top <= slack && s.bottom >= s.length * s.length - slack
 }
 
 /// The points of candidate `which` of [`general`]'s list (a vertex of `a`
@@ -701,6 +729,16 @@ impl Shadows {
     #[inline]
     fn beyond_length(&self, gap: f64) -> bool {
         gap > (self.length + self.margin) * self.length
+    }
+
+    /// [`Shadows::beyond_length`] for a vertex's candidate, by four
+    /// margins: a vertex left out is further than |v| by more than the
+    /// 2 tol within which its candidate could settle the pair
+    /// ([`vertices_settle`]), so a warm start leaves out none that a cold
+    /// one would take.
+    #[inline]
+    fn vertex_beyond(&self, gap: f64) -> bool {
+        gap > (self.length + 4.0 * self.margin) * self.length
     }
 }
 
