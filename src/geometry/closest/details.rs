@@ -104,10 +104,21 @@ impl Tetrahedron {
         })
     }
 
-    /// Closest point to p, and whether p is inside.
+    /// Closest point to p, and whether p is inside. Outside, the closest
+    /// point lies on a face that p sees (p beyond its plane): where it lies
+    /// on several faces, p is beyond the plane of one of them at least, since
+    /// p − x is a sum of their outward normals. So only the faces p sees
+    /// are searched, one or two of the four for a grain's vertex near a
+    /// neighbour's face.
     #[inline]
     pub fn closest(&self, p: DVec3) -> (DVec3, bool) {
-        if self.contains(p) {
+        // Not on the inner side of face f's plane (a NaN is searched too).
+        let mut sees = [false; 4];
+        for (f, &(i, ..)) in Self::FACES.iter().enumerate() {
+            let side = self.normal[f].dot(p - self.v[i]) * self.inside[f];
+            sees[f] = side.partial_cmp(&0.0).is_none_or(|o| o.is_lt());
+        }
+        if !sees.contains(&true) {
             return (p, true);
         }
         let v = &self.v;
@@ -116,7 +127,10 @@ impl Tetrahedron {
         let faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)];
         let mut best = v[0];
         let mut best_d2 = f64::INFINITY;
-        for (i, j, k) in faces {
+        for (f, (i, j, k)) in faces.into_iter().enumerate() {
+            if !sees[f] {
+                continue;
+            }
             let x = point_triangle(p, v[i], v[j], v[k]);
             let d2 = (x - p).length_squared();
             if d2 < best_d2 {

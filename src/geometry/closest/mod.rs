@@ -394,7 +394,9 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
         }
         (best, crossing) = shadowed_vertex_candidates(a, b, &shadows);
         split = shadows.split();
-        if !(best.which != NO_HINT && vertices_settle(a, b, &best, tol)) {
+        // The winner is most often last step's: its shadows are known.
+        let known = (best.xa == xa && best.xb == xb).then_some(&shadows);
+        if !(best.which != NO_HINT && vertices_settle(a, b, &best, tol, known)) {
             best = edge_pairs(a, b, &shadows, best);
         }
     } else {
@@ -414,7 +416,7 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
                 return (c, best.which);
             }
             split = shadows.split();
-            if vertices_settle(a, b, &best, tol) {
+            if vertices_settle(a, b, &best, tol, Some(&shadows)) {
                 // No edge pair comes closer than rounding.
             } else if a.len() + b.len() < 7 {
                 best = every_edge_pair(a, b, best);
@@ -547,12 +549,26 @@ fn shadowed_vertex_candidates(
 /// are at least |v| − 2 tol apart. Then an edge pair could only tie with
 /// it, by rounding. Pairs of segments are left to their edge pair (the
 /// fast path's candidates).
+/// `known` are the shadows on `best`'s difference when they were computed.
 #[inline]
-fn vertices_settle(a: &[DVec3], b: &[DVec3], best: &Best, tol: f64) -> bool {
+fn vertices_settle(
+    a: &[DVec3],
+    b: &[DVec3],
+    best: &Best,
+    tol: f64,
+    known: Option<&Shadows>,
+) -> bool {
     if a.len() + b.len() < 5 {
         return false;
     }
-    let s = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+    let fresh;
+    let s = match known {
+        Some(s) => s,
+        None => {
+            fresh = Shadows::new(a, b, best.xa, best.xb - best.xa, tol);
+            &fresh
+        }
+    };
     let slack = tol * s.length;
     s.length > 0.0 && s.top <= slack && s.bottom >= s.length * s.length - slack
 }
