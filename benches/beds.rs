@@ -1,6 +1,7 @@
 //! µs per particle-step on settled beds: the sphere beds of `benches/data/`
-//! (the positions, model and step counts LAMMPS is timed on) and a
-//! settled bed of 8000 spherosegments, on 1 and 2 threads. Criterion reports
+//! (the positions, model and step counts LAMMPS is timed on), a settled bed
+//! of 8000 spherosegments and one of 8000 spherotetrahedra, on 1 and 2
+//! threads. Criterion reports
 //! the time per step; throughput is in particles. Then 2000 more steps, the
 //! LAMMPS run's unit, print wall and CPU µs per particle-step (the peers
 //! report CPU time) and the share of the machine the hypervisor took.
@@ -8,6 +9,8 @@
 //! `cargo bench --bench beds` (set `SPHERODEM_BEDS=1000,8000` to pick beds).
 
 mod support {
+    // The tiled beds are the bed_scene example's.
+    #[allow(dead_code)]
     pub mod beds;
 }
 #[path = "../src/cpu.rs"]
@@ -20,7 +23,7 @@ use cpu::CpuMark;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use spherodem::scene::SceneFile;
 use spherodem::sim::{Simulation, SimulationBuilder};
-use support::beds::{rod_bed, sphere_bed};
+use support::beds::{rod_bed, sphere_bed, tetrahedron_bed};
 
 fn beds_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data")
@@ -93,11 +96,20 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
     group.finish();
 }
 
+/// The side of the box the tetrahedra were poured into, m: a lattice of
+/// 20 × 20 of them 2.35 mm apart (`benches/data/README.md`).
+const TETRAHEDRA_BOX: f64 = 0.047;
+
 fn beds(c: &mut Criterion) {
-    let pick = std::env::var("SPHERODEM_BEDS").unwrap_or_else(|_| "1000,8000,32000,rods".into());
+    let pick = std::env::var("SPHERODEM_BEDS")
+        .unwrap_or_else(|_| "1000,8000,32000,rods,tetrahedra".into());
     for name in pick.split(',') {
         if name == "rods" {
             bench_bed(c, "rods_8000", &rod_bed(20, 20, 20, 100_000));
+        } else if name == "tetrahedra" {
+            let poses = beds_dir().join("settled_tetrahedra_8000.txt");
+            let bed = tetrahedron_bed(&poses, TETRAHEDRA_BOX, 100_000);
+            bench_bed(c, "tetrahedra_8000", &bed);
         } else {
             let path = beds_dir().join(format!("settled_{name}.txt"));
             bench_bed(c, &format!("spheres_{name}"), &sphere_bed(&path, 100_000));

@@ -34,6 +34,67 @@ pub fn sphere_bed(positions: &Path, steps: u64) -> String {
     )
 }
 
+/// A settled bed of spherotetrahedra (the paper's, l/r = 0.6, the volume
+/// of a 2 mm sphere) read from `poses` (x y z, m, and the orientation's
+/// w x y z per line), in the box they were poured into (its sides at 0 and
+/// `side` m), under the model of the sphere beds.
+pub fn tetrahedron_bed(poses: &Path, side: f64, steps: u64) -> String {
+    let text =
+        std::fs::read_to_string(poses).unwrap_or_else(|e| panic!("{}: {e}", poses.display()));
+    let mut particles = String::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let v: Vec<&str> = line.split_whitespace().collect();
+        writeln!(
+            particles,
+            "        (species: \"tetrahedron\", position: ({}, {}, {}), orientation: ({}, {}, {}, {})),",
+            v[0], v[1], v[2], v[3], v[4], v[5], v[6]
+        )
+        .unwrap();
+    }
+    format!(
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"tetrahedron\", material: \"glass\", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002))],\n    particles: [\n{particles}    ],\n    walls: [Box(min: (0.0, 0.0, 0.0), max: ({side}, {side}, 1.0))],\n    broad_phase: Grid(),\n)\n"
+    )
+}
+
+/// `tiles` copies of the settled bed of `positions` side by side on a
+/// square grid (each in its own place, a sphere's diameter apart) on one
+/// floor, for the scaling runs past the beds LAMMPS is timed on (10⁶ and
+/// 10⁷ spheres): the model and broad phase of [`sphere_bed`], the beds'
+/// cylinders left out (their outer spheres lean on nothing, so a tile's
+/// rim slumps slowly, over far more steps than a scaling run takes).
+pub fn tiled_bed(positions: &Path, tiles: usize, steps: u64) -> String {
+    let text = std::fs::read_to_string(positions)
+        .unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
+    let bed: Vec<[f64; 3]> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|line| {
+            let mut xyz = line.split_whitespace().map(|v| v.parse::<f64>().unwrap());
+            [(); 3].map(|_| xyz.next().unwrap())
+        })
+        .collect();
+    let radius = 0.010 * (bed.len() as f64 / 1000.0).sqrt();
+    let pitch = 2.0 * radius + 0.002;
+    let side = (tiles as f64).sqrt().ceil() as usize;
+    let mut particles = String::with_capacity(tiles * bed.len() * 64);
+    for t in 0..tiles {
+        let (ox, oy) = ((t % side) as f64 * pitch, (t / side) as f64 * pitch);
+        for [x, y, z] in &bed {
+            writeln!(
+                particles,
+                "(species:\"ball\",position:({:.9},{:.9},{:.9})),",
+                x + ox,
+                y + oy,
+                z
+            )
+            .unwrap();
+        }
+    }
+    format!(
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"ball\", material: \"glass\", shape: Sphere(radius: 0.001))],\n    particles: [\n{particles}    ],\n    walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
+    )
+}
+
 /// `layers` layers of spherosegments (l/r = 3, the volume of a 2 mm
 /// sphere) lying along x, side by side, each layer shifted by half a rod
 /// over the one below, in a box that fits them: a crystal bed that settles
