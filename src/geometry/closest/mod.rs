@@ -379,7 +379,9 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
 
     let edged = a.len() > 1 && b.len() > 1;
     let (mut best, mut crossing, mut split);
-    if edged && let Some((xa, xb)) = candidate(a, b, hint) {
+    let mut solids = Solids::default();
+    if edged && let Some(warm) = candidate(a, b, hint, &mut solids) {
+        let (xa, xb, _) = warm;
         // Warm: last step's winner bounds the distance from above, and its
         // difference is the axis of the shadows that leave out the other
         // candidates.
@@ -392,7 +394,7 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
             };
             return (c, hint);
         }
-        (best, crossing) = shadowed_vertex_candidates(a, b, &shadows);
+        (best, crossing) = shadowed_vertex_candidates(a, b, &shadows, (hint, warm), &mut solids);
         split = shadows.split();
         // The winner is most often last step's: its shadows are known.
         let known = (best.xa == xa && best.xb == xb).then_some(&shadows);
@@ -507,20 +509,25 @@ fn vertex_candidates(a: &[DVec3], b: &[DVec3]) -> (Best, Option<DVec3>) {
 /// the other's). A tetrahedron's planes are computed only when a vertex is
 /// tested against it.
 #[inline(always)]
+/// The warm candidate `(which, warm)` is not computed again.
 fn shadowed_vertex_candidates(
     a: &[DVec3],
     b: &[DVec3],
     shadows: &Shadows,
+    (which, warm): (u8, Warm),
+    solids: &mut Solids,
 ) -> (Best, Option<DVec3>) {
     let mut best = Best::NONE;
     let mut crossing: Option<DVec3> = None;
-    let (mut solid_a, mut solid_b) = (None, None);
     for (i, &v) in a.iter().enumerate() {
         if shadows.vertex_beyond(shadows.bottom - shadows.a[i]) {
             continue;
         }
-        let solid = solid_b.get_or_insert_with(|| solid(b));
-        let (y, inside) = point_simplex(v, b, solid);
+        let (y, inside) = if usize::from(which) == i {
+            (warm.1, warm.2)
+        } else {
+            point_simplex(v, b, solids.b(b))
+        };
         if inside {
             crossing = Some(v);
         }
@@ -530,8 +537,11 @@ fn shadowed_vertex_candidates(
         if shadows.vertex_beyond(shadows.b[k] - shadows.top) {
             continue;
         }
-        let solid = solid_a.get_or_insert_with(|| solid(a));
-        let (x, inside) = point_simplex(w, a, solid);
+        let (x, inside) = if usize::from(which) == usize::from(B_VERTEX) + k {
+            (warm.0, warm.2)
+        } else {
+            point_simplex(w, a, solids.a(a))
+        };
         if inside {
             crossing = Some(w);
         }
@@ -575,24 +585,50 @@ fn vertices_settle(
 
 /// The points of candidate `which` of [`general`]'s list (a vertex of `a`
 /// against `b`, a vertex of `b` against `a`, or an edge pair), computed as
-/// the list computes them; `None` for [`NO_HINT`] or a candidate the pair
-/// does not have.
+/// the list computes them, and whether a vertex lies inside the other
+/// skeleton; `None` for [`NO_HINT`] or a candidate the pair does not have.
+/// A tetrahedron's planes are kept in `solids` for the later candidates.
 #[inline]
-fn candidate(a: &[DVec3], b: &[DVec3], which: u8) -> Option<(DVec3, DVec3)> {
+fn candidate(a: &[DVec3], b: &[DVec3], which: u8, solids: &mut Solids) -> Option<Warm> {
     let w = usize::from(which);
     if w < a.len() {
-        let (y, _) = point_simplex(a[w], b, &solid(b));
-        return Some((a[w], y));
+        let (y, inside) = point_simplex(a[w], b, solids.b(b));
+        return Some((a[w], y, inside));
     }
     if (usize::from(B_VERTEX)..usize::from(B_VERTEX) + b.len()).contains(&w) {
         let v = b[w - usize::from(B_VERTEX)];
-        let (x, _) = point_simplex(v, a, &solid(a));
-        return Some((x, v));
+        let (x, inside) = point_simplex(v, a, solids.a(a));
+        return Some((x, v, inside));
     }
     let e = w.checked_sub(usize::from(EDGE_PAIR))?;
     let (ea, eb) = (edges(a.len()), edges(b.len()));
     let (&(i, j), &(k, l)) = (ea.get(e / 6)?, eb.get(e % 6)?);
-    Some(segment_segment(a[i], a[j], b[k], b[l]))
+    let (x, y) = segment_segment(a[i], a[j], b[k], b[l]);
+    Some((x, y, false))
+}
+
+/// A warm start's candidate: its points, and whether its vertex lies inside
+/// the other skeleton.
+type Warm = (DVec3, DVec3, bool);
+
+/// The planes of either skeleton when it is a tetrahedron, each computed
+/// when first asked for.
+#[derive(Default)]
+struct Solids {
+    a: Option<Option<Tetrahedron>>,
+    b: Option<Option<Tetrahedron>>,
+}
+
+impl Solids {
+    #[inline(always)]
+    fn a(&mut self, a: &[DVec3]) -> &Option<Tetrahedron> {
+        self.a.get_or_insert_with(|| solid(a))
+    }
+
+    #[inline(always)]
+    fn b(&mut self, b: &[DVec3]) -> &Option<Tetrahedron> {
+        self.b.get_or_insert_with(|| solid(b))
+    }
 }
 
 /// `best` after every edge pair of `a` and `b`, none left out.
