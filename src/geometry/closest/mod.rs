@@ -211,10 +211,13 @@ pub fn closest_vertices_hinted(
     hint: u8,
 ) -> (Option<Closest>, u8) {
     let tol = tolerance(a, b);
+    // A pair with a hint was near enough last step to be computed, and is
+    // most often in contact still: its warm candidate's shadows settle it
+    // if it is not, so the centroids' test would be wasted.
     let apart = match (a, b) {
         ([_], [_]) => false,
         ([a0, a1], [b0, b1]) => across_apart(*a0, *a1, *b0, *b1, tol, reach),
-        _ => centroid_apart(a, b, tol, reach),
+        _ => hint == NO_HINT && centroid_apart(a, b, tol, reach),
     };
     if apart {
         return (None, hint);
@@ -433,6 +436,8 @@ fn general(a: &[DVec3], b: &[DVec3], tol: f64, reach: f64, hint: u8) -> (Closest
         mut xb,
         which,
     } = best;
+    // Without edges on both sides there is nothing for a hint to save.
+    let which = if edged { which } else { NO_HINT };
     // The search tests each edge of one against each face of the other
     // (none with a point, or between segments). Skeletons split by the
     // plane normal to the vertices' least difference, or to the final one,
