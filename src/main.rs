@@ -484,9 +484,20 @@ fn progress(done: u64, total: u64, time: f64, seconds: f64) -> String {
     let rate = done as f64 / seconds.max(1e-9);
     let left = total.saturating_sub(done) as f64 / rate.max(1e-9);
     format!(
-        "step {done} of {total} ({:.0} %), t = {time:.4} s, {rate:.0} steps/s, {left:.0} s left",
-        100.0 * done as f64 / total.max(1) as f64
+        "step {done} of {total} ({:.0} %), t = {time:.4} s, {}, {left:.0} s left",
+        100.0 * done as f64 / total.max(1) as f64,
+        step_rate(rate)
     )
+}
+
+/// A rate of steps, with two decimals below ten a second (a bed of
+/// ten million grains steps twice a second) and in whole steps above.
+fn step_rate(rate: f64) -> String {
+    if rate < 10.0 {
+        format!("{rate:.2} steps/s")
+    } else {
+        format!("{rate:.0} steps/s")
+    }
 }
 
 /// Where a run writes.
@@ -693,7 +704,7 @@ fn run(
                 .with_key(
                     "rate",
                     |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-                        let _ = write!(w, "{:.0} steps/s", s.per_sec());
+                        let _ = write!(w, "{}", step_rate(s.per_sec()));
                     },
                 ),
         );
