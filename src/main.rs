@@ -124,6 +124,7 @@ fn create(path: &Path) -> Result<BufWriter<File>, String> {
 }
 
 fn main() -> ExitCode {
+    fix_mmap_threshold();
     // A panic is a bug: it is reported as one, and the code that catches it
     // (a step, a scene or checkpoint being loaded) decides the exit code.
     std::panic::set_hook(Box::new(|info| {
@@ -899,6 +900,22 @@ fn run(
         }
     );
     Ended { failure, io, done }
+}
+
+/// Keep glibc's mmap threshold at its default of 128 KiB. glibc raises it
+/// to the size of each large block freed (up to 32 MiB), after which the
+/// step's large buffers, reallocated as the contacts and the neighbour
+/// lists change size, come from the heap, whose freed pages stay resident:
+/// the 32000-sphere bed's peak RSS grew from 35.5 MB at 100 steps to 41.1 MB
+/// at 5000, and stays at 35.9–36.4 MB with the threshold fixed. Set, the
+/// threshold no longer moves; large blocks are mapped and unmapped whole.
+fn fix_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: mallopt only sets an allocator parameter, before any
+        // thread is started.
+        let _ = unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024) };
+    }
 }
 
 /// Give the memory the build freed back to the system before the run.
