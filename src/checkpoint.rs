@@ -28,14 +28,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::broad::ActiveBroadPhase;
 use crate::codec::decode_all;
-use crate::components::{ParticleId, SpeciesTable};
+use crate::components::{
+    AngularMomentum, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Velocity,
+    one_table,
+};
 use crate::resources::{
     Candidates, Clock, Contacts, NextId, Renumbering, Settings, StageStart, StateHooks, Stats,
     Walls,
 };
 use crate::resources::{Removed, Sinks, Sources};
 use crate::scene::{SceneError, SceneFile};
-use crate::sim::{NewParticle, Particles, Simulation, SimulationBuilder, scene_walls, spawn_batch};
+use crate::sim::{NewParticle, Simulation, SimulationBuilder, scene_walls, spawn_batch};
 
 /// The checkpoint format this build writes and reads: 7 since it holds
 /// where its stage started (6 had no stages, 5 one wall contact per
@@ -79,7 +82,61 @@ struct State {
     stats: Stats,
 }
 
-/// FNV-1a, 64 bits: every single-byte change changes it.
+/// [`State`] as a checkpoint writes it: borrowed from the simulation
+/// where it can be (the contacts, the candidates, the particles read row by
+/// row), so that writing a checkpoint does not copy the state first. It
+/// encodes to the same bytes as the [`State`] it is read back as (a slice
+/// and a `Vec`, a `&str` and a `String`, are the same to serde).
+#[derive(Serialize)]
+struct StateRef<'a> {
+    engine: &'a str,
+    scene_path: &'a Path,
+    scene_text: &'a str,
+    broad_phase: &'a str,
+    broad_state: Vec<u8>,
+    clock: Clock,
+    stage: StageStart,
+    particles: Rows<'a>,
+    next_id: u32,
+    sinks: Vec<Removed>,
+    sources: Vec<(u64, Pcg64)>,
+    contacts: &'a Contacts,
+    law_states: Vec<u8>,
+    candidates: &'a [(u32, u32)],
+    stats: &'a Stats,
+}
+
+/// The particles of a world, read from their components' columns as the
+/// sequence of [`Saved`] they are read back as.
+struct Rows<'a>(&'a World);
+
+impl Serialize for Rows<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let world = self.0;
+        let columns = world
+            .try_query::<(
+                &ParticleId,
+                &SpeciesId,
+                &Position,
+                &Orientation,
+                &Velocity,
+                &AngularMomentum,
+            )>()
+            .and_then(|mut state| one_table(state.contiguous_iter(world)));
+        let Some((id, species, position, orientation, velocity, momentum)) = columns else {
+            return serializer.collect_seq(std::iter::empty::<Saved>());
+        };
+        serializer.collect_seq((0..id.len()).map(|i| Saved {
+            id: id[i].0,
+            species: species[i].0,
+            position: position[i].0,
+            orientation: orientation[i].0,
+            velocity: velocity[i].0,
+            angular_momentum: momentum[i].0,
+        }))
+    }
+}
+
 /// One particle's state, in its row's place.
 #[derive(Serialize, Deserialize)]
 struct Saved {
@@ -91,10 +148,58 @@ struct Saved {
     angular_momentum: glam::DVec3,
 }
 
+/// FNV-1a, 64 bits: every single-byte change changes it.
 fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    let mut t = Tally::default();
+    t.add(bytes);
+    t.hash
+}
+
+/// The length and FNV-1a checksum of the bytes written to it, which it
+/// does not keep: the first of a checkpoint's two encodings, which finds
+/// its header.
+struct Tally {
+    length: u64,
+    hash: u64,
+}
+
+impl Default for Tally {
+    fn default() -> Tally {
+        Tally {
+            length: 0,
+            hash: 0xcbf2_9ce4_8422_2325,
+        }
+    }
+}
+
+impl Tally {
+    fn add(&mut self, bytes: &[u8]) {
+        self.length += bytes.len() as u64;
+        self.hash = bytes.iter().fold(self.hash, |h, b| {
+            (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+        });
+    }
+}
+
+impl Write for Tally {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.add(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// A checkpoint's header for a state of `length` bytes with checksum `hash`.
+fn header(length: u64, hash: u64) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&length.to_le_bytes());
+    out.extend_from_slice(&hash.to_le_bytes());
+    out
 }
 
 /// The checksum scenes are compared by.
@@ -106,28 +211,25 @@ impl Simulation {
     /// The current state as checkpoint file bytes; `None` once the scene's
     /// text was released ([`Simulation::release_scene_text`]).
     pub fn checkpoint(&self) -> Option<Vec<u8>> {
+        let state = self.state()?;
+        let payload = postcard::to_stdvec(&state).expect("plain data encodes");
+        let mut out = header(payload.len() as u64, fnv1a(&payload));
+        out.extend_from_slice(&payload);
+        Some(out)
+    }
+
+    /// The state a checkpoint holds, borrowed where it can be.
+    fn state(&self) -> Option<StateRef<'_>> {
         let w = &self.world;
-        let state = State {
-            engine: env!("CARGO_PKG_VERSION").into(),
-            scene_path: self.scene_path().to_path_buf(),
-            scene_text: self.scene_text()?.to_string(),
-            broad_phase: self.broad_phase_name().into(),
+        Some(StateRef {
+            engine: env!("CARGO_PKG_VERSION"),
+            scene_path: self.scene_path(),
+            scene_text: self.scene_text()?,
+            broad_phase: self.broad_phase_name(),
             broad_state: w.resource::<ActiveBroadPhase>().0.save_state(),
             clock: *w.resource::<Clock>(),
             stage: *w.resource::<StageStart>(),
-            particles: {
-                let p = Particles::of(w);
-                (0..p.len())
-                    .map(|i| Saved {
-                        id: p.id[i],
-                        species: p.species[i],
-                        position: p.position[i],
-                        orientation: p.orientation[i],
-                        velocity: p.velocity[i],
-                        angular_momentum: p.angular_momentum[i],
-                    })
-                    .collect()
-            },
+            particles: Rows(w),
             next_id: w.resource::<NextId>().0,
             sinks: w.resource::<Sinks>().0.iter().map(|s| s.removed).collect(),
             sources: w
@@ -136,42 +238,57 @@ impl Simulation {
                 .iter()
                 .map(|s| (s.inserted, s.rng.clone()))
                 .collect(),
-            contacts: w.resource::<Contacts>().clone(),
+            contacts: w.resource::<Contacts>(),
             law_states: w.resource::<StateHooks>().save(w),
-            candidates: w.resource::<Candidates>().0.clone(),
-            stats: w.resource::<Stats>().clone(),
-        };
-        let payload = postcard::to_stdvec(&state).expect("plain data encodes");
-        let mut out = Vec::with_capacity(HEADER + payload.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Some(out)
+            candidates: &w.resource::<Candidates>().0,
+            stats: w.resource::<Stats>(),
+        })
     }
 
     /// Write a checkpoint to `path` atomically: `path.tmp` is written and
     /// synced, then renamed over `path`. Fails, writing nothing, once the
-    /// scene's text was released.
+    /// scene's text was released. The state is encoded twice, first for
+    /// its length and checksum (the header), then into the file, so that
+    /// the file's bytes are never held in memory (on the 32000-sphere bed,
+    /// 15 MB and, with the state copied before, 56 MB above the run's peak).
     pub fn write_checkpoint(&self, path: &Path) -> std::io::Result<()> {
-        let bytes = self.checkpoint().ok_or_else(|| {
+        let state = self.state().ok_or_else(|| {
             std::io::Error::other(
                 "the simulation released its scene's text, which a checkpoint carries",
             )
         })?;
-        write_atomic(path, &bytes)
+        let encode = |w: &mut dyn Write| {
+            postcard::to_io(&state, w)
+                .map(|_| ())
+                .map_err(std::io::Error::other)
+        };
+        let mut tally = Tally::default();
+        encode(&mut tally)?;
+        write_atomic_with(path, |file| {
+            let mut out = std::io::BufWriter::new(file);
+            out.write_all(&header(tally.length, tally.hash))?;
+            encode(&mut out)?;
+            out.flush()
+        })
     }
 }
 
 /// Replace `path` by `bytes` so that a reader (or a crash) sees either the
 /// old file or the new one, whole.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, |mut f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] of what `write` writes into the new file.
+fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
     let written = File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
+        .and_then(|f| write(&f).and_then(|_| f.sync_all()))
         .and_then(|_| std::fs::rename(&tmp, path));
     if let Err(e) = written {
         // A full disk or a vanished folder leaves no partial file behind.
@@ -254,6 +371,9 @@ pub fn resume(
     };
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
     let state = decode(path, &bytes)?;
+    // The file's bytes are not needed past the state: on the 32000-sphere
+    // bed, 15 MB of the resumed run's peak.
+    drop(bytes);
     let written = SceneFile::parse(&state.scene_path, &state.scene_text)
         .map_err(|e| fail(format!("its scene no longer parses: {e}")))?;
     if let Some(next) = scene

@@ -79,6 +79,12 @@ fn split_run(
         "no frictional history at the checkpoint: the test would prove little"
     );
     sim.write_checkpoint(&path).unwrap();
+    // The file is streamed from the state, not copied from these bytes:
+    // both encodings must be the same.
+    assert!(
+        std::fs::read(&path).unwrap() == sim.checkpoint().unwrap(),
+        "the written checkpoint differs from the state's bytes"
+    );
     drop(sim);
     on_threads(threads_b, || {
         let (_, mut sim) = resume(&SimulationBuilder::default(), &path, None).unwrap();
