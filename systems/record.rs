@@ -500,7 +500,7 @@ pub struct Summary {
     pub contacts: ContactSummary,
     /// Kinetic energy at the end, J.
     pub kinetic_energy: f64,
-    /// Its peak, J.
+    /// Its peak, J: the highest of the start, every 16th step and the end.
     pub kinetic_energy_peak: f64,
     /// Particles whose mass centre is beyond a wall.
     pub outside_walls: usize,
@@ -543,7 +543,8 @@ pub fn summary(sim: &Simulation) -> Summary {
             peak: totals.peak_contacts,
         },
         kinetic_energy: sim.kinetic_energy(),
-        kinetic_energy_peak: totals.peak_energy,
+        // Sampled every 16 steps: the end may be above the last sample.
+        kinetic_energy_peak: totals.peak_energy.max(sim.kinetic_energy()),
         outside_walls: sim.particles_outside_walls().len(),
         sources: sim
             .poured()

@@ -106,6 +106,11 @@ fn good_scene_runs_and_writes() {
         assert!(summary.contains(key), "summary lacks {key}");
     }
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    let energy = |key: &str| summary[key].as_f64().unwrap();
+    assert!(
+        energy("kinetic_energy_peak") >= energy("kinetic_energy"),
+        "the peak kinetic energy is below the final one"
+    );
     if cfg!(target_os = "linux") {
         let cpu = summary["cpu_us_per_particle_step"].as_f64();
         assert!(cpu.is_some_and(|c| c >= 0.0), "CPU time {cpu:?}");
