@@ -908,23 +908,37 @@ fn parallel_band(a: &[DVec3], b: &[DVec3], x: DVec3, tol: f64) -> f64 {
 /// module docs, step 3; v = 0 for a flat contact of touching skeletons).
 fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64) -> DVec3 {
     let xb = xa + v;
-    let top = interval(a, xa, u).1;
-    let bottom = interval(b, xb, u).0;
+    // Each vertex's height along u, from its skeleton's point, once: what
+    // `interval` and the supporting tests below each computed.
+    let height = |s: &[DVec3], o: DVec3| {
+        let mut h = [0.0; 4];
+        for (h, p) in h.iter_mut().zip(s) {
+            *h = (*p - o).dot(u);
+        }
+        h
+    };
+    let (ha, hb) = (height(a, xa), height(b, xb));
+    let (ha, hb) = (&ha[..a.len()], &hb[..b.len()]);
+    let top = ha.iter().fold(f64::NEG_INFINITY, |t, h| t.max(*h));
+    let bottom = hb.iter().fold(f64::INFINITY, |t, h| t.min(*h));
     // The common case first, without projecting: the minimiser is unique
     // when one side supports with a single vertex, or both with edges that
     // are not parallel (their cross product along u is what the planar test
     // below compares with tol, given twice its margin here).
-    let on_a = |p: &&DVec3| top - (**p - xa).dot(u) <= tol;
-    let on_b = |p: &&DVec3| (**p - xb).dot(u) - bottom <= tol;
-    let (na, nb) = (a.iter().filter(on_a).count(), b.iter().filter(on_b).count());
+    let on_a = |i: &usize| top - ha[*i] <= tol;
+    let on_b = |k: &usize| hb[*k] - bottom <= tol;
+    let (na, nb) = (
+        (0..a.len()).filter(on_a).count(),
+        (0..b.len()).filter(on_b).count(),
+    );
     if na == 1 || nb == 1 {
         return xa;
     }
     if na == 2 && nb == 2 {
-        let mut ea = a.iter().filter(on_a);
-        let mut eb = b.iter().filter(on_b);
-        let (a0, a1) = (*ea.next().expect("two"), *ea.next().expect("two"));
-        let (b0, b1) = (*eb.next().expect("two"), *eb.next().expect("two"));
+        let mut ea = (0..a.len()).filter(on_a).map(|i| a[i]);
+        let mut eb = (0..b.len()).filter(on_b).map(|k| b[k]);
+        let (a0, a1) = (ea.next().expect("two"), ea.next().expect("two"));
+        let (b0, b1) = (eb.next().expect("two"), eb.next().expect("two"));
         let (da, db) = (a1 - a0, b1 - b0);
         let scale = da.length().max(db.length());
         if da.cross(db).dot(u).abs() > 2.0 * tol * scale {
@@ -936,16 +950,16 @@ fn barycenter(a: &[DVec3], b: &[DVec3], xa: DVec3, u: DVec3, v: DVec3, tol: f64)
     let flat = |p: DVec3| DVec2::new(p.dot(e1), p.dot(e2));
     let mut fa = [DVec2::ZERO; 3];
     let mut na = 0;
-    for p in a {
-        if top - (*p - xa).dot(u) <= tol && na < 3 {
+    for (i, p) in a.iter().enumerate() {
+        if on_a(&i) && na < 3 {
             fa[na] = flat(*p - xa);
             na += 1;
         }
     }
     let mut fb = [DVec2::ZERO; 3];
     let mut nb = 0;
-    for p in b {
-        if (*p - xb).dot(u) - bottom <= tol && nb < 3 {
+    for (k, p) in b.iter().enumerate() {
+        if on_b(&k) && nb < 3 {
             fb[nb] = flat(*p - xb);
             nb += 1;
         }
