@@ -98,10 +98,19 @@ impl Tetrahedron {
     /// side of it, or on the face.
     #[inline]
     pub fn contains(&self, p: DVec3) -> bool {
-        Self::FACES.iter().enumerate().all(|(f, &(i, ..))| {
-            let here = self.normal[f].dot(p - self.v[i]);
-            here * self.inside[f] >= 0.0
-        })
+        !self.sees(p).contains(&true)
+    }
+
+    /// The faces p sees, by [`Tetrahedron::FACES`]: those whose plane p is
+    /// not on the inner side of (or a NaN makes it unknown).
+    #[inline]
+    fn sees(&self, p: DVec3) -> [bool; 4] {
+        let mut sees = [false; 4];
+        for (f, &(i, ..)) in Self::FACES.iter().enumerate() {
+            let side = self.normal[f].dot(p - self.v[i]) * self.inside[f];
+            sees[f] = side.partial_cmp(&0.0).is_none_or(|o| o.is_lt());
+        }
+        sees
     }
 
     /// Closest point to p, and whether p is inside. Outside, the closest
@@ -112,12 +121,7 @@ impl Tetrahedron {
     /// neighbour's face.
     #[inline]
     pub fn closest(&self, p: DVec3) -> (DVec3, bool) {
-        // Not on the inner side of face f's plane (a NaN is searched too).
-        let mut sees = [false; 4];
-        for (f, &(i, ..)) in Self::FACES.iter().enumerate() {
-            let side = self.normal[f].dot(p - self.v[i]) * self.inside[f];
-            sees[f] = side.partial_cmp(&0.0).is_none_or(|o| o.is_lt());
-        }
+        let sees = self.sees(p);
         if !sees.contains(&true) {
             return (p, true);
         }
