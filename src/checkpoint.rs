@@ -28,17 +28,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::broad::ActiveBroadPhase;
 use crate::codec::decode_all;
-use crate::components::{
-    AngularMomentum, Orientation, ParticleId, Position, SpeciesId, SpeciesTable, Velocity,
-    one_table,
-};
+use crate::components::{ParticleId, SpeciesTable};
 use crate::resources::{
     Candidates, Clock, Contacts, NextId, Renumbering, Settings, StageStart, StateHooks, Stats,
     Walls,
 };
 use crate::resources::{Removed, Sinks, Sources};
 use crate::scene::{SceneError, SceneFile};
-use crate::sim::{NewParticle, Simulation, SimulationBuilder, scene_walls, spawn_batch};
+use crate::sim::{
+    NewParticle, Simulation, SimulationBuilder, scene_walls, spawn_batch, state_columns,
+};
 
 /// The checkpoint format this build writes and reads: 7 since it holds
 /// where its stage started (6 had no stages, 5 one wall contact per
@@ -112,18 +111,8 @@ struct Rows<'a>(&'a World);
 
 impl Serialize for Rows<'_> {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        let world = self.0;
-        let columns = world
-            .try_query::<(
-                &ParticleId,
-                &SpeciesId,
-                &Position,
-                &Orientation,
-                &Velocity,
-                &AngularMomentum,
-            )>()
-            .and_then(|mut state| one_table(state.contiguous_iter(world)));
-        let Some((id, species, position, orientation, velocity, momentum)) = columns else {
+        let Some((id, species, position, orientation, velocity, momentum)) = state_columns(self.0)
+        else {
             return serializer.collect_seq(std::iter::empty::<Saved>());
         };
         serializer.collect_seq((0..id.len()).map(|i| Saved {

@@ -2131,21 +2131,34 @@ pub struct Particles {
     pub angular_velocity: Vec<DVec3>,
 }
 
+/// The columns of every particle's state, in row order: ids, species,
+/// mass centres, orientations, velocities and angular momenta.
+pub type StateColumns<'w> = (
+    &'w [ParticleId],
+    &'w [SpeciesId],
+    &'w [Position],
+    &'w [Orientation],
+    &'w [Velocity],
+    &'w [AngularMomentum],
+);
+
+/// The particles' [`StateColumns`] in `world`, `None` without particles.
+pub fn state_columns(world: &World) -> Option<StateColumns<'_>> {
+    let mut state = world.try_query::<(
+        &ParticleId,
+        &SpeciesId,
+        &Position,
+        &Orientation,
+        &Velocity,
+        &AngularMomentum,
+    )>()?;
+    one_table(state.contiguous_iter(world))
+}
+
 impl Particles {
     /// The particles of `world`, in row order.
     pub fn of(world: &World) -> Particles {
-        let Some(mut state) = world.try_query::<(
-            &ParticleId,
-            &SpeciesId,
-            &Position,
-            &Orientation,
-            &Velocity,
-            &AngularMomentum,
-        )>() else {
-            return Particles::default();
-        };
-        let Some((id, species, position, orientation, velocity, momentum)) =
-            one_table(state.contiguous_iter(world))
+        let Some((id, species, position, orientation, velocity, momentum)) = state_columns(world)
         else {
             return Particles::default();
         };
