@@ -104,23 +104,40 @@ const SIFT: usize = 256;
 const SHAPE_CANDIDATES: usize = 128;
 
 /// A chunk's contacts, their checks and its pairs' hints.
-type ChunkContacts = (Vec<Contact>, PairChecks, Vec<Hint>);
+type ChunkContacts = (Vec<Contact>, PairChecks, HintList);
 
-/// A pair's closest-point candidate that won this step: the warm start of
-/// its next ([`crate::geometry::closest::closest_vertices_hinted`]).
-type Hint = ((u32, u32), u8);
+/// Pairs' closest-point candidates that won a step, the warm starts of
+/// their next ([`crate::geometry::closest::closest_vertices_hinted`]): the
+/// pairs' keys, sorted, and each one's winner.
+#[derive(Debug, Default)]
+struct HintList {
+    keys: Vec<(u32, u32)>,
+    winners: Vec<u8>,
+}
+
+impl HintList {
+    fn clear(&mut self) {
+        self.keys.clear();
+        self.winners.clear();
+    }
+
+    fn push(&mut self, key: (u32, u32), winner: u8) {
+        self.keys.push(key);
+        self.winners.push(winner);
+    }
+}
 
 /// The winning closest-point candidates of last step's pairs of
-/// non-spheres, by key (sorted), that warm-start this step's. A hint
-/// changes no result, only the work, so hints are not checkpointed (a
-/// resumed run starts cold) and are dropped when particles leave instead
-/// of renumbered.
+/// non-spheres, by key, that warm-start this step's; looked up as the
+/// contact states are ([`Histories`]). A hint changes no result, only the
+/// work, so hints are not checkpointed (a resumed run starts cold) and are
+/// dropped when particles leave instead of renumbered.
 #[derive(Resource, Debug, Default)]
 pub struct Hints {
-    /// Last step's, sorted by key.
-    pairs: Vec<Hint>,
-    /// The buffer of the step before, reused for this step's.
-    spare: Vec<Hint>,
+    /// Last step's.
+    last: HintList,
+    /// The buffers of the step before, reused for this step's.
+    spare: HintList,
     /// [`Renumbered`]'s count when they were found.
     renumbered: u64,
 }
@@ -143,7 +160,7 @@ pub fn narrow_phase(
     let only_spheres = kinds.iter().all(|k| k.vertices == 1);
     let hints = &mut *hints;
     if hints.renumbered != renumbered.0 {
-        hints.pairs.clear();
+        hints.last.clear();
         hints.renumbered = renumbered.0;
     }
     let mut found_hints = std::mem::take(&mut hints.spare);
@@ -154,7 +171,7 @@ pub fn narrow_phase(
         species: kind,
         posed: &posed,
         carried: &c.carried,
-        hints: &hints.pairs,
+        hints: &hints.last,
         range: settings.range,
     };
     // Last step's share of candidates in contact sizes the buffers (all of
@@ -241,7 +258,7 @@ pub fn narrow_phase(
             .par_chunks(chunk)
             .map(|chunk| {
                 let mut out = Vec::with_capacity(room(chunk.len()));
-                let mut hints = Vec::new();
+                let mut hints = HintList::default();
                 let seen = if only_spheres {
                     finder.spheres(chunk, |x| out.push(x))
                 } else {
@@ -254,9 +271,13 @@ pub fn narrow_phase(
             .iter()
             .fold(PairChecks::default(), |all, f| all.then(f.1));
         concat(found.iter().map(|f| &f.0[..]), pairs);
-        concat(found.iter().map(|f| &f.2[..]), &mut found_hints);
+        concat(found.iter().map(|f| &f.2.keys[..]), &mut found_hints.keys);
+        concat(
+            found.iter().map(|f| &f.2.winners[..]),
+            &mut found_hints.winners,
+        );
     }
-    hints.spare = std::mem::replace(&mut hints.pairs, found_hints);
+    hints.spare = std::mem::replace(&mut hints.last, found_hints);
 }
 
 /// What finding a run of candidates' contacts reads.
@@ -267,7 +288,7 @@ struct Finder<'a> {
     posed: &'a Posed,
     carried: &'a [(u32, u32)],
     /// Last step's [`Hints`].
-    hints: &'a [Hint],
+    hints: &'a HintList,
     /// The law's range (the kinds are grown by half of it).
     range: f64,
 }
@@ -377,11 +398,10 @@ impl Finder<'_> {
         &self,
         run: &[(u32, u32)],
         push: impl FnMut(Contact),
-        hints: &mut Vec<Hint>,
+        hints: &mut HintList,
     ) -> PairChecks {
         let mut out = Out::new(self, run.first().copied(), push);
-        let first = run.first().copied().unwrap_or_default();
-        let mut last = self.hints.partition_point(|h| h.0 < first);
+        let mut last = Histories::from(&self.hints.keys, run.first().copied());
         for &(i, j) in run {
             let (a, b) = (i as usize, j as usize);
             let (ka, kb) = (self.kind(a), self.kind(b));
@@ -397,12 +417,9 @@ impl Finder<'_> {
                 if (position[b] - position[a]).length_squared() >= reach * reach {
                     continue;
                 }
-                while self.hints.get(last).is_some_and(|h| h.0 < (i, j)) {
-                    last += 1;
-                }
-                let hint = match self.hints.get(last) {
-                    Some(&(key, hint)) if key == (i, j) => hint,
-                    _ => NO_HINT,
+                let hint = match last.of((i, j)) {
+                    NEW_CONTACT => NO_HINT,
+                    k => self.hints.winners[k as usize],
                 };
                 let (geometry, winner) = pair_geometry_hinted(
                     self.posed.skeleton(a, ka.vertices),
@@ -412,7 +429,7 @@ impl Finder<'_> {
                     hint,
                 );
                 if winner != NO_HINT {
-                    hints.push(((i, j), winner));
+                    hints.push((i, j), winner);
                 }
                 geometry
             };
@@ -468,8 +485,8 @@ impl<'a, P: FnMut(Contact)> Out<'a, P> {
     }
 }
 
-/// A walk through the keys of last step's kept states (sorted), asked for
-/// this step's keys in increasing order.
+/// A walk through sorted keys of last step (its kept states, its hints),
+/// asked for this step's keys in increasing order.
 pub(super) struct Histories<'a> {
     old: &'a [(u32, u32)],
     k: usize,
