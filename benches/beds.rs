@@ -96,10 +96,6 @@ fn bench_bed(c: &mut Criterion, name: &str, text: &str) {
     group.finish();
 }
 
-/// The side of the box the tetrahedra were poured into, m: a lattice of
-/// 20 × 20 of them 2.35 mm apart (`benches/data/README.md`).
-const TETRAHEDRA_BOX: f64 = 0.047;
-
 fn beds(c: &mut Criterion) {
     let pick = std::env::var("SPHERODEM_BEDS")
         .unwrap_or_else(|_| "1000,8000,32000,rods,tetrahedra".into());
@@ -107,9 +103,7 @@ fn beds(c: &mut Criterion) {
         if name == "rods" {
             bench_bed(c, "rods_8000", &rod_bed(20, 20, 20, 100_000));
         } else if name == "tetrahedra" {
-            let poses = beds_dir().join("settled_tetrahedra_8000.txt");
-            let bed = tetrahedron_bed(&poses, TETRAHEDRA_BOX, 100_000);
-            bench_bed(c, "tetrahedra_8000", &bed);
+            bench_bed(c, "tetrahedra_8000", &tetrahedron_bed(100_000));
         } else {
             let path = beds_dir().join(format!("settled_{name}.txt"));
             bench_bed(c, &format!("spheres_{name}"), &sphere_bed(&path, 100_000));

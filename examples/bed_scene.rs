@@ -33,11 +33,7 @@ fn main() {
     let text = match tiles {
         Some(n) => beds::tiled_bed(std::path::Path::new(source), n, steps),
         None if source == "rods" => beds::rod_bed(20, 20, 20, steps),
-        None if source == "tetrahedra" => beds::tetrahedron_bed(
-            std::path::Path::new("benches/data/settled_tetrahedra_8000.txt"),
-            0.047,
-            steps,
-        ),
+        None if source == "tetrahedra" => beds::tetrahedron_bed(steps),
         None => beds::sphere_bed(std::path::Path::new(source), steps),
     };
     print!("{text}");

@@ -1,6 +1,7 @@
 //! Scenes for the speed comparisons: the settled sphere beds of
-//! `benches/data/settled_N.txt` under the model of `benches/data/params.txt`,
-//! and a settled bed of spherosegments.
+//! `benches/data/settled_N.txt` under the model of `benches/data/params.txt`
+//! (and tiled copies of them), a settled bed of spherosegments and one of
+//! spherotetrahedra.
 
 use std::fmt::Write;
 use std::path::Path;
@@ -11,39 +12,69 @@ const MODEL: &str = r#"time_step: Seconds(1e-5),
     force_law: "linear",
     materials: [(name: "glass", density: 2500.0, law: (kn: 5000.0, kt: 1428.5714285714287, gamma_n: 6970.0, gamma_t: 3485.0, friction: 0.5))],"#;
 
-/// A settled bed of N spheres of diameter 2 mm in a cylinder of diameter
-/// 20 mm sqrt(N/1000), read from `positions`.
-pub fn sphere_bed(positions: &Path, steps: u64) -> String {
-    let text = std::fs::read_to_string(positions)
-        .unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
-    let mut particles = String::new();
-    let mut n = 0;
-    for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let xyz: Vec<&str> = line.split_whitespace().collect();
-        writeln!(
-            particles,
-            "        (species: \"ball\", position: ({}, {}, {})),",
-            xyz[0], xyz[1], xyz[2]
-        )
-        .unwrap();
-        n += 1;
-    }
-    let radius = 0.010 * (n as f64 / 1000.0).sqrt();
+/// The numbers of each line of `path` that has any.
+fn rows(path: &Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|line| {
+            line.split_whitespace()
+                .map(|v| {
+                    v.parse()
+                        .unwrap_or_else(|e| panic!("{}: {v}: {e}", path.display()))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// A scene of 2 mm spheres under the beds' model with LAMMPS's 0.2 mm
+/// neighbour skin: `particles` (RON entries) within `walls`.
+fn sphere_scene(particles: &str, walls: &str, steps: u64) -> String {
     format!(
-        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"ball\", material: \"glass\", shape: Sphere(radius: 0.001))],\n    particles: [\n{particles}    ],\n    walls: [Cylinder(centre: (0.0, 0.0), radius: {radius}, floor: Some(0.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
+        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"ball\", material: \"glass\", shape: Sphere(radius: 0.001))],\n    particles: [\n{particles}    ],\n    walls: [{walls}],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
     )
 }
 
-/// A settled bed of spherotetrahedra (the paper's, l/r = 0.6, the volume
-/// of a 2 mm sphere) read from `poses` (x y z, m, and the orientation's
-/// w x y z per line), in the box they were poured into (its sides at 0 and
-/// `side` m), under the model of the sphere beds.
-pub fn tetrahedron_bed(poses: &Path, side: f64, steps: u64) -> String {
-    let text =
-        std::fs::read_to_string(poses).unwrap_or_else(|e| panic!("{}: {e}", poses.display()));
+/// The radius of the cylinder a settled bed of `n` spheres fills: 10 mm
+/// sqrt(n/1000).
+fn bed_radius(n: usize) -> f64 {
+    0.010 * (n as f64 / 1000.0).sqrt()
+}
+
+/// A settled bed of N spheres of diameter 2 mm in a cylinder of diameter
+/// 20 mm sqrt(N/1000), read from `positions`.
+pub fn sphere_bed(positions: &Path, steps: u64) -> String {
+    let bed = rows(positions);
     let mut particles = String::new();
-    for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let v: Vec<&str> = line.split_whitespace().collect();
+    for p in &bed {
+        writeln!(
+            particles,
+            "        (species: \"ball\", position: ({}, {}, {})),",
+            p[0], p[1], p[2]
+        )
+        .unwrap();
+    }
+    let radius = bed_radius(bed.len());
+    let walls = format!("Cylinder(centre: (0.0, 0.0), radius: {radius}, floor: Some(0.0))");
+    sphere_scene(&particles, &walls, steps)
+}
+
+/// The side of the box the settled spherotetrahedra were poured into, m: a
+/// lattice of 20 × 20 of them 2.35 mm apart (`benches/data/README.md`).
+const TETRAHEDRA_BOX: f64 = 0.047;
+
+/// The settled bed of 8000 spherotetrahedra of
+/// `benches/data/settled_tetrahedra_8000.txt` (the paper's, l/r = 0.6, the
+/// volume of a 2 mm sphere; x y z, m, and the orientation's w x y z per
+/// line), in the box they were poured into, under the model of the sphere
+/// beds.
+pub fn tetrahedron_bed(steps: u64) -> String {
+    let poses =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/settled_tetrahedra_8000.txt");
+    let mut particles = String::new();
+    for v in rows(&poses) {
         writeln!(
             particles,
             "        (species: \"tetrahedron\", position: ({}, {}, {}), orientation: ({}, {}, {}, {})),",
@@ -51,6 +82,7 @@ pub fn tetrahedron_bed(poses: &Path, side: f64, steps: u64) -> String {
         )
         .unwrap();
     }
+    let side = TETRAHEDRA_BOX;
     format!(
         "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"tetrahedron\", material: \"glass\", shape: EqualVolume(kind: Tetrahedron, l_over_r: 0.6, diameter: 0.002))],\n    particles: [\n{particles}    ],\n    walls: [Box(min: (0.0, 0.0, 0.0), max: ({side}, {side}, 1.0))],\n    broad_phase: Grid(),\n)\n"
     )
@@ -63,36 +95,25 @@ pub fn tetrahedron_bed(poses: &Path, side: f64, steps: u64) -> String {
 /// cylinders left out (their outer spheres lean on nothing, so a tile's
 /// rim slumps slowly, over far more steps than a scaling run takes).
 pub fn tiled_bed(positions: &Path, tiles: usize, steps: u64) -> String {
-    let text = std::fs::read_to_string(positions)
-        .unwrap_or_else(|e| panic!("{}: {e}", positions.display()));
-    let bed: Vec<[f64; 3]> = text
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|line| {
-            let mut xyz = line.split_whitespace().map(|v| v.parse::<f64>().unwrap());
-            [(); 3].map(|_| xyz.next().unwrap())
-        })
-        .collect();
-    let radius = 0.010 * (bed.len() as f64 / 1000.0).sqrt();
-    let pitch = 2.0 * radius + 0.002;
+    let bed = rows(positions);
+    let pitch = 2.0 * bed_radius(bed.len()) + 0.002;
     let side = (tiles as f64).sqrt().ceil() as usize;
     let mut particles = String::with_capacity(tiles * bed.len() * 64);
     for t in 0..tiles {
         let (ox, oy) = ((t % side) as f64 * pitch, (t / side) as f64 * pitch);
-        for [x, y, z] in &bed {
+        for p in &bed {
             writeln!(
                 particles,
                 "(species:\"ball\",position:({:.9},{:.9},{:.9})),",
-                x + ox,
-                y + oy,
-                z
+                p[0] + ox,
+                p[1] + oy,
+                p[2]
             )
             .unwrap();
         }
     }
-    format!(
-        "(\n    {MODEL}\n    end: Steps({steps}),\n    species: [(name: \"ball\", material: \"glass\", shape: Sphere(radius: 0.001))],\n    particles: [\n{particles}    ],\n    walls: [Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))],\n    broad_phase: Grid(skin: 0.0002),\n)\n"
-    )
+    let floor = "Plane(point: (0.0, 0.0, 0.0), normal: (0.0, 0.0, 1.0))";
+    sphere_scene(&particles, floor, steps)
 }
 
 /// `layers` layers of spherosegments (l/r = 3, the volume of a 2 mm
